@@ -1,0 +1,1 @@
+"""Numpy-only core: motion/measurement models, EKF/UKF filters, geometry and metrics."""

@@ -1,0 +1,1 @@
+"""Datasets: the UPNA Head Pose Database loader, the synthetic UPNA-like generator, noise models."""

@@ -1,0 +1,1 @@
+"""Offline runs: the paper's experiments, figures and reports."""

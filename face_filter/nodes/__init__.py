@@ -1,0 +1,1 @@
+"""Thin rclpy nodes: parameters in, messages in/out, call the core."""
