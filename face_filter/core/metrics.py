@@ -1,0 +1,36 @@
+"""Error metrics, always reported in the paper's units: MSE in mm², RMSE in mm.
+
+MSE_k = (1/3N) Σ_i (x̂_{k,i} − x_{k,i})², over the 3N coordinates of frame k (paper, Metric).
+Coordinates that are NaN in the estimate or the truth (an occluded or never-seen landmark) are
+left out of the mean; a frame with none left has MSE NaN.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+MM_PER_M = 1000.0
+
+
+def mse_mm2(estimate_m: np.ndarray, truth_m: np.ndarray) -> np.ndarray:
+    """Per-frame MSE in mm² of landmark arrays (..., N, 3) given in metres → shape (...)."""
+    err_mm = (np.asarray(estimate_m, dtype=float) - np.asarray(truth_m, dtype=float)) * MM_PER_M
+    sq = err_mm.reshape(err_mm.shape[:-2] + (-1,)) ** 2
+    valid = np.isfinite(sq)
+    count = valid.sum(axis=-1)
+    total = np.where(valid, sq, 0.0).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+def rmse_mm(mse: np.ndarray) -> np.ndarray:
+    """RMSE in mm from MSE in mm²."""
+    return np.sqrt(mse)
+
+
+def mean_confidence_interval(samples: np.ndarray, axis: int = 0, z: float = 1.96) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and the half-width z·s/√n of its normal-approximation 95 % interval along ``axis``."""
+    samples = np.asarray(samples, dtype=float)
+    n = samples.shape[axis]
+    mean = samples.mean(axis=axis)
+    half = z * samples.std(axis=axis, ddof=1) / np.sqrt(n) if n > 1 else np.full_like(mean, np.nan)
+    return mean, half

@@ -1,0 +1,162 @@
+"""Per-landmark motion and measurement models: f, h, F, H, Q, R (SI units: m, s).
+
+The paper's state stacks N landmarks, x = [x_1, y_1, z_1, ..., x_N, y_N, z_N]^T. Every model here
+acts on each landmark independently with the same small block (F_b, Q_b, H_b, R_b), so the full
+matrices are block diagonal, F = I_N ⊗ F_b and so on. The fast filters work on the blocks; the
+filterpy reference filters work on the full 3N (or 6N) state built from them by `block_diag`.
+
+Models
+------
+``static`` (paper, Example 1)
+    x_{k+1} = x_k + w_k,  w_k ~ N(0, σ_w² I_3);  z_k = x_k + n_k,  n_k ~ N(0, σ_m² I_3).
+``random_walk`` (paper, Example 2)
+    x_{k+1} = x_k + v_k Δt + w_k,  v_k ~ N(0, σ_v² I_3):  Q = (σ_v² Δt² + σ_w²) I_3,  R = σ_m² I_3.
+``constant_velocity``
+    state [p, v] per landmark; p_{k+1} = p_k + v_k Δt, v_{k+1} = v_k, driven by white acceleration
+    a ~ N(0, σ_a²) held over a step (the discrete white-noise acceleration model):
+    Q = σ_a² [[Δt⁴/4, Δt³/2], [Δt³/2, Δt²]] ⊗ I_3 + diag(σ_w² I_3, 0). The initial velocity is 0
+    with standard deviation σ_v.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+MODEL_NAMES = ("static", "random_walk", "constant_velocity")
+MEASUREMENT_DIM = 3  # one landmark measures (x, y, z)
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Everything a landmark filter needs, in SI units (metres, seconds).
+
+    Attributes mirror the filter node's parameters (DESIGN › Filter node parameters):
+    ``measurement_noise_std`` σ_m [m], ``process_noise_std`` σ_w [m],
+    ``velocity_noise_std`` σ_v [m/s], ``acceleration_noise_std`` σ_a [m/s²]
+    (``constant_velocity`` only), ``initial_covariance`` p0 [m²] with P0 = p0·I,
+    ``alpha``, ``beta``, ``kappa`` the Merwe scaled sigma-point parameters, and
+    ``sqrt_floor`` [m²]: the UKF takes √((n+λ)(P + sqrt_floor·I)), which keeps the square root
+    defined when the update drives P to 0 (the deterministic case, R = 0).
+    """
+
+    model: str = "random_walk"
+    measurement_noise_std: float = 0.001
+    process_noise_std: float = 0.0005
+    velocity_noise_std: float = 0.05
+    acceleration_noise_std: float = 1.0
+    initial_covariance: float = 1.0e-6
+    alpha: float = 1.0e-3
+    beta: float = 2.0
+    kappa: float = 0.0
+    sqrt_floor: float = 1.0e-15
+
+    def __post_init__(self) -> None:
+        if self.model not in MODEL_NAMES:
+            raise ValueError(f"model must be one of {MODEL_NAMES}, got {self.model!r}")
+        for name in ("measurement_noise_std", "process_noise_std", "velocity_noise_std",
+                     "acceleration_noise_std", "initial_covariance", "sqrt_floor", "beta"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
+            raise ValueError(f"alpha must be in (0, 1], got {self.alpha!r}")
+        if not np.isfinite(self.kappa):
+            raise ValueError(f"kappa must be finite, got {self.kappa!r}")
+
+    def with_changes(self, **changes: float | str) -> "FilterConfig":
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+class LandmarkModel:
+    """A linear per-landmark block model: f(x) = F_b(Δt)·x, h(x) = H_b·x."""
+
+    name: str = ""
+    state_dim: int = MEASUREMENT_DIM
+
+    def __init__(self, config: FilterConfig) -> None:
+        self.config = config
+        self.H = np.eye(MEASUREMENT_DIM, self.state_dim)
+
+    def transition_matrix(self, dt_s: float) -> np.ndarray:
+        """F_b(Δt), shape (d, d)."""
+        return np.eye(self.state_dim)
+
+    def process_covariance(self, dt_s: float) -> np.ndarray:
+        """Q_b(Δt), shape (d, d), m² (and (m/s)² for velocity states)."""
+        raise NotImplementedError
+
+    def measurement_covariance(self) -> np.ndarray:
+        """R_b = σ_m² I_3, m²."""
+        return self.config.measurement_noise_std ** 2 * np.eye(MEASUREMENT_DIM)
+
+    def initial_covariance(self) -> np.ndarray:
+        """P0_b = p0 I_3 on positions."""
+        return self.config.initial_covariance * np.eye(self.state_dim)
+
+    def initial_state(self, z: np.ndarray) -> np.ndarray:
+        """x0 from a measurement z (..., 3): the position, zero for any other state."""
+        x0 = np.zeros(z.shape[:-1] + (self.state_dim,))
+        x0[..., :MEASUREMENT_DIM] = z
+        return x0
+
+    def f(self, x: np.ndarray, dt_s: float) -> np.ndarray:
+        """f(x) = F_b x for stacked states x (..., d)."""
+        return x @ self.transition_matrix(dt_s).T
+
+    def h(self, x: np.ndarray) -> np.ndarray:
+        """h(x) = H_b x for stacked states x (..., d): the landmark position."""
+        return x[..., :MEASUREMENT_DIM]
+
+
+class StaticModel(LandmarkModel):
+    """Example 1: f(x) = x, h(x) = x, Q = σ_w² I_3."""
+
+    name = "static"
+
+    def process_covariance(self, dt_s: float) -> np.ndarray:
+        return self.config.process_noise_std ** 2 * np.eye(MEASUREMENT_DIM)
+
+
+class RandomWalkModel(LandmarkModel):
+    """Example 2: x_{k+1} = x_k + v_k Δt + w_k, Q = (σ_v² Δt² + σ_w²) I_3."""
+
+    name = "random_walk"
+
+    def process_covariance(self, dt_s: float) -> np.ndarray:
+        c = self.config
+        return (c.velocity_noise_std ** 2 * dt_s ** 2 + c.process_noise_std ** 2) * np.eye(3)
+
+
+class ConstantVelocityModel(LandmarkModel):
+    """State [p, v] per landmark; F = [[I, Δt I], [0, I]]; white-acceleration Q (module doc)."""
+
+    name = "constant_velocity"
+    state_dim = 6
+
+    def transition_matrix(self, dt_s: float) -> np.ndarray:
+        F = np.eye(6)
+        F[:3, 3:] = dt_s * np.eye(3)
+        return F
+
+    def process_covariance(self, dt_s: float) -> np.ndarray:
+        c = self.config
+        per_axis = c.acceleration_noise_std ** 2 * np.array(
+            [[dt_s ** 4 / 4.0, dt_s ** 3 / 2.0], [dt_s ** 3 / 2.0, dt_s ** 2]])
+        Q = np.kron(per_axis, np.eye(3))
+        Q[:3, :3] += c.process_noise_std ** 2 * np.eye(3)
+        return Q
+
+    def initial_covariance(self) -> np.ndarray:
+        """P0_b = diag(p0 I_3, σ_v² I_3)."""
+        c = self.config
+        return np.diag([c.initial_covariance] * 3 + [c.velocity_noise_std ** 2] * 3)
+
+
+_MODELS = {cls.name: cls for cls in (StaticModel, RandomWalkModel, ConstantVelocityModel)}
+
+
+def make_model(config: FilterConfig) -> LandmarkModel:
+    """The per-landmark model named by ``config.model``."""
+    return _MODELS[config.model](config)

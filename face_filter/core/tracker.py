@@ -1,0 +1,94 @@
+"""Message-level semantics of a landmark filter (DESIGN › Filter node parameters, Semantics).
+
+``LandmarkTracker.process(z, stamp_ns)`` is what the filter node does with each message and what
+the offline experiment and replay do with each frame, so the three agree by construction:
+
+- the first message initialises x = z₀, P = P0, and is answered as is;
+- a later message: Δt from the stamps (or the fixed ``dt_s``), predict, update;
+- a stamp not newer than the last one processed is dropped (and counted);
+- a stamp older than the last one by more than ``reset_jump_s`` (a looped bag, a restarted
+  publisher) resets the filter, which re-initialises from that message.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from face_filter.core.filters import LandmarkFilter
+
+NS_PER_S = 1_000_000_000
+
+INITIALIZED = "initialized"
+UPDATED = "updated"
+DROPPED_STALE = "dropped_stale"
+RESET = "reset"
+
+
+@dataclass(frozen=True)
+class TrackOutcome:
+    """What one message did: its status, the Δt used (s, 0 on (re)initialisation) and the NIS."""
+
+    status: str
+    dt_s: float = 0.0
+    nis: np.ndarray | None = None
+
+    @property
+    def has_estimate(self) -> bool:
+        """True when the filter holds an estimate answering this message."""
+        return self.status != DROPPED_STALE
+
+
+@dataclass
+class TrackerCounts:
+    """Running counts of message outcomes."""
+
+    initialized: int = 0
+    updated: int = 0
+    dropped_stale: int = 0
+    reset: int = 0
+
+    def add(self, status: str) -> None:
+        setattr(self, status, getattr(self, status) + 1)
+
+
+class LandmarkTracker:
+    """Drives a ``LandmarkFilter`` from stamped measurements (module docstring)."""
+
+    def __init__(self, landmark_filter: LandmarkFilter, dt_s: float = 0.0, reset_jump_s: float = 1.0) -> None:
+        if dt_s < 0 or reset_jump_s <= 0:
+            raise ValueError(f"need dt_s >= 0 and reset_jump_s > 0, got {dt_s}, {reset_jump_s}")
+        self.filter = landmark_filter
+        self.dt_s = float(dt_s)
+        self.reset_jump_s = float(reset_jump_s)
+        self.last_stamp_ns: int | None = None
+        self.counts = TrackerCounts()
+
+    def reset(self) -> None:
+        """Forget the state; the next message initialises."""
+        self.filter.reset()
+        self.last_stamp_ns = None
+
+    def process(self, z: np.ndarray, stamp_ns: int) -> TrackOutcome:
+        """Apply one measurement z (..., N, 3) in metres stamped ``stamp_ns``."""
+        stamp_ns = int(stamp_ns)
+        if self.last_stamp_ns is None:
+            return self._start(z, stamp_ns, INITIALIZED)
+        elapsed_ns = stamp_ns - self.last_stamp_ns
+        if elapsed_ns <= 0:
+            if -elapsed_ns > self.reset_jump_s * NS_PER_S:
+                return self._start(z, stamp_ns, RESET)
+            self.counts.add(DROPPED_STALE)
+            return TrackOutcome(DROPPED_STALE)
+        dt_s = self.dt_s if self.dt_s > 0 else elapsed_ns / NS_PER_S
+        self.filter.predict(dt_s)
+        nis = self.filter.update(z)
+        self.last_stamp_ns = stamp_ns
+        self.counts.add(UPDATED)
+        return TrackOutcome(UPDATED, dt_s, nis)
+
+    def _start(self, z: np.ndarray, stamp_ns: int, status: str) -> TrackOutcome:
+        self.filter.initialize(z)
+        self.last_stamp_ns = stamp_ns
+        self.counts.add(status)
+        return TrackOutcome(status)

@@ -1,0 +1,30 @@
+"""Seeded measurement noise shared by the offline experiment and the publisher node.
+
+Noise for (seed, user, video, realization) comes from its own generator,
+``numpy.random.default_rng([seed, user, video, realization])``, drawn as one (T, N, 3) block of
+standard normals: n_k = σ_m · ε_k. The publisher node plays realization 0 (realization i on the
+i-th loop), so for the same seed and σ_m its `landmarks/measured` carries exactly the offline
+experiment's noise, frame by frame.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+
+def standard_normal_noise(seed: int, user: int, video: int, realization: int,
+                          shape: tuple[int, ...]) -> np.ndarray:
+    """ε ~ N(0, 1) of the given shape for one (seed, user, video, realization) stream."""
+    rng = np.random.default_rng([int(seed), int(user), int(video), int(realization)])
+    return rng.standard_normal(shape)
+
+
+def gaussian_measurements(truth_m: np.ndarray, std_m: float, seed: int, user: int, video: int,
+                          realizations: Sequence[int]) -> np.ndarray:
+    """z = x + σ_m ε for each realization: truth (T, N, 3) → measurements (R, T, N, 3), metres."""
+    truth_m = np.asarray(truth_m, dtype=float)
+    out = np.empty((len(realizations),) + truth_m.shape)
+    for i, r in enumerate(realizations):
+        out[i] = truth_m + std_m * standard_normal_noise(seed, user, video, r, truth_m.shape)
+    return out
