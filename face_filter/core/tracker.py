@@ -92,3 +92,14 @@ class LandmarkTracker:
         self.last_stamp_ns = stamp_ns
         self.counts.add(status)
         return TrackOutcome(status)
+
+
+def frame_stamps_ns(n_frames: int, fps: float, start_ns: int = 0) -> np.ndarray:
+    """Stamps of a sequence played at ``fps``: t_k = start + round(k·10⁹/fps) ns, k = 0…n−1.
+
+    The publisher node stamps frame k with exactly this, and the offline experiment derives its
+    Δt from the same integers, so both see bit-identical Δt (they differ by 1 ns at 30 fps).
+    """
+    if fps <= 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    return int(start_ns) + np.round(np.arange(n_frames) * (NS_PER_S / float(fps))).astype(np.int64)
