@@ -63,6 +63,9 @@ class FilterConfig:
             raise ValueError(f"alpha must be in (0, 1], got {self.alpha!r}")
         if not np.isfinite(self.kappa):
             raise ValueError(f"kappa must be finite, got {self.kappa!r}")
+        if self.measurement_noise_std == 0.0 and self.process_noise_std == 0.0:
+            raise ValueError("measurement_noise_std and process_noise_std cannot both be 0: with Q = R = 0 "
+                             "the first update sets P = 0 and the next S = H P Hᵀ + R = 0 is singular")
 
     def with_changes(self, **changes: float | str) -> "FilterConfig":
         """A copy with some fields changed (validated again)."""
