@@ -1,0 +1,250 @@
+"""sensor_msgs/PointCloud2 <-> numpy for the landmark messages (DESIGN.md › Landmark messages).
+
+Encoding writes the contract layout: height 1, width N, little-endian FLOAT32 fields ``x``, ``y``,
+``z`` at offsets 0, 4, 8, then any extra FLOAT32 fields in order. Decoding is duck-typed (rclpy
+messages and the objects ``rosbags`` or ``mcap_ros2`` decode alike) and general: it reads every
+field at its declared offset and honours ``is_bigendian``, padding inside a point (``point_step``)
+and at row ends (``row_step``) and ``height`` > 1. Every defect of a message raises
+:class:`MalformedCloudError`, and nothing else.
+"""
+from __future__ import annotations
+
+import array
+import functools
+import operator
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from sensor_msgs.msg import PointCloud2, PointField
+
+FLOAT32 = PointField.FLOAT32
+_FLOAT32_SIZE_BYTES = 4
+_XYZ = ("x", "y", "z")
+_NS_PER_S = 1_000_000_000
+
+
+class MalformedCloudError(ValueError):
+    """A PointCloud2 message that does not hold the requested float32 points; says what is wrong."""
+
+
+def landmarks_to_cloud(
+    points_m: np.ndarray,
+    stamp: Time | int,
+    frame_id: str,
+    extra_fields: Mapping[str, np.ndarray] | None = None,
+) -> PointCloud2:
+    """Encode N landmarks (N, 3) in metres, plus optional per-point FLOAT32 fields, as PointCloud2.
+
+    ``stamp`` is a ``builtin_interfaces/Time`` or integer nanoseconds. NaN rows (occluded
+    landmarks) are allowed and make ``is_dense`` false; ±Inf in x, y, z raises ``ValueError``,
+    since every reader rejects it. The data buffer is built by one numpy copy, no per-point loop.
+    """
+    names, buffer = _pack_float32(points_m, dict(extra_fields or {}))
+    xyz = buffer[:, :3]
+    is_dense = bool(np.isfinite(xyz).all())
+    if not is_dense and np.isinf(xyz).any():
+        raise ValueError("points contain ±Inf or overflow float32; NaN marks an unknown landmark")
+    count, point_step = buffer.shape[0], buffer.itemsize * buffer.shape[1]
+    msg = PointCloud2()
+    msg.header.stamp = stamp if isinstance(stamp, Time) else _time_from_ns(stamp)
+    msg.header.frame_id = frame_id
+    msg.height = 1
+    msg.width = count
+    msg.fields = list(_float32_fields(names))
+    msg.is_bigendian = False
+    msg.point_step = point_step
+    msg.row_step = point_step * count
+    msg.data = buffer.tobytes()
+    msg.is_dense = is_dense
+    return msg
+
+
+def _pack_float32(points_m: np.ndarray,
+                  extra: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray]:
+    """Field names and the (N, 3 + len(extra)) little-endian float32 buffer of x, y, z, extras."""
+    points_m = np.asarray(points_m)
+    if points_m.ndim != 2 or points_m.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {points_m.shape}")
+    names = (*_XYZ, *extra)
+    if len(set(names)) != len(names):
+        raise ValueError(f"duplicate field names in {names}")
+    count = points_m.shape[0]
+    buffer = np.empty((count, len(names)), dtype="<f4")
+    buffer[:, :3] = points_m
+    for column, (name, values) in enumerate(extra.items(), start=3):
+        values = np.asarray(values)
+        if values.shape != (count,):
+            raise ValueError(f"extra field {name!r} must have shape ({count},), got {values.shape}")
+        buffer[:, column] = values
+    return names, buffer
+
+
+def cloud_to_points(
+    msg: Any,
+    fields: Sequence[str] = _XYZ,
+    expected_count: int | None = None,
+) -> np.ndarray:
+    """Decode the named FLOAT32 fields of all points: a (height·width, len(fields)) float64 array.
+
+    Raises :class:`MalformedCloudError` for: a missing or duplicated field name, a requested field
+    that is not FLOAT32 with count 1 or does not fit inside ``point_step``, ``row_step`` <
+    ``point_step``·``width``, ``len(data)`` ≠ ``row_step``·``height``, a point count other than
+    ``expected_count``, ±Inf in a requested field, or any attribute of the wrong kind.
+    NaN (an occluded landmark) is returned as NaN.
+    """
+    height = _uint_attr(msg, "height")
+    width = _uint_attr(msg, "width")
+    point_step = _uint_attr(msg, "point_step")
+    row_step = _uint_attr(msg, "row_step")
+    count = height * width
+    if expected_count is not None and count != expected_count:
+        raise MalformedCloudError(f"cloud has {count} points, expected {expected_count}")
+    offsets = _field_offsets(_attr(msg, "fields"), fields, point_step)
+    if row_step < point_step * width:
+        raise MalformedCloudError(
+            f"row_step {row_step} < point_step {point_step} · width {width}")
+    data = _data_as_uint8(_attr(msg, "data"))
+    if data.size != row_step * height:
+        raise MalformedCloudError(
+            f"data has {data.size} bytes, expected row_step {row_step} · height {height}")
+    if count == 0:
+        return np.empty((0, len(fields)))
+
+    dtype = np.dtype(">f4" if _bool_attr(msg, "is_bigendian") else "<f4")
+    points = _gather(data, dtype, (height, width), (row_step, point_step), offsets)
+    if np.isinf(points).any():
+        raise MalformedCloudError("cloud contains ±Inf (NaN marks an unknown landmark)")
+    return points
+
+
+def _gather(data: np.ndarray, dtype: np.dtype, shape: tuple[int, int],
+            strides_bytes: tuple[int, int], offsets: Sequence[int]) -> np.ndarray:
+    """(height·width, len(offsets)) float64 copy of the scalar at each offset inside every point,
+    read through one strided view per field (row_step, point_step) — no per-point loop."""
+    count = shape[0] * shape[1]
+    points = np.empty((count, len(offsets)))
+    for column, offset in enumerate(offsets):
+        view = np.ndarray(shape, dtype=dtype, buffer=data, offset=offset, strides=strides_bytes)
+        points[:, column] = view.reshape(count)
+    return points
+
+
+def cloud_stamp_ns(msg: Any) -> int:
+    """Header stamp of a (duck-typed) message in integer nanoseconds."""
+    try:
+        stamp = msg.header.stamp
+        return operator.index(stamp.sec) * _NS_PER_S + operator.index(stamp.nanosec)
+    except (AttributeError, TypeError) as err:
+        raise MalformedCloudError(f"message has no valid header.stamp: {err}") from None
+
+
+def _time_from_ns(stamp_ns: int) -> Time:
+    """``builtin_interfaces/Time`` for integer nanoseconds (nanosec always in [0, 1e9))."""
+    sec, nanosec = divmod(operator.index(stamp_ns), _NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+@functools.lru_cache(maxsize=32)
+def _float32_fields(names: tuple[str, ...]) -> tuple[PointField, ...]:
+    """Consecutive FLOAT32 PointFields (count 1) at offsets 0, 4, 8, ...
+
+    Cached: building PointFields costs ~2 µs each, a third of an encode. Messages share these
+    instances, so treat ``msg.fields`` of an encoded cloud as read-only.
+    """
+    return tuple(PointField(name=name, offset=_FLOAT32_SIZE_BYTES * i, datatype=FLOAT32, count=1)
+                 for i, name in enumerate(names))
+
+
+def _attr(msg: Any, name: str) -> Any:
+    """``msg.<name>``, or MalformedCloudError when the message lacks it."""
+    try:
+        return getattr(msg, name)
+    except AttributeError:
+        raise MalformedCloudError(f"message has no attribute {name!r}") from None
+
+
+def _uint(value: Any, what: str) -> int:
+    """``value`` as a non-negative Python int (numpy integers accepted; bool and float are not)."""
+    if isinstance(value, (bool, np.bool_)):
+        raise MalformedCloudError(f"{what} must be an integer, got {value!r}")
+    try:
+        number = operator.index(value)
+    except TypeError:
+        raise MalformedCloudError(f"{what} must be an integer, got {value!r}") from None
+    if number < 0:
+        raise MalformedCloudError(f"{what} must be >= 0, got {number}")
+    return number
+
+
+def _uint_attr(msg: Any, name: str) -> int:
+    """A non-negative integer attribute of the message."""
+    return _uint(_attr(msg, name), name)
+
+
+def _bool_attr(msg: Any, name: str) -> bool:
+    """A boolean attribute of the message (bool, numpy bool, or integer 0/1)."""
+    value = _attr(msg, name)
+    if isinstance(value, (bool, np.bool_, int, np.integer)) and value in (0, 1):
+        return bool(value)
+    raise MalformedCloudError(f"{name} must be a boolean, got {value!r}")
+
+
+def _field_offsets(msg_fields: Any, wanted: Sequence[str], point_step: int) -> list[int]:
+    """Byte offsets of the ``wanted`` fields, after checking the layout describes them exactly."""
+    try:
+        declared = list(msg_fields)
+    except TypeError:
+        raise MalformedCloudError(f"fields is not a sequence: {msg_fields!r}") from None
+    by_name: dict[str, Any] = {}
+    for field in declared:
+        name = _attr(field, "name")
+        if not isinstance(name, str):
+            raise MalformedCloudError(f"field name must be a string, got {name!r}")
+        if name in by_name:
+            raise MalformedCloudError(f"duplicate field {name!r}")
+        by_name[name] = field
+    return [_float32_offset(by_name, name, point_step) for name in wanted]
+
+
+def _float32_offset(by_name: Mapping[str, Any], name: str, point_step: int) -> int:
+    """Offset of one required FLOAT32 scalar field that fits inside a point."""
+    field = by_name.get(name)
+    if field is None:
+        raise MalformedCloudError(f"missing field {name!r} (have {sorted(by_name)})")
+    datatype = _uint(_attr(field, "datatype"), f"field {name!r} datatype")
+    if datatype != FLOAT32:
+        raise MalformedCloudError(f"field {name!r} has datatype {datatype}, expected FLOAT32 (7)")
+    count = _uint(_attr(field, "count"), f"field {name!r} count")
+    if count != 1:
+        raise MalformedCloudError(f"field {name!r} has count {count}, expected 1")
+    offset = _uint(_attr(field, "offset"), f"field {name!r} offset")
+    if offset + _FLOAT32_SIZE_BYTES > point_step:
+        raise MalformedCloudError(
+            f"field {name!r} at offset {offset} does not fit in point_step {point_step}")
+    return offset
+
+
+def _data_as_uint8(data: Any) -> np.ndarray:
+    """The ``data`` payload as a contiguous 1-D uint8 array, without copying where possible.
+
+    Accepts bytes-likes (bytes, bytearray, memoryview, ``array('B')`` as rclpy gives), a uint8
+    numpy array (as rosbags gives) or a sequence of ints in [0, 255].
+    """
+    if isinstance(data, (bytes, bytearray, memoryview, array.array)):
+        view = memoryview(data)
+        if view.itemsize != 1 or not view.c_contiguous:
+            raise MalformedCloudError("data must be a contiguous buffer of bytes")
+        return np.frombuffer(view, dtype=np.uint8)
+    if isinstance(data, np.ndarray) and data.dtype == np.uint8 and data.ndim == 1:
+        return np.ascontiguousarray(data)
+    try:
+        values = np.asarray(data)
+    except (TypeError, ValueError):
+        raise MalformedCloudError("data is not a byte sequence") from None
+    valid = (values.ndim == 1 and (values.size == 0 or (
+        values.dtype.kind in "iu" and values.min() >= 0 and values.max() <= 255)))
+    if not valid:
+        raise MalformedCloudError("data is not a sequence of bytes")
+    return values.astype(np.uint8)
