@@ -65,7 +65,7 @@ def test_static_model_matrices():
     model = make_model(FilterConfig(model="static", process_noise_std=0.002, measurement_noise_std=0.003))
     np.testing.assert_array_equal(model.transition_matrix(5.0), np.eye(3))
     np.testing.assert_allclose(model.process_covariance(5.0), 4e-6 * np.eye(3))
-    np.testing.assert_allclose(model.measurement_covariance(), 9e-6 * np.eye(3))
+    assert model.measurement_variance() == pytest.approx(9e-6)
 
 
 def test_occluded_landmark_is_predicted_not_updated():

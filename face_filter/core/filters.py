@@ -9,10 +9,10 @@ object:
     nis = filt.update(z)         # per-landmark normalised innovation squared
     filt.positions, filt.position_variances, filt.x, filt.P
 
-State and covariance are kept per landmark: x (..., N, d) and P (..., N, d, d). The leading ``...``
-is a batch (realizations, videos) that the fast filters vectorise over. Because F, Q, H, R and P0
-are block diagonal (``models``), the full-state filter's P stays block diagonal and the per-block
-filters compute the same numbers (``test_filters_equivalence``).
+State and covariance read as per-landmark blocks: x (..., N, d) and P (..., N, d, d). The leading
+``...`` is a batch (realizations, videos) that the fast filters vectorise over. Because F, Q, H, R
+and P0 are block diagonal and axis-separable (``models``), the full-state filter's P stays block
+diagonal and the fast per-coordinate filters compute the same numbers (``test_filters_equivalence``).
 
 Landmark bookkeeping shared by both paths:
 - a landmark is *visible* in z when x, y and z are finite;
@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from face_filter.core.models import FilterConfig, LandmarkModel, make_model
+from face_filter.core.models import MEASUREMENT_DIM, FilterConfig, LandmarkModel, make_model
 
 FILTER_KINDS = ("ekf", "ukf")
 IMPLEMENTATIONS = ("fast", "reference")
@@ -48,6 +48,15 @@ def merwe_weights(n: int, alpha: float, beta: float, kappa: float) -> tuple[np.n
     Wm[0] = lam / spread
     Wc[0] = lam / spread + (1.0 - alpha ** 2 + beta)
     return Wm, Wc, spread
+
+
+def axis_weights(n: int, m: int, alpha: float, beta: float, kappa: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Merwe weights of an n-dimensional UKF seen from one m-dimensional separable sub-block:
+    [W_0 + 2(n − m) W_1, W_1 × 2m] for both W^(m) and W^(c); the spread n + λ is unchanged."""
+    Wm, Wc, spread = merwe_weights(n, alpha, beta, kappa)
+    others = 2 * (n - m)
+    fold = lambda W: np.concatenate([[W[0] + others * W[1]], W[1:2 * m + 1]])  # noqa: E731
+    return fold(Wm), fold(Wc), spread
 
 
 def centered_weighted_mean(sigmas: np.ndarray, Wm: np.ndarray) -> np.ndarray:
@@ -158,135 +167,213 @@ class LandmarkFilter:
         raise NotImplementedError
 
 
+def small_matmul(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A @ B for stacks of tiny (m ≤ 2) matrices, as one broadcast product and sum: numpy's
+    stacked matmul pays a per-matrix cost that dominates at this size."""
+    return np.sum(A[..., :, :, None] * B[..., None, :, :], axis=-2)
+
+
+def small_cholesky(A: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of stacked SPD matrices (..., m, m), closed form for m = 1, 2:
+    l00 = √a00, l10 = a10/l00, l11 = √(a11 − l10²). NaN marks a block that is not positive
+    definite. Larger m uses LAPACK (which raises instead)."""
+    m = A.shape[-1]
+    if m > 2:
+        return np.linalg.cholesky(A)
+    L = np.zeros_like(A)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        L[..., 0, 0] = np.sqrt(np.where(A[..., 0, 0] > 0, A[..., 0, 0], np.nan))
+        if m == 2:
+            L[..., 1, 0] = A[..., 1, 0] / L[..., 0, 0]
+            rest = A[..., 1, 1] - L[..., 1, 0] ** 2
+            L[..., 1, 1] = np.sqrt(np.where(rest > 0, rest, np.nan))
+    return L
+
+
 class BatchedFilter(LandmarkFilter):
-    """Per-landmark blocks x (..., N, d), P (..., N, d, d), vectorised over landmarks and batch."""
+    """Axis-separable fast filters: one small filter per coordinate of every landmark.
+
+    Every model is axis-separable (``models.LandmarkModel``), so the landmark block of x, y, z is
+    three independent copies of an m-dimensional axis filter (m = 1, or 2 with velocity). The
+    state is kept as xa (..., N, 3, m) and Pa (..., N, 3, m, m); ``x`` and ``P`` expose the
+    equivalent per-landmark blocks (..., N, d) and (..., N, d, d) with P_b = ⊕_axes Pa. The
+    measurement of one coordinate is the scalar s_0 with variance r, so S is a scalar and no
+    matrix is inverted.
+    """
 
     def _reset_state(self) -> None:
-        d = self.state_dim
-        shape = self.batch_shape + (self.n_landmarks,)
-        self.x = np.zeros(shape + (d,))
-        self.P = np.broadcast_to(self.model.initial_covariance(), shape + (d, d)).copy()
+        shape = self.batch_shape + (self.n_landmarks, MEASUREMENT_DIM)
+        self.xa = np.zeros(shape + (self.model.axis_dim,))
+        self.Pa = np.broadcast_to(self.model.axis_initial_covariance(), shape + (self.model.axis_dim,) * 2).copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        """Per-landmark states (..., N, d), ordered [x, y, z, v_x, v_y, v_z]."""
+        return np.swapaxes(self.xa, -1, -2).reshape(self.xa.shape[:-2] + (self.state_dim,))
+
+    @property
+    def P(self) -> np.ndarray:
+        """Per-landmark covariance blocks (..., N, d, d): P_b[3j+a, 3k+b] = δ_ab Pa[a, j, k]."""
+        m = self.model.axis_dim
+        blocks = np.einsum("...ajk,ab->...jakb", self.Pa, np.eye(MEASUREMENT_DIM))
+        return blocks.reshape(self.Pa.shape[:-3] + (3 * m, 3 * m))
+
+    @property
+    def positions(self) -> np.ndarray:
+        return np.where(self.initialized[..., None], self.xa[..., 0], np.nan)
+
+    @property
+    def position_variances(self) -> np.ndarray:
+        return np.where(self.initialized[..., None], self.Pa[..., 0, 0], np.nan)
 
     def _initialize_landmarks(self, z: np.ndarray, new: np.ndarray) -> None:
         if np.any(new):
-            self.x[new] = self.model.initial_state(z[new])
-            self.P[new] = self.model.initial_covariance()
+            self.xa[new] = 0.0
+            self.xa[new, :, 0] = z[new]
+            self.Pa[new] = self.model.axis_initial_covariance()
             self.initialized |= new
             self._on_state_overwritten()
 
     def _on_state_overwritten(self) -> None:
         """Hook: a subclass caching anything derived from (x, P) drops it here."""
 
-    def _commit(self, tracked: np.ndarray, x_new: np.ndarray, P_new: np.ndarray) -> None:
+    def _commit(self, tracked: np.ndarray, xa_new: np.ndarray, Pa_new: np.ndarray) -> None:
         """Keep the corrected blocks of tracked landmarks, the prior blocks elsewhere."""
-        self.x = np.where(tracked[..., None], x_new, self.x)
-        self.P = np.where(tracked[..., None, None], P_new, self.P)
+        self.xa = np.where(tracked[..., None, None], xa_new, self.xa)
+        self.Pa = np.where(tracked[..., None, None, None], Pa_new, self.Pa)
+
+    def _transition(self, sa: np.ndarray, dt_s: float) -> np.ndarray:
+        """F_a s for stacked axis states (..., m); the identity is skipped."""
+        if self.model.axis_dim == 1 and self.model.axis_transition(dt_s)[0, 0] == 1.0:
+            return sa
+        return sa @ self.model.axis_transition(dt_s).T
 
 
-def _innovation_nis(y: np.ndarray, S_inv: np.ndarray, tracked: np.ndarray) -> np.ndarray:
-    """NIS_i = y_iᵀ S_i⁻¹ y_i per landmark; NaN where not tracked."""
-    nis = np.einsum("...i,...ij,...j->...", y, S_inv, y)
-    return np.where(tracked, nis, np.nan)
+def _landmark_nis(y: np.ndarray, S: np.ndarray, tracked: np.ndarray) -> np.ndarray:
+    """NIS = yᵀ S⁻¹ y per landmark, with S = diag(S_x, S_y, S_z): Σ_a y_a² / S_a; NaN if untracked."""
+    return np.where(tracked, np.sum(y ** 2 / S, axis=-1), np.nan)
 
 
 class BatchedEKF(BatchedFilter):
-    """EKF on per-landmark blocks (paper, EKF steps 1–5).
+    """EKF (paper, EKF steps 1–5) on every coordinate's axis block.
 
-    predict:  x⁻ = f(x) = F x,   P⁻ = F P Fᵀ + Q
-    update:   S = H P⁻ Hᵀ + R,   K = P⁻ Hᵀ S⁻¹,   x = x⁻ + K (z − h(x⁻)),
-              P = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ  (Joseph form, as filterpy; it equals the
+    predict:  x⁻ = F x,   P⁻ = F P Fᵀ + Q
+    update:   S = H P⁻ Hᵀ + r = P⁻_00 + r,   K = P⁻ Hᵀ / S,   x = x⁻ + K (z − x⁻_0),
+              P = (I − K H) P⁻ (I − K H)ᵀ + r K Kᵀ  (Joseph form, as filterpy; it equals the
               paper's (I − K H) P⁻ in exact arithmetic and stays symmetric in floating point).
     """
 
     kind = "ekf"
 
     def predict(self, dt_s: float) -> None:
-        F = self.model.transition_matrix(dt_s)
-        self.x = self.model.f(self.x, dt_s)
-        self.P = F @ self.P @ F.T + self.model.process_covariance(dt_s)
+        F = self.model.axis_transition(dt_s)
+        self.xa = self._transition(self.xa, dt_s)
+        if self.model.axis_dim > 1:
+            self.Pa = small_matmul(small_matmul(F, self.Pa), F.T)
+        self.Pa = self.Pa + self.model.axis_process_covariance(dt_s)
 
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
-        H = self.model.H
-        R = self.model.measurement_covariance()
-        y = z - self.model.h(self.x)
-        PHt = self.P @ H.T
-        S_inv = np.linalg.inv(H @ PHt + R)
-        K = PHt @ S_inv
-        x_new = self.x + (K @ y[..., None])[..., 0]
-        I_KH = np.eye(self.state_dim) - K @ H
-        P_new = I_KH @ self.P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
-        self._commit(tracked, x_new, P_new)
-        return _innovation_nis(y, S_inv, tracked)
+        r = self.model.measurement_variance()
+        y = z - self.xa[..., 0]
+        S = self.Pa[..., 0, 0] + r
+        K = self.Pa[..., :, 0] / S[..., None]
+        xa_new = self.xa + K * y[..., None]
+        I_KH = np.eye(self.model.axis_dim) - K[..., :, None] * np.eye(self.model.axis_dim)[0]
+        Pa_new = small_matmul(small_matmul(I_KH, self.Pa), np.swapaxes(I_KH, -1, -2)) \
+            + r * K[..., :, None] * K[..., None, :]
+        self._commit(tracked, xa_new, Pa_new)
+        return _landmark_nis(y, S, tracked)
 
 
 class BatchedUKF(BatchedFilter):
-    """UKF on per-landmark blocks with Merwe scaled sigma points (paper, UKF steps 1–6).
+    """UKF (paper, UKF steps 1–6) with Merwe scaled sigma points, per landmark (n = d = 3m).
 
-    sigma points   χ_0 = x,  χ_i = x ± (√((n+λ)(P + εI)))_i,  n = d per landmark, ε = sqrt_floor
-    predict        χ_f = f(χ);  x⁻ = Σ W^(m) χ_f;  P⁻ = Σ W^(c)(χ_f − x⁻)(χ_f − x⁻)ᵀ + Q;
-                   then the sigma points are redrawn from (x⁻, P⁻), as filterpy 2.0 does, so the
+    sigma points   χ_0 = s,  χ_i = s ± (√((n+λ)(P + εI)))_i,  ε = sqrt_floor
+    predict        χ_f = f(χ);  s⁻ = Σ W^(m) χ_f;  P⁻ = Σ W^(c)(χ_f − s⁻)(χ_f − s⁻)ᵀ + Q;
+                   then the sigma points are redrawn from (s⁻, P⁻), as filterpy 2.0 does, so the
                    update sees Q
     update         Z = h(χ);  ẑ = Σ W^(m) Z;  S = Σ W^(c)(Z − ẑ)(Z − ẑ)ᵀ + R;
-                   P_xz = Σ W^(c)(χ − x⁻)(Z − ẑ)ᵀ;  K = P_xz S⁻¹;  x = x⁻ + K(z − ẑ);  P = P⁻ − K S Kᵀ
+                   P_xz = Σ W^(c)(χ − s⁻)(Z − ẑ)ᵀ;  K = P_xz S⁻¹;  s = s⁻ + K(z − ẑ);  P = P⁻ − K S Kᵀ
 
-    The weighted means are summed as deviations from χ_0 (``centered_weighted_mean``);
-    docs/REPRODUCTION.md measures what filterpy's plain Σ W^(m) χ costs at α = 10⁻³.
+    Two exact rewrites make it fast and accurate:
+    - per coordinate: a landmark's 2d + 1 sigma points each move one coordinate, so each
+      coordinate's sums need only its own 2m points and the central one, with the folded
+      weights of ``axis_weights`` (the same sums without their exact zeros); S is then diagonal;
+    - deviation form: the points are held as χ = c + D (centre c, deviations D) and, f and h being
+      linear here, mapped as f(χ) = f(c) + F D. Sums run over D, which never rounds the tiny
+      offsets (α√(nP) ≈ 10⁻⁶ m at α = 10⁻³) onto 0.6 m coordinates.
+    For these linear models it equals filterpy's full-state UKF (n = 3N·m) to rounding
+    (``test_filters_equivalence``).
     """
 
     kind = "ukf"
 
     def _reset_state(self) -> None:
         super()._reset_state()
-        self._Wm, self._Wc, self._spread = merwe_weights(
-            self.state_dim, self.config.alpha, self.config.beta, self.config.kappa)
-        self._sigmas = None
+        self._set_weights()
 
     def set_config(self, config: FilterConfig) -> None:
         super().set_config(config)
-        self._Wm, self._Wc, self._spread = merwe_weights(self.state_dim, config.alpha, config.beta, config.kappa)
-        self._sigmas = None
+        self._set_weights()
+
+    def _set_weights(self) -> None:
+        c = self.config
+        self._Wm, self._Wc, self._spread = axis_weights(self.state_dim, self.model.axis_dim, c.alpha, c.beta, c.kappa)
+        self._deviations = None
 
     def _on_state_overwritten(self) -> None:
-        self._sigmas = None
+        self._deviations = None
 
-    def sigma_points(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
-        """χ (..., 2d+1, d): [x, x + L_k (k = 1…d), x − L_k], L Lᵀ = (n+λ)(P + εI)."""
-        L, fell_back = psd_sqrt_lower(self._spread * P, self._spread * self.config.sqrt_floor)
-        self.sqrt_fallbacks += int(fell_back)
-        offsets = np.swapaxes(L, -1, -2)  # row k = column k of L
-        center = x[..., None, :]
-        return np.concatenate([center, center + offsets, center - offsets], axis=-2)
+    def _scaled_sqrt(self, Pa: np.ndarray) -> np.ndarray:
+        """L with L Lᵀ = (n+λ)(P + εI); blocks where Cholesky fails use ``psd_sqrt_lower``'s
+        eigenvalue clipping (counted in ``sqrt_fallbacks``)."""
+        A = self._spread * (Pa + self.config.sqrt_floor * np.eye(self.model.axis_dim))
+        L = small_cholesky(A)
+        failed = np.isnan(L).any(axis=(-1, -2))
+        if np.any(failed):
+            L[failed], _ = psd_sqrt_lower(A[failed], self._spread * self.config.sqrt_floor)
+            self.sqrt_fallbacks += int(failed.sum())
+        return L
 
-    def _weighted_mean(self, sigmas: np.ndarray) -> np.ndarray:
-        """Σ W^(m)_i χ_i (``centered_weighted_mean``)."""
-        return centered_weighted_mean(sigmas, self._Wm)
+    def sigma_deviations(self, Pa: np.ndarray) -> np.ndarray:
+        """D (2m+1, ..., m) = [0, +L_k (k = 1…m), −L_k]: sigma points minus their centre, with
+        the sigma index first so that every weighted sum is a contiguous dot product."""
+        columns = np.moveaxis(self._scaled_sqrt(Pa), -1, 0)  # columns[k] = L[..., :, k]
+        return np.concatenate([np.zeros_like(columns[:1]), columns, -columns], axis=0)
 
-    def _weighted_cross(self, a: np.ndarray, a_mean: np.ndarray, b: np.ndarray, b_mean: np.ndarray) -> np.ndarray:
-        """Σ W^(c)_i (a_i − ā)(b_i − b̄)ᵀ."""
-        da = a - a_mean[..., None, :]
-        db = b - b_mean[..., None, :]
-        return np.swapaxes(da * self._Wc[:, None], -1, -2) @ db
+    def _weighted_outer(self, da: np.ndarray, db: np.ndarray) -> np.ndarray:
+        """Σ W^(c)_i (a_i − ā)(b_i − b̄)ᵀ for centred a (2m+1, ..., p), b (2m+1, ..., q)."""
+        out = np.empty(da.shape[1:-1] + (da.shape[-1], db.shape[-1]))
+        for i in range(da.shape[-1]):          # p, q <= 2
+            for j in range(db.shape[-1]):
+                out[..., i, j] = np.tensordot(self._Wc, da[..., i] * db[..., j], axes=1)
+        return out
+
+    def _unscented(self, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean offset Σ W^(m) D and the centred deviations D − that offset."""
+        offset = np.tensordot(self._Wm, D, axes=1)
+        return offset, D - offset
 
     def predict(self, dt_s: float) -> None:
-        sigmas_f = self.model.f(self.sigma_points(self.x, self.P), dt_s)
-        self.x = self._weighted_mean(sigmas_f)
-        self.P = self._weighted_cross(sigmas_f, self.x, sigmas_f, self.x) + self.model.process_covariance(dt_s)
-        self._sigmas = self.sigma_points(self.x, self.P)
+        D_f = self._transition(self.sigma_deviations(self.Pa), dt_s)
+        offset, centred = self._unscented(D_f)
+        self.xa = self._transition(self.xa, dt_s) + offset
+        self.Pa = self._weighted_outer(centred, centred) + self.model.axis_process_covariance(dt_s)
+        self._deviations = self.sigma_deviations(self.Pa)
 
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
-        sigmas = self._sigmas if self._sigmas is not None else self.sigma_points(self.x, self.P)
-        sigmas_h = self.model.h(sigmas)
-        z_pred = self._weighted_mean(sigmas_h)
-        S = self._weighted_cross(sigmas_h, z_pred, sigmas_h, z_pred) + self.model.measurement_covariance()
-        P_xz = self._weighted_cross(sigmas, self.x, sigmas_h, z_pred)
-        S_inv = np.linalg.inv(S)
-        K = P_xz @ S_inv
-        y = z - z_pred
-        x_new = self.x + (K @ y[..., None])[..., 0]
-        P_new = self.P - K @ S @ np.swapaxes(K, -1, -2)
-        self._commit(tracked, x_new, P_new)
-        self._sigmas = None
-        return _innovation_nis(y, S_inv, tracked)
+        D = self._deviations if self._deviations is not None else self.sigma_deviations(self.Pa)
+        offset, centred = self._unscented(D)
+        offset_z, centred_z = offset[..., :1], centred[..., :1]          # h: the position
+        S = self._weighted_outer(centred_z, centred_z)[..., 0, 0] + self.model.measurement_variance()
+        P_sz = self._weighted_outer(centred, centred_z)[..., 0]
+        K = P_sz / S[..., None]
+        y = z - (self.xa[..., 0] + offset_z[..., 0])
+        xa_new = self.xa + K * y[..., None]
+        Pa_new = self.Pa - S[..., None, None] * K[..., :, None] * K[..., None, :]
+        self._commit(tracked, xa_new, Pa_new)
+        self._deviations = None
+        return _landmark_nis(y, S, tracked)
 
 
 _FAST = {"ekf": BatchedEKF, "ukf": BatchedUKF}

@@ -73,30 +73,55 @@ class FilterConfig:
 
 
 class LandmarkModel:
-    """A linear per-landmark block model: f(x) = F_b(Δt)·x, h(x) = H_b·x."""
+    """A linear, axis-separable per-landmark model.
+
+    Each landmark's x, y and z evolve independently under the same per-axis block: an axis state
+    of dimension m (position, or position and velocity) with transition F_a(Δt), process noise
+    Q_a(Δt), scalar measurement variance r = σ_m² of h_a(s) = s_0, and prior P0_a. The landmark
+    block of the paper's state, ordered [x, y, z] (then [v_x, v_y, v_z]), is F_b = F_a ⊗ I_3,
+    Q_b = Q_a ⊗ I_3, P0_b = P0_a ⊗ I_3, H_b = [I_3, 0], R_b = r I_3.
+    """
 
     name: str = ""
-    state_dim: int = MEASUREMENT_DIM
+    axis_dim: int = 1
 
     def __init__(self, config: FilterConfig) -> None:
         self.config = config
-        self.H = np.eye(MEASUREMENT_DIM, self.state_dim)
 
-    def transition_matrix(self, dt_s: float) -> np.ndarray:
-        """F_b(Δt), shape (d, d)."""
-        return np.eye(self.state_dim)
+    @property
+    def state_dim(self) -> int:
+        """d = 3m, the per-landmark state dimension."""
+        return MEASUREMENT_DIM * self.axis_dim
 
-    def process_covariance(self, dt_s: float) -> np.ndarray:
-        """Q_b(Δt), shape (d, d), m² (and (m/s)² for velocity states)."""
+    # -- per-axis blocks (the fast filters) ---------------------------------------------------
+    def axis_transition(self, dt_s: float) -> np.ndarray:
+        """F_a(Δt), shape (m, m)."""
+        return np.eye(self.axis_dim)
+
+    def axis_process_covariance(self, dt_s: float) -> np.ndarray:
+        """Q_a(Δt), shape (m, m)."""
         raise NotImplementedError
 
-    def measurement_covariance(self) -> np.ndarray:
-        """R_b = σ_m² I_3, m²."""
-        return self.config.measurement_noise_std ** 2 * np.eye(MEASUREMENT_DIM)
+    def measurement_variance(self) -> float:
+        """r = σ_m², m²."""
+        return self.config.measurement_noise_std ** 2
+
+    def axis_initial_covariance(self) -> np.ndarray:
+        """P0_a, shape (m, m): p0 on the position."""
+        return np.diag([self.config.initial_covariance] + [0.0] * (self.axis_dim - 1))
+
+    # -- per-landmark blocks (the full-state reference filters) ---------------------------------
+    def transition_matrix(self, dt_s: float) -> np.ndarray:
+        """F_b = F_a ⊗ I_3, shape (d, d)."""
+        return np.kron(self.axis_transition(dt_s), np.eye(MEASUREMENT_DIM))
+
+    def process_covariance(self, dt_s: float) -> np.ndarray:
+        """Q_b = Q_a ⊗ I_3, shape (d, d)."""
+        return np.kron(self.axis_process_covariance(dt_s), np.eye(MEASUREMENT_DIM))
 
     def initial_covariance(self) -> np.ndarray:
-        """P0_b = p0 I_3 on positions."""
-        return self.config.initial_covariance * np.eye(self.state_dim)
+        """P0_b = P0_a ⊗ I_3, shape (d, d)."""
+        return np.kron(self.axis_initial_covariance(), np.eye(MEASUREMENT_DIM))
 
     def initial_state(self, z: np.ndarray) -> np.ndarray:
         """x0 from a measurement z (..., 3): the position, zero for any other state."""
@@ -105,56 +130,49 @@ class LandmarkModel:
         return x0
 
     def f(self, x: np.ndarray, dt_s: float) -> np.ndarray:
-        """f(x) = F_b x for stacked states x (..., d)."""
+        """f(x) = F_b x for stacked landmark states x (..., d)."""
         return x @ self.transition_matrix(dt_s).T
-
-    def h(self, x: np.ndarray) -> np.ndarray:
-        """h(x) = H_b x for stacked states x (..., d): the landmark position."""
-        return x[..., :MEASUREMENT_DIM]
 
 
 class StaticModel(LandmarkModel):
-    """Example 1: f(x) = x, h(x) = x, Q = σ_w² I_3."""
+    """Example 1: f(x) = x, h(x) = x, Q_a = σ_w²."""
 
     name = "static"
 
-    def process_covariance(self, dt_s: float) -> np.ndarray:
-        return self.config.process_noise_std ** 2 * np.eye(MEASUREMENT_DIM)
+    def axis_process_covariance(self, dt_s: float) -> np.ndarray:
+        return np.array([[self.config.process_noise_std ** 2]])
 
 
 class RandomWalkModel(LandmarkModel):
-    """Example 2: x_{k+1} = x_k + v_k Δt + w_k, Q = (σ_v² Δt² + σ_w²) I_3."""
+    """Example 2: x_{k+1} = x_k + v_k Δt + w_k, Q_a = σ_v² Δt² + σ_w²."""
 
     name = "random_walk"
 
-    def process_covariance(self, dt_s: float) -> np.ndarray:
+    def axis_process_covariance(self, dt_s: float) -> np.ndarray:
         c = self.config
-        return (c.velocity_noise_std ** 2 * dt_s ** 2 + c.process_noise_std ** 2) * np.eye(3)
+        return np.array([[c.velocity_noise_std ** 2 * dt_s ** 2 + c.process_noise_std ** 2]])
 
 
 class ConstantVelocityModel(LandmarkModel):
-    """State [p, v] per landmark; F = [[I, Δt I], [0, I]]; white-acceleration Q (module doc)."""
+    """Axis state [p, v]; F_a = [[1, Δt], [0, 1]]; white-acceleration Q_a (module doc);
+    P0_a = diag(p0, σ_v²)."""
 
     name = "constant_velocity"
-    state_dim = 6
+    axis_dim = 2
 
-    def transition_matrix(self, dt_s: float) -> np.ndarray:
-        F = np.eye(6)
-        F[:3, 3:] = dt_s * np.eye(3)
-        return F
+    def axis_transition(self, dt_s: float) -> np.ndarray:
+        return np.array([[1.0, dt_s], [0.0, 1.0]])
 
-    def process_covariance(self, dt_s: float) -> np.ndarray:
+    def axis_process_covariance(self, dt_s: float) -> np.ndarray:
         c = self.config
-        per_axis = c.acceleration_noise_std ** 2 * np.array(
-            [[dt_s ** 4 / 4.0, dt_s ** 3 / 2.0], [dt_s ** 3 / 2.0, dt_s ** 2]])
-        Q = np.kron(per_axis, np.eye(3))
-        Q[:3, :3] += c.process_noise_std ** 2 * np.eye(3)
+        Q = c.acceleration_noise_std ** 2 * np.array([[dt_s ** 4 / 4.0, dt_s ** 3 / 2.0],
+                                                      [dt_s ** 3 / 2.0, dt_s ** 2]])
+        Q[0, 0] += c.process_noise_std ** 2
         return Q
 
-    def initial_covariance(self) -> np.ndarray:
-        """P0_b = diag(p0 I_3, σ_v² I_3)."""
+    def axis_initial_covariance(self) -> np.ndarray:
         c = self.config
-        return np.diag([c.initial_covariance] * 3 + [c.velocity_noise_std ** 2] * 3)
+        return np.diag([c.initial_covariance, c.velocity_noise_std ** 2])
 
 
 _MODELS = {cls.name: cls for cls in (StaticModel, RandomWalkModel, ConstantVelocityModel)}
