@@ -1,0 +1,136 @@
+"""`face-filter`: the offline tools. Argument parsing only; the work lives in experiments/ and data/."""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+from face_filter.core.models import MODEL_NAMES
+
+
+def parse_range(text: str) -> list[int]:
+    """'1-8' → [1..8], '1,3,5' → [1, 3, 5], '2' → [2]."""
+    values: list[int] = []
+    for part in text.split(","):
+        low, _, high = part.partition("-")
+        values.extend(range(int(low), int(high or low) + 1))
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected 1-based numbers like 1-8 or 1,3,5, got {text!r}")
+    return values
+
+
+def _add_dataset_generate(sub) -> None:
+    p = sub.add_parser("dataset", help="synthetic UPNA-like database")
+    dsub = p.add_subparsers(dest="dataset_command", required=True)
+    g = dsub.add_parser("generate", help="write a synthetic database in UPNA's exact layout")
+    g.add_argument("--out", required=True, type=Path)
+    g.add_argument("--users", type=int, default=10)
+    g.add_argument("--videos", type=int, default=12)
+    g.add_argument("--frames", type=int, default=300)
+    g.add_argument("--seed", type=int, default=0)
+
+
+def _add_experiment(sub) -> None:
+    p = sub.add_parser("experiment", help="the paper's offline EKF vs UKF experiments")
+    p.add_argument("--case", required=True, choices=("deterministic", "stochastic"))
+    p.add_argument("--dataset", default="", help="UPNA-layout root (default: the embedded synthetic database)")
+    p.add_argument("--users", type=parse_range, default=parse_range("1-8"))
+    p.add_argument("--videos", type=parse_range, default=None, help="default: all of each user")
+    p.add_argument("--realizations", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", choices=("all", "snapshot"), default="all",
+                   help="time axis: every frame, or one snapshot per video (the paper's 12 'time frames')")
+    p.add_argument("--snapshot-frame", type=int, default=-1, help="frame index used by --frames snapshot")
+    p.add_argument("--implementation", choices=("fast", "reference"), default="fast")
+    p.add_argument("--fps", type=float, default=30.0, help="frame rate of the sequences; stamps are k/fps")
+    p.add_argument("--dt", type=float, default=0.0, help="fixed Δt in s for the filter (the paper: 0.01); 0 = from stamps")
+    p.add_argument("--model", choices=MODEL_NAMES, help="override the case's filter model")
+    for name in ("measurement-noise-std", "process-noise-std", "velocity-noise-std", "acceleration-noise-std",
+                 "initial-covariance", "alpha", "beta", "kappa", "sqrt-floor"):
+        p.add_argument(f"--{name}", type=float, help="override the case's filter setting (SI units)")
+    p.add_argument("--data-noise-std", type=float, help="σ_m of the noise put on the data, m")
+    p.add_argument("--out", required=True, type=Path)
+
+
+def _add_demo(sub) -> None:
+    p = sub.add_parser("demo", help="the ROS pipeline on the embedded dataset, as separate processes")
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--user", type=int, default=1)
+    p.add_argument("--video", type=int, default=1)
+    p.add_argument("--rate-scale", type=float, default=1.0, help="playback speed; 0 = as fast as delivery allows")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="face-filter", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_dataset_generate(sub)
+    _add_experiment(sub)
+    _add_demo(sub)
+    return parser
+
+
+def _case_setup(args):
+    from face_filter.experiments.paper import default_case_setup
+
+    setup = default_case_setup(args.case)
+    overrides = {name: getattr(args, name) for name in (
+        "model", "measurement_noise_std", "process_noise_std", "velocity_noise_std", "acceleration_noise_std",
+        "initial_covariance", "alpha", "beta", "kappa", "sqrt_floor") if getattr(args, name) is not None}
+    setup = replace(setup, filter_config=setup.filter_config.with_changes(**overrides))
+    if args.data_noise_std is not None:
+        setup = replace(setup, data_noise_std_m=args.data_noise_std)
+    return setup
+
+
+def run_experiment_command(args) -> int:
+    from tqdm import tqdm
+
+    from face_filter.data.sequence import open_database
+    from face_filter.experiments.paper import format_summary_table, run_experiment, write_outputs
+
+    setup = _case_setup(args)
+    db = open_database(args.dataset)
+    with tqdm(total=len(args.users), desc=f"{args.case} users", unit="user", file=sys.stderr) as bar:
+        result = run_experiment(setup, db, args.users, args.videos, args.realizations, args.seed,
+                                implementation=args.implementation, fps=args.fps, dt_s=args.dt,
+                                progress=lambda _user: bar.update())
+    summary = write_outputs(result, args.out, args.frames, args.snapshot_frame)
+    print(format_summary_table(summary))
+    print(f"wrote {args.out / 'mse.csv'}, {args.out / 'summary.json'}, {args.out / 'figures'}")
+    return 0
+
+
+def run_dataset_generate(args) -> int:
+    from face_filter.data.synthetic import generate_database
+
+    root = generate_database(args.out, users=args.users, videos=args.videos, frames=args.frames, seed=args.seed)
+    print(f"wrote a synthetic UPNA-layout database to {root}")
+    return 0
+
+
+def run_demo_command(args) -> int:
+    from face_filter.experiments.demo import run_demo
+
+    run_demo(args.out, user=args.user, video=args.video, rate_scale=args.rate_scale, seed=args.seed)
+    return 0
+
+
+COMMANDS = {"experiment": run_experiment_command, "dataset": run_dataset_generate, "demo": run_demo_command}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `face-filter`; errors in the input give one clear line and exit code 2."""
+    from face_filter.data.upna import DatasetError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except (DatasetError, ValueError, FileExistsError) as exc:
+        print(f"face-filter {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
