@@ -1,7 +1,9 @@
 """Seeded measurement noise shared by the offline experiment and the publisher node.
 
 Noise for (seed, user, video, realization) comes from its own generator,
-``numpy.random.default_rng([seed, user, video, realization])``, drawn as one (T, N, 3) block of
+``numpy.random.default_rng([MEASUREMENT_NOISE_STREAM, seed, user, video, realization])`` (the
+leading tag keeps it apart from other seeded streams: SeedSequence ignores trailing zeros, so
+untagged tuples collide), drawn as one (T, N, 3) block of
 standard normals: n_k = σ_m · ε_k. The publisher node plays realization 0 (realization i on the
 i-th loop), so for the same seed and σ_m its `landmarks/measured` carries exactly the offline
 experiment's noise, frame by frame.
@@ -12,11 +14,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
+MEASUREMENT_NOISE_STREAM = 0x6E6F6973  # "nois"
+
 
 def standard_normal_noise(seed: int, user: int, video: int, realization: int,
                           shape: tuple[int, ...]) -> np.ndarray:
     """ε ~ N(0, 1) of the given shape for one (seed, user, video, realization) stream."""
-    rng = np.random.default_rng([int(seed), int(user), int(video), int(realization)])
+    rng = np.random.default_rng([MEASUREMENT_NOISE_STREAM, int(seed), int(user), int(video), int(realization)])
     return rng.standard_normal(shape)
 
 
