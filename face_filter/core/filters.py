@@ -242,6 +242,14 @@ class BatchedFilter(LandmarkFilter):
         self.xa = np.where(tracked[..., None, None], xa_new, self.xa)
         self.Pa = np.where(tracked[..., None, None, None], Pa_new, self.Pa)
 
+    def _commit_scalar(self, tracked: np.ndarray, x_new: np.ndarray, p_new: np.ndarray) -> None:
+        """x, p ← corrected values where tracked (all of them, in the common case)."""
+        if tracked.all():
+            self.xa[..., 0], self.Pa[..., 0, 0] = x_new, p_new
+        else:
+            self.xa[..., 0] = np.where(tracked[..., None], x_new, self.xa[..., 0])
+            self.Pa[..., 0, 0] = np.where(tracked[..., None], p_new, self.Pa[..., 0, 0])
+
     def _transition(self, sa: np.ndarray, dt_s: float) -> np.ndarray:
         """F_a s for stacked axis states (..., m); the identity is skipped."""
         if self.model.axis_dim == 1 and self.model.axis_transition(dt_s)[0, 0] == 1.0:
@@ -376,7 +384,72 @@ class BatchedUKF(BatchedFilter):
         return _landmark_nis(y, S, tracked)
 
 
-_FAST = {"ekf": BatchedEKF, "ukf": BatchedUKF}
+class ScalarAxisEKF(BatchedEKF):
+    """``BatchedEKF`` for one-state axes (static, random_walk: F = 1, H = 1), written on the scalar
+    per-coordinate arrays x = xa[..., 0], p = Pa[..., 0, 0] in place, so a step is a dozen array
+    operations:  p⁻ = p + q;  S = p⁻ + r;  K = p⁻/S;  x += K(z − x);  p = (1 − K)² p⁻ + K² r."""
+
+    def predict(self, dt_s: float) -> None:
+        self.Pa[..., 0, 0] += self.model.axis_process_covariance(dt_s)[0, 0]
+
+    def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
+        r = self.model.measurement_variance()
+        x, p = self.xa[..., 0], self.Pa[..., 0, 0]
+        y = z - x
+        S = p + r
+        K = p / S
+        x_new = x + K * y
+        p_new = (1.0 - K) ** 2 * p + r * K ** 2
+        self._commit_scalar(tracked, x_new, p_new)
+        return _landmark_nis(y, S, tracked)
+
+
+
+class ScalarAxisUKF(BatchedUKF):
+    """``BatchedUKF`` for one-state axes, on the scalar arrays x = xa[..., 0], p = Pa[..., 0, 0].
+
+    Each coordinate has three sigma deviations D = (0, +L, −L), L = √((n+λ)(p + ε)), with the
+    folded per-landmark weights (W_0, W_1, W_1); f and h are the identity on the deviations:
+    predict  δ = Σ W^(m) D;  x⁻ = x + δ;  p⁻ = Σ W^(c) (D − δ)² + q;  redraw L from p⁻
+    update   δ = Σ W^(m) D;  S = Σ W^(c) (D − δ)² + r;  P_xz = S − r;  K = P_xz/S;
+             x = x⁻ + K (z − x⁻ − δ);  p = p⁻ − S K²
+    """
+
+    def _scalar_sqrt(self, p: np.ndarray) -> np.ndarray:
+        """L = √((n+λ)(p + ε)); a negative argument (p < −ε) is clipped at ε and counted."""
+        A = self._spread * (p + self.config.sqrt_floor)
+        bad = ~(A > 0)
+        if bad.any():
+            A = np.where(bad, self._spread * self.config.sqrt_floor, A)
+            self.sqrt_fallbacks += int(bad.sum())
+        return np.sqrt(A)
+
+    def _scalar_unscented(self, L: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For deviations (0, +L, −L): the mean offset δ and Σ W^(c)(D − δ)²."""
+        Wm, Wc = self._Wm, self._Wc
+        offset = Wm[1] * L + Wm[2] * (-L)
+        spread = Wc[0] * offset ** 2 + Wc[1] * (L - offset) ** 2 + Wc[2] * (L + offset) ** 2
+        return offset, spread
+
+    def predict(self, dt_s: float) -> None:
+        offset, spread = self._scalar_unscented(self._scalar_sqrt(self.Pa[..., 0, 0]))
+        self.xa[..., 0] += offset
+        self.Pa[..., 0, 0] = spread + self.model.axis_process_covariance(dt_s)[0, 0]
+        self._deviations = self._scalar_sqrt(self.Pa[..., 0, 0])
+
+    def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
+        L = self._deviations if self._deviations is not None else self._scalar_sqrt(self.Pa[..., 0, 0])
+        offset, spread = self._scalar_unscented(L)
+        S = spread + self.model.measurement_variance()
+        K = spread / S
+        x, p = self.xa[..., 0], self.Pa[..., 0, 0]
+        y = z - (x + offset)
+        self._commit_scalar(tracked, x + K * y, p - S * K ** 2)
+        self._deviations = None
+        return _landmark_nis(y, S, tracked)
+
+
+_FAST = {("ekf", 1): ScalarAxisEKF, ("ukf", 1): ScalarAxisUKF, ("ekf", 2): BatchedEKF, ("ukf", 2): BatchedUKF}
 
 
 def make_filter(kind: str, config: FilterConfig, n_landmarks: int, implementation: str = "fast",
@@ -385,7 +458,7 @@ def make_filter(kind: str, config: FilterConfig, n_landmarks: int, implementatio
     if kind not in FILTER_KINDS:
         raise ValueError(f"filter kind must be one of {FILTER_KINDS}, got {kind!r}")
     if implementation == "fast":
-        return _FAST[kind](config, n_landmarks, batch_shape)
+        return _FAST[(kind, make_model(config).axis_dim)](config, n_landmarks, batch_shape)
     if implementation == "reference":
         if batch_shape:
             raise ValueError("the reference (filterpy) filters run one sequence at a time: batch_shape must be ()")

@@ -29,6 +29,9 @@ def gaussian_measurements(truth_m: np.ndarray, std_m: float, seed: int, user: in
     """z = x + σ_m ε for each realization: truth (T, N, 3) → measurements (R, T, N, 3), metres."""
     truth_m = np.asarray(truth_m, dtype=float)
     out = np.empty((len(realizations),) + truth_m.shape)
+    if std_m == 0.0:               # z = x + 0·ε = x exactly: skip drawing ε
+        out[:] = truth_m
+        return out
     for i, r in enumerate(realizations):
         out[i] = truth_m + std_m * standard_normal_noise(seed, user, video, r, truth_m.shape)
     return out
