@@ -32,6 +32,7 @@ from face_filter.data.upna import UpnaDatabase
 CASES = ("deterministic", "stochastic")
 RAW = "raw"
 FRAME_MODES = ("all", "snapshot")
+REALIZATION_CHUNK = 20
 
 
 @dataclass(frozen=True)
@@ -126,19 +127,33 @@ def _equal_length_groups(truths: dict) -> list[list[int]]:
 def _run_group(result: ExperimentResult, setup: CaseSetup, user: int, group: list[int], truths: dict,
                realizations: int, seed: int, filters: Sequence[str], implementation: str, fps: float,
                dt_s: float) -> None:
+    """Filter one user's equal-length videos, realizations in chunks of ``REALIZATION_CHUNK``
+    (memory stays ~100 MB an array however many realizations are asked for)."""
     truth = np.stack([truths[v] for v in group])                      # (V, T, N, 3)
-    z = np.stack([gaussian_measurements(truths[v], setup.data_noise_std_m, seed, user, v, range(realizations))
-                  for v in group])                                    # (V, R, T, N, 3)
     stamps = frame_stamps_ns(truth.shape[1], fps)
-    estimates = {RAW: z}
-    for kind in filters:
-        estimates[kind] = run_filter_sequence(kind, setup.filter_config, z, stamps, dt_s, implementation=implementation)
-    for name, est in estimates.items():
-        mse = mse_mm2(est, truth[:, None])                              # (V, R, T)
+    chunks: dict[str, list[np.ndarray]] = {}
+    for first in range(0, realizations, REALIZATION_CHUNK):
+        chunk = range(first, min(first + REALIZATION_CHUNK, realizations))
+        z = np.stack([gaussian_measurements(truths[v], setup.data_noise_std_m, seed, user, v, chunk)
+                      for v in group])                                # (V, r, T, N, 3)
+        estimates = {RAW: z}
+        for kind in filters:
+            estimates[kind] = run_filter_sequence(kind, setup.filter_config, z, stamps, dt_s,
+                                                  implementation=implementation)
+        for name, est in estimates.items():
+            chunks.setdefault(name, []).append(mse_mm2(est, truth[:, None]))  # (V, r, T)
+        if first == 0:
+            _keep_example_tracks(result, user, group, min(truths), truth, estimates)
+    for name, parts in chunks.items():
+        mse = np.concatenate(parts, axis=1)                           # (V, R, T)
         for i, video in enumerate(group):
             result.frame_mse[(name, user, video)] = mse[i].mean(axis=0)
             result.realization_mse[(name, user, video)] = mse[i].mean(axis=1)
-    first_video = min(truths)
+
+
+def _keep_example_tracks(result: ExperimentResult, user: int, group: list[int], first_video: int,
+                         truth: np.ndarray, estimates: dict) -> None:
+    """Realization 0 of the user's first video, for the real-vs-estimated figure."""
     if first_video in group:
         i = group.index(first_video)
         result.example_tracks[user] = {"video": first_video, "truth": truth[i],
