@@ -1,0 +1,153 @@
+"""Plumbing shared by the face_filter nodes: QoS, declared parameters, start-up errors, ``main``.
+
+Parameters are declared from :class:`ParamSpec` tables. Each spec yields the
+``ParameterDescriptor`` (description with units, ``FloatingPointRange``/``IntegerRange``,
+``read_only``) and the one-line "allowed values" text that start-up errors print. Values are
+checked once after declaring, because overrides given at start-up (``-p``, ``--params-file``)
+never reach an ``on_set_parameters`` callback.
+"""
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
+MAX_QOS_DEPTH = 100_000
+STARTUP_ERROR_EXIT_CODE = 2
+
+
+class StartupError(Exception):
+    """A node cannot start; the message is one line naming the parameter and what it accepts."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One declared parameter: name, default (its type fixes the parameter type), description
+    (with units), an inclusive numeric range [low, high] or a set of string choices, read-only."""
+
+    name: str
+    default: Any
+    description: str
+    low: float | int | None = None
+    high: float | int | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = False
+    constraints: str = ""
+
+    def descriptor(self) -> ParameterDescriptor:
+        """The ``ParameterDescriptor`` that ``ros2 param describe`` shows and rclpy enforces."""
+        descriptor = ParameterDescriptor(
+            name=self.name, description=self.description, read_only=self.read_only,
+            additional_constraints=self.allowed())
+        if self.low is not None and isinstance(self.default, float):
+            descriptor.floating_point_range = [
+                FloatingPointRange(from_value=float(self.low), to_value=float(self.high), step=0.0)]
+        elif self.low is not None and isinstance(self.default, int):
+            descriptor.integer_range = [
+                IntegerRange(from_value=int(self.low), to_value=int(self.high), step=0)]
+        return descriptor
+
+    def allowed(self) -> str:
+        """Human text of the accepted values, e.g. ``a float in [0.0, 1.0]``."""
+        if self.choices:
+            text = "one of " + ", ".join(repr(c) for c in self.choices)
+        elif isinstance(self.default, bool):
+            text = "true or false"
+        elif isinstance(self.default, float):
+            text = f"a float in [{self.low}, {self.high}]" if self.low is not None else "a float"
+        elif isinstance(self.default, int):
+            text = f"an integer in [{self.low}, {self.high}]" if self.low is not None else "an integer"
+        elif isinstance(self.default, list):
+            text = "a list of strings"
+        else:
+            text = "a string"
+        return f"{text}; {self.constraints}" if self.constraints else text
+
+    def check(self, value: Any) -> None:
+        """Raise StartupError if ``value`` breaks a rule rclpy does not enforce (string choices)."""
+        if self.choices and value not in self.choices:
+            raise StartupError(self.error(value))
+
+    def error(self, value: Any = None) -> str:
+        """The one-line start-up error for a bad value of this parameter."""
+        shown = "" if value is None else f" = {value!r}"
+        return f"invalid parameter '{self.name}'{shown}: must be {self.allowed()}"
+
+
+def qos_specs(what: str) -> tuple[ParamSpec, ParamSpec]:
+    """``qos_reliability`` and ``qos_depth`` (every node has them), for the topics in ``what``."""
+    return (
+        ParamSpec("qos_reliability", "reliable",
+                  f"QoS reliability of {what}: 'reliable' (a replay loses nothing) or "
+                  "'best_effort' (sensor-data style)", choices=tuple(RELIABILITY), read_only=True),
+        ParamSpec("qos_depth", 100, f"QoS KEEP_LAST history depth of {what}, messages",
+                  low=1, high=MAX_QOS_DEPTH, read_only=True),
+    )
+
+
+def landmark_qos(reliability: str, depth: int) -> QoSProfile:
+    """KEEP_LAST ``depth``, volatile, reliable or best effort (DESIGN › Topics)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=RELIABILITY[reliability], durability=DurabilityPolicy.VOLATILE)
+
+
+def declare_all(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
+    """Declare every spec on ``node`` and return ``{name: value}``; StartupError on a bad value."""
+    values = {}
+    for spec in specs:
+        try:
+            value = node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        except (InvalidParameterValueException, InvalidParameterTypeException) as err:
+            raise StartupError(f"{spec.error()} ({_one_line(err)})") from None
+        spec.check(value)
+        values[spec.name] = value
+    return values
+
+
+def _one_line(err: BaseException) -> str:
+    """An exception's text on one line."""
+    return " ".join(str(err).split())
+
+
+def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """``main`` of every node: init, build, spin until shut down (or until ``node.done``), clean up.
+
+    Returns the exit code: 0 after SIGINT/SIGTERM or when the node finishes its job (a node may
+    expose ``done``, an ``rclpy.task.Future`` whose result is the exit code), and
+    ``STARTUP_ERROR_EXIT_CODE`` with a one-line message on stderr when a parameter is invalid.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        done = getattr(node, "done", None)
+        if done is None:
+            executor.spin()
+            return 0
+        executor.spin_until_future_complete(done)
+        return done.result() if done.done() else 0
+    except StartupError as err:
+        print(f"{_program_name()}: error: {_one_line(err)}", file=sys.stderr)
+        return STARTUP_ERROR_EXIT_CODE
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _program_name() -> str:
+    """The executable's name, for error messages."""
+    return sys.argv[0].rsplit("/", 1)[-1] if sys.argv and sys.argv[0] else "face_filter"

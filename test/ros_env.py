@@ -1,0 +1,162 @@
+"""Test helpers for ROS: an isolated DDS domain per test, fresh rclpy Contexts, node subprocesses.
+
+Import the fixtures into a test module (``from ros_env import ros_env, ros_context, ...``).
+
+- ``ros_env``: a ROS_DOMAIN_ID in 1..100 reserved with an exclusive file lock (so concurrent test
+  runs on this machine never share a domain), LOCALHOST discovery, ROS_LOG_DIR in a temp dir.
+- ``ros_context``: a fresh, initialised ``rclpy.Context`` in that domain, shut down afterwards.
+- ``launch``: starts node executables as subprocesses in that environment; every one still
+  running at the end gets SIGINT, then SIGKILL after a grace period.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "face_filter_test_domains"
+STOP_GRACE_S = 5.0
+
+
+def executable(name: str) -> str:
+    """Path of a console script installed next to this interpreter (the venv's bin/)."""
+    path = Path(sys.prefix) / "bin" / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: run `pip install -e .` in the venv")
+    return str(path)
+
+
+@contextmanager
+def reserved_domain_id() -> Iterator[int]:
+    """A ROS domain id in 1..100 that no other holder of this lock uses until we exit."""
+    DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+    for domain_id in random.sample(range(1, 101), 100):
+        with open(DOMAIN_LOCK_DIR / f"{domain_id}.lock", "w") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue
+            yield domain_id
+            return
+    raise RuntimeError("all ROS domain ids 1..100 are in use by other test runs")
+
+
+def isolated_environment(domain_id: int, log_dir: Path) -> dict[str, str]:
+    """A copy of os.environ that keeps DDS traffic on this host and in ``domain_id``."""
+    env = dict(os.environ)
+    for name in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "ROS_DISCOVERY_SERVER",
+                 "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        env.pop(name, None)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=str(log_dir), PYTHONUNBUFFERED="1")
+    return env
+
+
+@pytest.fixture
+def ros_env(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Iterator[dict[str, str]]:
+    """The isolated environment, also applied to this process (for in-process Contexts)."""
+    with reserved_domain_id() as domain_id:
+        env = isolated_environment(domain_id, tmp_path / "ros_log")
+        for name in set(os.environ) - set(env):
+            monkeypatch.delenv(name)
+        for name, value in env.items():
+            monkeypatch.setenv(name, value)
+        yield env
+
+
+@pytest.fixture
+def ros_context(ros_env: dict[str, str]) -> Iterator[Context]:
+    """A fresh initialised rclpy Context in the test's domain."""
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        yield context
+    finally:
+        context.try_shutdown()
+
+
+class NodeProcess:
+    """A node executable running as a subprocess, its output captured in files."""
+
+    def __init__(self, name: str, args: list[str], env: dict[str, str], log_dir: Path) -> None:
+        self.name = name
+        self.stdout_path = log_dir / f"{name}.{os.getpid()}.{time.monotonic_ns()}.out"
+        self.stderr_path = self.stdout_path.with_suffix(".err")
+        with self.stdout_path.open("wb") as out, self.stderr_path.open("wb") as err:
+            self.proc = subprocess.Popen([executable(name), *args], env=env, stdout=out, stderr=err)
+
+    def stderr(self) -> str:
+        """What the process wrote to stderr so far."""
+        return self.stderr_path.read_text(errors="replace")
+
+    def stdout(self) -> str:
+        """What the process wrote to stdout so far."""
+        return self.stdout_path.read_text(errors="replace")
+
+    def wait(self, timeout_s: float) -> int:
+        """Exit code; fails the test (with the process's stderr) if it does not exit in time."""
+        try:
+            return self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{self.name} still running after {timeout_s} s; stderr:\n{self.stderr()}")
+
+    def stop(self, sig: int = signal.SIGINT, timeout_s: float = STOP_GRACE_S) -> int:
+        """Send ``sig`` and wait; SIGKILL if it does not exit within ``timeout_s``."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                return self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+@pytest.fixture
+def launch(ros_env: dict[str, str], tmp_path: Path) -> Iterator[Callable[..., NodeProcess]]:
+    """``launch(executable_name, *ros_args)`` → NodeProcess; all are stopped at teardown."""
+    started: list[NodeProcess] = []
+    log_dir = tmp_path / "node_logs"
+    log_dir.mkdir(exist_ok=True)
+
+    def start(name: str, *args: str) -> NodeProcess:
+        process = NodeProcess(name, list(args), ros_env, log_dir)
+        started.append(process)
+        return process
+
+    yield start
+    for process in started:
+        process.stop()
+
+
+def spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], timeout_s: float = 10.0,
+               what: str = "condition") -> None:
+    """Spin ``executor`` until ``condition()`` holds; fail the test after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
+        executor.spin_once(timeout_sec=0.02)
+
+
+def ros_args(**params: object) -> list[str]:
+    """``--ros-args -p name:=value ...`` for keyword parameters (dots written as ``__``)."""
+    args = ["--ros-args"]
+    for name, value in params.items():
+        text = str(value).lower() if isinstance(value, bool) else str(value)
+        args += ["-p", f"{name.replace('__', '.')}:={text}"]
+    return args
