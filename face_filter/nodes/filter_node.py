@@ -33,28 +33,13 @@ from std_srvs.srv import Trigger
 from face_filter.core.filters import FILTER_KINDS, IMPLEMENTATIONS, make_filter
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
-from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
+from face_filter.io.filter_messages import TRACKER_FIELDS, config_from_parameters, filter_measurement
+from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
 
 DEFAULTS = FilterConfig()
 N_LANDMARKS = 54
-VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
 WARNING_THROTTLE_S = 5.0
-# Node parameter -> FilterConfig field, for the parameters that shape the filter.
-CONFIG_FIELDS = {
-    "model": "model",
-    "measurement_noise_std": "measurement_noise_std",
-    "process_noise_std": "process_noise_std",
-    "velocity_noise_std": "velocity_noise_std",
-    "acceleration_noise_std": "acceleration_noise_std",
-    "initial_covariance": "initial_covariance",
-    "ukf.alpha": "alpha",
-    "ukf.beta": "beta",
-    "ukf.kappa": "kappa",
-    "ukf.sqrt_floor": "sqrt_floor",
-}
-# Node parameter -> LandmarkTracker attribute.
-TRACKER_FIELDS = {"dt": "dt_s", "reset_jump_s": "reset_jump_s"}
 
 
 def filter_param_specs(preset_type: str | None) -> tuple[ParamSpec, ...]:
@@ -177,9 +162,8 @@ class FilterNode(Node):
     @staticmethod
     def _config_with(values: dict, base: FilterConfig) -> FilterConfig:
         """``base`` with the filter fields among ``values`` changed; StartupError if invalid."""
-        changes = {CONFIG_FIELDS[name]: value for name, value in values.items() if name in CONFIG_FIELDS}
         try:
-            return base.with_changes(**changes)
+            return config_from_parameters(values, base)
         except ValueError as err:
             raise StartupError(f"invalid filter parameters: {err}") from None
 
@@ -207,22 +191,13 @@ class FilterNode(Node):
         self.received += 1
         self.window.received += 1
         try:
-            z = cloud_to_points(msg, expected_count=self.params["n_landmarks"])
-            stamp_ns = cloud_stamp_ns(msg)
+            outcome, estimate = filter_measurement(self.tracker, msg, self.params["n_landmarks"])
         except MalformedCloudError as err:
             self._reject(str(err))
             return
-        outcome = self.tracker.process(z, stamp_ns)
-        if outcome.has_estimate:
-            self.estimate_pub.publish(self._estimate_cloud(msg))
+        if estimate is not None:
+            self.estimate_pub.publish(estimate)
         self.window.add_processed(time.perf_counter() - start_s, outcome)
-
-    def _estimate_cloud(self, msg: PointCloud2) -> PointCloud2:
-        """The filter's positions and position variances, with the measurement's header."""
-        variances = self.tracker.filter.position_variances
-        extra = {name: variances[:, axis] for axis, name in enumerate(VARIANCE_FIELDS)}
-        return landmarks_to_cloud(self.tracker.filter.positions, msg.header.stamp,
-                                  msg.header.frame_id, extra)
 
     def _reject(self, reason: str) -> None:
         """Count a malformed message and warn (throttled)."""

@@ -1,0 +1,71 @@
+"""One landmark measurement message → tracker → estimate PointCloud2, shared by node and replay.
+
+The filter node (:mod:`face_filter.nodes.filter_node`) and offline replay
+(:mod:`face_filter.experiments.replay`) both call :func:`filter_measurement`, and both turn ROS
+parameters into a :class:`~face_filter.core.models.FilterConfig` through :data:`CONFIG_FIELDS`,
+so a bag replayed offline gives the bytes the live node publishes for the same input.
+
+Estimate layout (DESIGN › Landmark messages): x, y, z, then the position variances ``var_x``,
+``var_y``, ``var_z`` (m², FLOAT32); header (stamp and frame) copied from the measurement.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from sensor_msgs.msg import PointCloud2
+
+from face_filter.core.filters import LandmarkFilter
+from face_filter.core.models import FilterConfig
+from face_filter.core.tracker import LandmarkTracker, TrackOutcome
+from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
+
+VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
+# Filter node parameter -> FilterConfig field, for the parameters that shape the filter.
+CONFIG_FIELDS = {
+    "model": "model",
+    "measurement_noise_std": "measurement_noise_std",
+    "process_noise_std": "process_noise_std",
+    "velocity_noise_std": "velocity_noise_std",
+    "acceleration_noise_std": "acceleration_noise_std",
+    "initial_covariance": "initial_covariance",
+    "ukf.alpha": "alpha",
+    "ukf.beta": "beta",
+    "ukf.kappa": "kappa",
+    "ukf.sqrt_floor": "sqrt_floor",
+}
+# Filter node parameter -> LandmarkTracker attribute (s).
+TRACKER_FIELDS = {"dt": "dt_s", "reset_jump_s": "reset_jump_s"}
+
+
+def config_from_parameters(values: Mapping[str, Any], base: FilterConfig) -> FilterConfig:
+    """``base`` with the filter fields among the node parameters ``values`` changed.
+
+    Other names in ``values`` are ignored; raises ValueError if the result is not a valid config.
+    """
+    changes = {CONFIG_FIELDS[name]: value for name, value in values.items() if name in CONFIG_FIELDS}
+    return base.with_changes(**changes)
+
+
+def estimate_cloud(landmark_filter: LandmarkFilter, header: Any) -> PointCloud2:
+    """The filter's positions (m) and position variances (m²) as PointCloud2 with ``header``'s
+    stamp and frame_id."""
+    variances = landmark_filter.position_variances
+    extra = {name: variances[:, axis] for axis, name in enumerate(VARIANCE_FIELDS)}
+    return landmarks_to_cloud(landmark_filter.positions, header.stamp, header.frame_id, extra)
+
+
+def filter_measurement(tracker: LandmarkTracker, msg: Any,
+                       n_landmarks: int) -> tuple[TrackOutcome, PointCloud2 | None]:
+    """Decode one measurement cloud, ``tracker.process`` it, encode the answer.
+
+    Returns the outcome and the estimate (None when the message was dropped as stale). A malformed
+    message raises :class:`~face_filter.io.pointcloud.MalformedCloudError` before the tracker is
+    touched, so the state is unchanged.
+    """
+    z_m = cloud_to_points(msg, expected_count=n_landmarks)
+    stamp_ns = cloud_stamp_ns(msg)
+    outcome = tracker.process(z_m, stamp_ns)
+    if not outcome.has_estimate:
+        return outcome, None
+    return outcome, estimate_cloud(tracker.filter, msg.header)

@@ -1,0 +1,55 @@
+"""The shared measurement → tracker → estimate step of the filter node and replay."""
+import numpy as np
+import pytest
+
+from face_filter.core.filters import make_filter
+from face_filter.core.models import FilterConfig
+from face_filter.core.tracker import DROPPED_STALE, INITIALIZED, UPDATED, LandmarkTracker
+from face_filter.io.filter_messages import config_from_parameters, filter_measurement
+from face_filter.io.pointcloud import MalformedCloudError, cloud_to_points, landmarks_to_cloud
+
+N = 54
+FIELDS = ("x", "y", "z", "var_x", "var_y", "var_z")
+
+
+def _tracker() -> LandmarkTracker:
+    return LandmarkTracker(make_filter("ukf", FilterConfig(), N))
+
+
+def _measurement(k: int, stamp_ns: int):
+    z = np.random.default_rng(k).normal(0.0, 0.05, (N, 3)) + [0.0, 0.0, 0.6]
+    return landmarks_to_cloud(z, stamp_ns, "cam")
+
+
+def test_estimate_keeps_header_and_equals_a_direct_tracker_run():
+    tracker, oracle = _tracker(), _tracker()
+    for k, stamp_ns in enumerate([10**9, 10**9 + 33_333_333]):
+        msg = _measurement(k, stamp_ns)
+        outcome, estimate = filter_measurement(tracker, msg, N)
+        oracle.process(cloud_to_points(msg), stamp_ns)
+        assert outcome.status == (INITIALIZED if k == 0 else UPDATED)
+        assert estimate.header.stamp == msg.header.stamp and estimate.header.frame_id == "cam"
+        expected = np.hstack([oracle.filter.positions, oracle.filter.position_variances]).astype(np.float32)
+        np.testing.assert_array_equal(cloud_to_points(estimate, FIELDS).astype(np.float32), expected)
+
+
+def test_stale_message_gives_no_estimate_and_malformed_leaves_state_alone():
+    tracker = _tracker()
+    filter_measurement(tracker, _measurement(0, 2 * 10**9), N)
+    outcome, estimate = filter_measurement(tracker, _measurement(1, 2 * 10**9), N)
+    assert outcome.status == DROPPED_STALE and estimate is None
+    before = tracker.filter.x.copy()
+    bad = _measurement(2, 3 * 10**9)
+    bad.data = bad.data[:-4]
+    with pytest.raises(MalformedCloudError):
+        filter_measurement(tracker, bad, N)
+    np.testing.assert_array_equal(tracker.filter.x, before)
+    assert tracker.last_stamp_ns == 2 * 10**9
+
+
+def test_config_from_parameters_maps_node_names_and_ignores_others():
+    config = config_from_parameters({"ukf.alpha": 0.5, "measurement_noise_std": 0.002, "qos_depth": 5},
+                                    FilterConfig())
+    assert (config.alpha, config.measurement_noise_std) == (0.5, 0.002)
+    with pytest.raises(ValueError):
+        config_from_parameters({"model": "nope"}, FilterConfig())
