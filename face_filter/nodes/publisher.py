@@ -1,0 +1,209 @@
+"""The landmark publisher node: plays one UPNA-layout sequence as PointCloud2 messages.
+
+Frame k of loop i (i = 0 without ``loop``) is published on ``landmarks/ground_truth`` (the truth
+x_k) and ``landmarks/measured`` (z_k = x_k + σ_m·ε_k with ε from
+``standard_normal_noise(seed, user, video, realization=i, (T, 54, 3))``, exactly the offline
+experiment's noise), both stamped ``frame_stamps_ns(...)[i·T + k]`` from the node clock at
+playback start, in metres, frame ``frame_id``.
+
+Pacing: ``rate_scale`` k > 0 plays at k × real time by the clock; 0 publishes each frame as soon
+as every subscriber has acknowledged the previous one (``Publisher.wait_for_all_acked``), so no
+sample is overwritten in a KEEP_LAST writer history. Without ``loop`` the node exits by itself
+(code 0) once the last frame is acknowledged. Playback starts once each topic has
+``wait_for_subscribers`` matched subscribers (``landmarks/measured``:
+max(``wait_for_subscribers``, ``wait_for_measured_subscribers``)).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.task import Future
+from sensor_msgs.msg import PointCloud2
+
+from face_filter.core.tracker import frame_stamps_ns
+from face_filter.data.noise import gaussian_measurements
+from face_filter.data.sequence import ground_truth_m, open_database
+from face_filter.data.upna import DatasetError
+from face_filter.io.pointcloud import landmarks_to_cloud
+from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
+
+# Fast DDS answers wait_for_all_acked only after its next heartbeat, every 3 s by default; this
+# profile makes the publisher's writers heartbeat every 1 ms while data is unacknowledged, so
+# rate_scale 0 runs at about one frame per reader response delay (≈ 5 ms) instead of 3 s.
+FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="face_filter_publisher" is_default_profile="true">
+    <times><heartbeatPeriod><sec>0</sec><nanosec>1000000</nanosec></heartbeatPeriod></times>
+  </data_writer>
+</profiles>
+"""
+FASTDDS_RMWS = ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
+FASTDDS_PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+FRAME_ACK_TIMEOUT_S = 1.0
+FINAL_ACK_TIMEOUT_S = 10.0
+SUBSCRIBER_POLL_S = 0.01
+
+PUBLISHER_SPECS = (
+    ParamSpec("dataset", "", "UPNA-layout root folder; empty = the embedded synthetic database",
+              read_only=True),
+    ParamSpec("user", 1, "User number (1-based)", low=1, high=99, read_only=True),
+    ParamSpec("video", 1, "Video number (1-based)", low=1, high=99, read_only=True),
+    ParamSpec("face_model", "", "Path of a 54x3 face model file (mm) replacing the user's; empty = none",
+              read_only=True),
+    ParamSpec("fps", 30.0, "Frame rate of the sequence, Hz; stamps are start + k/fps", low=0.1,
+              high=10000.0, read_only=True),
+    ParamSpec("rate_scale", 1.0,
+              "Playback speed: 1 = real time, k = k times faster, 0 = as fast as acknowledged delivery allows",
+              low=0.0, high=1000.0, read_only=True),
+    ParamSpec("loop", False, "Replay forever (noise realization = loop index); otherwise exit after "
+              "the last frame", read_only=True),
+    ParamSpec("measurement_noise_std", 0.001,
+              "sigma_m of the Gaussian noise added to landmarks/measured, m", low=0.0, high=1.0,
+              read_only=True),
+    ParamSpec("seed", 0, "Noise seed (same seed and sigma_m, same noise as the offline experiment)",
+              low=0, high=2**31 - 1, read_only=True),
+    ParamSpec("wait_for_subscribers", 0, "Start only once each topic has this many matched subscribers",
+              low=0, high=1000, read_only=True),
+    ParamSpec("wait_for_measured_subscribers", 0,
+              "Start only once landmarks/measured has at least this many matched subscribers",
+              low=0, high=1000, read_only=True),
+    ParamSpec("frame_id", "camera_optical_frame", "header.frame_id of both topics", read_only=True),
+    *qos_specs("landmarks/ground_truth and landmarks/measured"),
+)
+
+
+class PublisherNode(Node):
+    """Plays a sequence on a worker thread; ``done`` resolves to the exit code (module docstring)."""
+
+    def __init__(self, node_name: str = "publisher_node", **node_kwargs) -> None:
+        super().__init__(node_name, **node_kwargs)
+        self.params = declare_all(self, PUBLISHER_SPECS)
+        self.truth_m = self._load_truth()
+        qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
+        self.truth_pub = self.create_publisher(PointCloud2, "landmarks/ground_truth", qos)
+        self.measured_pub = self.create_publisher(PointCloud2, "landmarks/measured", qos)
+        self.frames_published = 0
+        self.done = Future()
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._play, name="playback", daemon=True)
+        self._worker.start()
+
+    def _load_truth(self) -> np.ndarray:
+        """Ground truth (T, 54, 3) m of the chosen sequence; StartupError naming the bad parameter."""
+        p = self.params
+        try:
+            db = open_database(p["dataset"], p["face_model"] or None)
+            truth = ground_truth_m(db, p["user"], p["video"])
+        except (DatasetError, OSError) as err:
+            raise StartupError(f"cannot play dataset={p['dataset']!r} user={p['user']} "
+                               f"video={p['video']} face_model={p['face_model']!r}: {err}") from None
+        self.get_logger().info(f"user {p['user']} video {p['video']}: {truth.shape[0]} frames "
+                               f"from {db.root}")
+        return truth
+
+    def destroy_node(self) -> None:
+        """Stop the playback thread, then destroy the node."""
+        self._stop.set()
+        self._worker.join(timeout=FINAL_ACK_TIMEOUT_S)
+        super().destroy_node()
+
+    # -- playback (worker thread) -----------------------------------------------------------------
+    def _play(self) -> None:
+        """Wait for subscribers, play (looping if asked), wait for the last acknowledgements."""
+        try:
+            if not self._wait_for_subscribers():
+                return
+            start_ns = self.get_clock().now().nanoseconds
+            start_s = time.monotonic()
+            loop_index = 0
+            while self._play_once(loop_index, start_ns, start_s) and self.params["loop"]:
+                loop_index += 1
+            if not self._stop.is_set():
+                self._wait_acked(FINAL_ACK_TIMEOUT_S)
+                self.get_logger().info(f"published {self.frames_published} frames; done")
+                self.done.set_result(0)
+        except Exception as err:  # noqa: BLE001 — publish fails once the context is shut down
+            if not self._stop.is_set() and self.context.ok():
+                self.get_logger().error(f"playback failed: {err!r}")
+                self.done.set_result(1)
+
+    def _wait_for_subscribers(self) -> bool:
+        """Block until both topics have enough matched subscribers; False if stopped first."""
+        wanted_truth = self.params["wait_for_subscribers"]
+        wanted_measured = max(wanted_truth, self.params["wait_for_measured_subscribers"])
+        if wanted_measured:
+            self.get_logger().info(f"waiting for {wanted_truth} subscriber(s) on "
+                                   f"{self.truth_pub.topic_name} and {wanted_measured} on "
+                                   f"{self.measured_pub.topic_name}")
+        while (self.truth_pub.get_subscription_count() < wanted_truth
+               or self.measured_pub.get_subscription_count() < wanted_measured):
+            if self._stop.wait(SUBSCRIBER_POLL_S):
+                return False
+        return True
+
+    def _play_once(self, loop_index: int, start_ns: int, start_s: float) -> bool:
+        """Publish every frame of loop ``loop_index``; False if stopped on the way."""
+        p = self.params
+        n_frames = self.truth_m.shape[0]
+        measured_m = gaussian_measurements(self.truth_m, p["measurement_noise_std"], p["seed"],
+                                           p["user"], p["video"], [loop_index])[0]
+        stamps_ns = frame_stamps_ns((loop_index + 1) * n_frames, p["fps"], start_ns)[loop_index * n_frames:]
+        for truth, measured, stamp_ns in zip(self.truth_m, measured_m, stamps_ns):
+            if not self._pace(int(stamp_ns) - start_ns, start_s):
+                return False
+            self.truth_pub.publish(landmarks_to_cloud(truth, int(stamp_ns), p["frame_id"]))
+            self.measured_pub.publish(landmarks_to_cloud(measured, int(stamp_ns), p["frame_id"]))
+            self.frames_published += 1
+        return True
+
+    def _pace(self, offset_ns: int, start_s: float) -> bool:
+        """Hold the next frame: until its scaled play time, or (rate_scale 0) until the previous
+        one is acknowledged. False if stopped meanwhile."""
+        rate_scale = self.params["rate_scale"]
+        if rate_scale == 0.0:
+            if self.frames_published and not self._wait_acked(FRAME_ACK_TIMEOUT_S):
+                self.get_logger().warning("a subscriber did not acknowledge within "
+                                          f"{FRAME_ACK_TIMEOUT_S} s; going on", throttle_duration_sec=5.0)
+            return not self._stop.is_set()
+        delay_s = start_s + offset_ns * 1e-9 / rate_scale - time.monotonic()
+        return not self._stop.wait(max(delay_s, 0.0))
+
+    def _wait_acked(self, timeout_s: float) -> bool:
+        """True once every subscriber acknowledged everything published on both topics."""
+        timeout = Duration(nanoseconds=int(timeout_s * 1e9))
+        truth_acked = self.truth_pub.wait_for_all_acked(timeout)
+        return self.measured_pub.wait_for_all_acked(timeout) and truth_acked
+
+
+def use_prompt_fastdds_acknowledgements() -> None:
+    """Point Fast DDS at :data:`FASTDDS_PROFILE` unless the user set a profile or another rmw.
+
+    Must run before ``rclpy.init``; other rmw implementations acknowledge promptly on their own.
+    """
+    if os.environ.get("RMW_IMPLEMENTATION", "") not in FASTDDS_RMWS:
+        return
+    if any(os.environ.get(name) for name in FASTDDS_PROFILE_VARIABLES):
+        return
+    folder = Path(tempfile.gettempdir()) / f"face_filter-{os.getuid()}"
+    folder.mkdir(exist_ok=True)
+    path = folder / "fastdds_publisher.xml"
+    if not path.is_file() or path.read_text() != FASTDDS_PROFILE:
+        temp = path.with_suffix(f".{os.getpid()}.tmp")
+        temp.write_text(FASTDDS_PROFILE)
+        temp.replace(path)
+    os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """``publisher_node``."""
+    use_prompt_fastdds_acknowledgements()
+    sys.exit(run_node(PublisherNode, args))
