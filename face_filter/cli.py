@@ -62,12 +62,35 @@ def _add_demo(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
 
 
+def _add_analyze(sub) -> None:
+    p = sub.add_parser("analyze", help="per-topic MSE against ground truth in a rosbag2 folder or .mcap")
+    p.add_argument("bag", type=Path, help="rosbag2 folder (MCAP storage) or bare .mcap file")
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--truth", help="ground-truth topic (default: the one ending in landmarks/ground_truth)")
+    p.add_argument("--measured", help="raw baseline topic (default: the one ending in landmarks/measured)")
+    p.add_argument("--estimate", action="append", dest="estimates", metavar="TOPIC",
+                   help="estimate topic to score; repeatable (default: the other PointCloud2 topics under landmarks/)")
+    p.add_argument("--landmarks", type=parse_range, default=[1, 11, 30, 38],
+                   help="1-based landmarks whose x, y, z are plotted (default 1,11,30,38)")
+    p.add_argument("--max-pending", type=int, default=2000,
+                   help="stamps buffered per topic while waiting for a match")
+
+
+def _add_bag(sub) -> None:
+    p = sub.add_parser("bag", help="rosbag2 / MCAP utilities")
+    bsub = p.add_subparsers(dest="bag_command", required=True)
+    info = bsub.add_parser("info", help="duration, start/end, messages, topics, storage, compression")
+    info.add_argument("bag", type=Path, help="rosbag2 folder or bare .mcap file")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="face-filter", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_dataset_generate(sub)
     _add_experiment(sub)
     _add_demo(sub)
+    _add_analyze(sub)
+    _add_bag(sub)
     return parser
 
 
@@ -117,7 +140,41 @@ def run_demo_command(args) -> int:
     return 0
 
 
-COMMANDS = {"experiment": run_experiment_command, "dataset": run_dataset_generate, "demo": run_demo_command}
+def run_analyze_command(args) -> int:
+    from tqdm import tqdm
+
+    from face_filter.experiments.bag_analysis import analyze_bag, format_table, format_topics
+
+    bars: list[tqdm] = []  # created at the first report, once the topics are known
+
+    def progress(read: int, total: int) -> None:
+        if not bars:
+            bars.append(tqdm(total=total, desc="analyze", unit="msg", file=sys.stderr))
+        bars[0].update(read - bars[0].n)
+
+    try:
+        result = analyze_bag(args.bag, args.out, args.truth, args.measured, args.estimates, args.landmarks,
+                             args.max_pending, progress=progress,
+                             on_warning=lambda text: print(f"face-filter analyze: warning: {text}", file=sys.stderr))
+    finally:
+        for bar in bars:
+            bar.close()
+    print(f"topics in {args.bag}:\n{format_topics(result.topics)}")
+    print(format_table(result.summary))
+    print(f"wrote {args.out / 'mse.csv'}, {args.out / 'summary.json'}, {args.out / 'figures'}")
+    return 0
+
+
+def run_bag_command(args) -> int:
+    from face_filter.experiments.bag_info import format_bag_info
+    from face_filter.io.bag import describe_bag
+
+    print(format_bag_info(describe_bag(args.bag)))
+    return 0
+
+
+COMMANDS = {"experiment": run_experiment_command, "dataset": run_dataset_generate, "demo": run_demo_command,
+            "analyze": run_analyze_command, "bag": run_bag_command}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -44,6 +44,8 @@ ROS_DISTRO = "jazzy"
 STORAGE_IDENTIFIER = "mcap"
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _RECORD_PREFIX = struct.Struct("<BQ")  # opcode, record length
+# Chunk record header: message start/end time, uncompressed size and CRC, compression name length.
+_CHUNK_HEADER = struct.Struct("<QQQII")
 _DEFINITION_SEPARATOR = "=" * 80
 _PRIMITIVE_TYPES = frozenset({
     "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16",
@@ -376,11 +378,13 @@ class _RecordRef(NamedTuple):
 
 
 class _FileIndex(NamedTuple):
-    """What one MCAP file holds: channel id -> (topic, type), record refs, message counts."""
+    """What one MCAP file holds: channel id -> (topic, type), record refs, message counts, and
+    the channel records themselves (message encoding, metadata)."""
 
     channels: dict[int, tuple[str, str]]
     refs: list[_RecordRef]
     counts: dict[int, int]
+    channel_records: dict[int, Channel]
 
 
 def iter_bag_messages(path: str | os.PathLike[str],
@@ -411,6 +415,105 @@ def bag_topics(path: str | os.PathLike[str]) -> dict[str, tuple[str, int]]:
             _, count = result.get(topic, (type_name, 0))
             result[topic] = (type_name, count + index.counts.get(channel_id, 0))
     return result
+
+
+class TopicInfo(NamedTuple):
+    """One topic of a bag: type, message count, serialization format (the MCAP channel's message
+    encoding, ``cdr`` for ROS 2) and the ``offered_qos_profiles`` YAML recorded with it."""
+
+    type_name: str
+    message_count: int
+    serialization_format: str
+    offered_qos_profiles: str
+
+
+@dataclass(frozen=True)
+class BagDescription:
+    """What ``face-filter bag info`` shows; times are log times in ns (None: no messages)."""
+
+    path: Path
+    files: tuple[Path, ...]
+    size_bytes: int
+    storage_identifier: str
+    ros_distro: str
+    compression_mode: str
+    compression_format: str
+    chunk_compression: tuple[str, ...]  # distinct MCAP chunk compressions ("" = uncompressed)
+    start_ns: int | None
+    end_ns: int | None
+    message_count: int
+    topics: dict[str, TopicInfo]
+    complete: bool  # every file has a usable summary (its writer was closed)
+
+
+def bag_topic_info(path: str | os.PathLike[str]) -> dict[str, TopicInfo]:
+    """``{topic: TopicInfo}`` of a rosbag2 folder or bare ``.mcap`` file (like :func:`bag_topics`,
+    plus serialization format and offered QoS)."""
+    return describe_bag(path).topics
+
+
+def describe_bag(path: str | os.PathLike[str]) -> BagDescription:
+    """Files, size, storage, compression, time range, message and per-topic counts of a bag,
+    from the MCAP files (summary, or a scan of a file whose writer was not closed) and, for a
+    folder, its ``metadata.yaml``."""
+    path = Path(path)
+    files = _mcap_files(path)
+    metadata = _folder_metadata(path)
+    topics: dict[str, TopicInfo] = {}
+    compressions: set[str] = set()
+    times: list[int] = []
+    complete = True
+    for file in files:
+        with _open_mcap(file) as stream:
+            index = _index_from_summary(stream)
+            complete = complete and index is not None
+            index = index or _index_by_scan(stream, file)
+            for start_ns, end_ns, compression in _record_spans(stream, index, file):
+                times += [start_ns, end_ns]
+                compressions.add(compression)
+        _add_topic_infos(topics, index)
+    return BagDescription(
+        path=path, files=tuple(files), size_bytes=sum(f.stat().st_size for f in files),
+        storage_identifier=str(metadata.get("storage_identifier", STORAGE_IDENTIFIER)),
+        ros_distro=str(metadata.get("ros_distro", "")),
+        compression_mode=str(metadata.get("compression_mode") or ""),
+        compression_format=str(metadata.get("compression_format") or ""),
+        chunk_compression=tuple(sorted(compressions)),
+        start_ns=min(times, default=None), end_ns=max(times, default=None),
+        message_count=sum(t.message_count for t in topics.values()), topics=topics,
+        complete=complete)
+
+
+def _folder_metadata(path: Path) -> dict[str, Any]:
+    """The checked ``rosbag2_bagfile_information`` of a folder's metadata.yaml, {} if there is none."""
+    metadata_path = path / "metadata.yaml"
+    return _read_metadata(metadata_path) if path.is_dir() and metadata_path.is_file() else {}
+
+
+def _add_topic_infos(topics: dict[str, TopicInfo], index: _FileIndex) -> None:
+    """Add one file's channels to ``topics``, summing message counts over files."""
+    for channel_id, (topic, type_name) in index.channels.items():
+        record = index.channel_records[channel_id]
+        previous = topics.get(topic)
+        count = index.counts.get(channel_id, 0) + (previous.message_count if previous else 0)
+        topics[topic] = TopicInfo(type_name, count, record.message_encoding,
+                                  record.metadata.get("offered_qos_profiles", ""))
+
+
+def _record_spans(stream: IO[bytes], index: _FileIndex,
+                  path: Path) -> Iterator[tuple[int, int, str]]:
+    """(first log time, last log time, compression) of each chunk or unchunked message, read
+    from the chunk headers (no decompression)."""
+    for ref in index.refs:
+        if ref.opcode != Opcode.CHUNK:
+            yield ref.start_time_ns, ref.start_time_ns, ""
+            continue
+        stream.seek(ref.offset + _RECORD_PREFIX.size)
+        header = stream.read(_CHUNK_HEADER.size)
+        if len(header) != _CHUNK_HEADER.size:
+            raise BagError(f"{path}: chunk header at byte {ref.offset} is cut short")
+        start_ns, end_ns, _, _, name_length = _CHUNK_HEADER.unpack(header)
+        yield start_ns, end_ns, stream.read(name_length).decode("utf-8", errors="replace")
 
 
 def _mcap_files(path: Path) -> list[Path]:
@@ -525,7 +628,7 @@ def _index_from_summary(stream: IO[bytes]) -> _FileIndex | None:
                        frozenset(c.message_index_offsets) or None)
             for c in summary.chunk_indexes]
     return _FileIndex(_channel_types(summary), refs,
-                      dict(summary.statistics.channel_message_counts))
+                      dict(summary.statistics.channel_message_counts), dict(summary.channels))
 
 
 def _channel_types(summary: Summary) -> dict[int, tuple[str, str]]:
@@ -545,6 +648,7 @@ def _index_by_scan(stream: IO[bytes], path: Path) -> _FileIndex:
     size = stream.seek(0, os.SEEK_END)
     schemas: dict[int, Schema] = {}
     channels: dict[int, tuple[str, str]] = {}
+    channel_records: dict[int, Channel] = {}
     refs: list[_RecordRef] = []
     counts: Counter[int] = Counter()
     offset = MAGIC_SIZE
@@ -554,7 +658,7 @@ def _index_by_scan(stream: IO[bytes], path: Path) -> _FileIndex:
         if offset + _RECORD_PREFIX.size + length > size:
             break
         if opcode in (Opcode.DATA_END, Opcode.FOOTER):
-            return _FileIndex(channels, refs, dict(counts))
+            return _FileIndex(channels, refs, dict(counts), channel_records)
         ref = _RecordRef(0, offset, opcode, length, None)
         messages = []
         for record in _read_records(stream, ref, path):
@@ -562,6 +666,7 @@ def _index_by_scan(stream: IO[bytes], path: Path) -> _FileIndex:
                 schemas[record.id] = record
             elif isinstance(record, Channel):
                 channels[record.id] = (record.topic, _schema_name(schemas, record))
+                channel_records[record.id] = record
             elif isinstance(record, Message):
                 messages.append(record)
         if messages:
@@ -571,7 +676,7 @@ def _index_by_scan(stream: IO[bytes], path: Path) -> _FileIndex:
         offset += _RECORD_PREFIX.size + length
     warnings.warn(f"{path}: file ends mid-way (writer not closed?); read the first {offset} "
                   f"of {size} bytes", RuntimeWarning, stacklevel=3)
-    return _FileIndex(channels, refs, dict(counts))
+    return _FileIndex(channels, refs, dict(counts), channel_records)
 
 
 def _read_records(stream: IO[bytes], ref: _RecordRef, path: Path) -> list[McapRecord]:

@@ -1,0 +1,84 @@
+"""Figures of ``face-filter analyze``: per-frame MSE over time per topic, and real against
+estimated x, y, z of the chosen landmarks. Long series are decimated for drawing only."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from face_filter.core.metrics import MM_PER_M  # noqa: E402
+
+if TYPE_CHECKING:
+    from face_filter.experiments.bag_analysis import StreamingScorer
+
+MAX_PLOT_POINTS = 20_000  # per line
+NS_PER_S = 1e9
+AXES = ("x", "y", "z")
+
+
+def _every(n: int) -> int:
+    """Decimation stride that keeps at most MAX_PLOT_POINTS of n points."""
+    return max(1, -(-n // MAX_PLOT_POINTS))
+
+
+def _time_origin_ns(scorer: StreamingScorer) -> int:
+    """The first ground-truth stamp (0 when there is none)."""
+    return scorer.truth.stamps_ns[0] if scorer.truth.stamps_ns else 0
+
+
+def plot_mse_over_time(scorer: StreamingScorer, fig_dir: Path) -> Path:
+    """``mse_over_time.png``: per-frame MSE (mm²) of each scored topic against time (s)."""
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    origin_ns = _time_origin_ns(scorer)
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for topic, scores in scorer.scores.items():
+        step = _every(len(scores.mse_mm2))
+        t_s = (np.asarray(scores.stamps_ns, dtype=np.int64)[::step] - origin_ns) / NS_PER_S
+        ax.plot(t_s, np.asarray(scores.mse_mm2)[::step], lw=0.9, label=topic)
+    ax.set_xlabel("time since first ground-truth stamp (s)")
+    ax.set_ylabel("MSE (mm²)")
+    ax.set_title(f"per-frame MSE against {scorer.selection.truth}")
+    ax.grid(alpha=0.3)
+    if scorer.scores:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = fig_dir / "mse_over_time.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def plot_landmark_tracks(scorer: StreamingScorer, fig_dir: Path) -> Path:
+    """``landmark_tracks.png``: one row per chosen landmark, columns x, y, z (mm) against time (s):
+    ground truth and every scored topic."""
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    landmarks = (scorer.landmark_index + 1).tolist()
+    origin_ns = _time_origin_ns(scorer)
+    fig, axes = plt.subplots(len(landmarks), 3, figsize=(12, 2.4 * len(landmarks)), squeeze=False, sharex=True)
+    series = [("ground truth", scorer.truth.stamps_ns, scorer.truth.tracks_m, dict(color="k", lw=1.4, zorder=3))]
+    series += [(topic, s.stamps_ns, s.tracks_m, dict(lw=0.9)) for topic, s in scorer.scores.items()]
+    for label, stamps_ns, tracks_m, style in series:
+        step = _every(len(stamps_ns))
+        t_s = (np.asarray(stamps_ns, dtype=np.int64)[::step] - origin_ns) / NS_PER_S
+        xyz_mm = np.asarray(tracks_m).reshape(len(stamps_ns), len(landmarks), 3)[::step] * MM_PER_M
+        for row in range(len(landmarks)):
+            for col in range(3):
+                axes[row, col].plot(t_s, xyz_mm[:, row, col], label=label, **style)
+    for row, landmark in enumerate(landmarks):
+        for col, axis in enumerate(AXES):
+            axes[row, col].set_ylabel(f"landmark {landmark} {axis} (mm)")
+            axes[row, col].grid(alpha=0.3)
+    for col in range(3):
+        axes[-1, col].set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("real vs estimated landmark positions")
+    fig.tight_layout()
+    path = fig_dir / "landmark_tracks.png"
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
