@@ -1,0 +1,263 @@
+"""The evaluator node: scores estimate topics against ground truth and records everything.
+
+Subscribes (raw, CDR bytes) to ``landmarks/ground_truth``, ``measured_topic`` (scored too: the raw
+baseline) and each of ``estimate_topics``. Every message is written into ``OUT/bag/`` (rosbag2,
+MCAP) exactly as received, then decoded and matched to the ground-truth message with the same
+header stamp, in bounded buffers (``max_pending`` stamps each; evictions are counted).
+
+Each match gives one per-frame MSE (mm², :func:`face_filter.core.metrics.mse_mm2`):
+- published on ``evaluation/mse`` as ``diagnostic_msgs/DiagnosticArray``: one message per
+  (topic, frame) match, ``header.stamp`` = the frame's stamp, ``header.frame_id`` = the
+  ground truth's, one ``DiagnosticStatus`` named after the scored topic (resolved name) with
+  values ``mse_mm2``, ``rmse_mm``, ``frame``, ``stamp_ns``; also recorded into the bag;
+- appended to ``OUT/mse.csv`` (``topic,stamp_ns,frame,mse_mm2``; ``frame`` = 0-based index of
+  the ground-truth message in arrival order), flushed every ``FLUSH_PERIOD_S``.
+
+On shutdown (SIGINT, SIGTERM) it writes ``OUT/summary.json`` and closes the bag and the CSV.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2
+
+from face_filter.core.metrics import mse_mm2
+from face_filter.io.bag import Rosbag2Writer, offered_qos_yaml
+from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
+from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
+
+CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
+MSE_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
+TRUTH_TOPIC = "landmarks/ground_truth"
+MSE_TOPIC = "evaluation/mse"
+CSV_HEADER = "topic,stamp_ns,frame,mse_mm2\n"
+FLUSH_PERIOD_S = 0.5
+
+EVALUATOR_SPECS = (
+    ParamSpec("estimate_topics", ["landmarks/filtered"], "Estimate topics (PointCloud2) to score",
+              read_only=True),
+    ParamSpec("measured_topic", "landmarks/measured",
+              "Measurement topic: scored as the raw baseline and recorded", read_only=True),
+    ParamSpec("output_dir", "", "Output folder for bag/, mse.csv and summary.json (required)",
+              read_only=True, constraints="not empty; OUT/bag must not exist"),
+    ParamSpec("max_pending", 2000,
+              "Stamps buffered per topic while waiting for a match; older ones are evicted",
+              low=1, high=1_000_000, read_only=True),
+    *qos_specs("the subscribed topics and evaluation/mse"),
+)
+
+
+@dataclass(frozen=True)
+class Match:
+    """An estimate and the ground truth with the same stamp."""
+
+    topic: str
+    stamp_ns: int
+    frame: int
+    estimate_m: np.ndarray
+    truth_m: np.ndarray
+
+
+class StampMatcher:
+    """Pairs estimates with ground truth by exact header stamp, in bounded FIFO buffers."""
+
+    def __init__(self, topics: Sequence[str], capacity: int) -> None:
+        self.capacity = capacity
+        self.truth: OrderedDict[int, tuple[int, np.ndarray]] = OrderedDict()
+        self.pending: dict[str, OrderedDict[int, np.ndarray]] = {t: OrderedDict() for t in topics}
+        self.truth_frames = 0
+        self.evicted_truth = 0
+        self.evicted = {topic: 0 for topic in topics}
+
+    def add_truth(self, stamp_ns: int, truth_m: np.ndarray) -> list[Match]:
+        """Store ground-truth frame number ``truth_frames``; return the estimates it completes."""
+        frame = self.truth_frames
+        self.truth_frames += 1
+        self.truth[stamp_ns] = (frame, truth_m)
+        self.truth.move_to_end(stamp_ns)
+        if len(self.truth) > self.capacity:
+            self.truth.popitem(last=False)
+            self.evicted_truth += 1
+        return [Match(topic, stamp_ns, frame, pending.pop(stamp_ns), truth_m)
+                for topic, pending in self.pending.items() if stamp_ns in pending]
+
+    def add_estimate(self, topic: str, stamp_ns: int, estimate_m: np.ndarray) -> Match | None:
+        """The match for this estimate, or None (then it waits for its ground truth)."""
+        if stamp_ns in self.truth:
+            frame, truth_m = self.truth[stamp_ns]
+            return Match(topic, stamp_ns, frame, estimate_m, truth_m)
+        pending = self.pending[topic]
+        pending[stamp_ns] = estimate_m
+        if len(pending) > self.capacity:
+            pending.popitem(last=False)
+            self.evicted[topic] += 1
+        return None
+
+
+def summarize_mse(values: Sequence[float]) -> dict[str, float | int | None]:
+    """frames, mean/median/p95/max of per-frame MSE (mm², finite values) and RMSE = √mean (mm)."""
+    finite = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    if finite.size == 0:
+        return {"frames": len(values), "mean_mse_mm2": None, "median_mse_mm2": None,
+                "p95_mse_mm2": None, "max_mse_mm2": None, "rmse_mm": None}
+    mean = float(finite.mean())
+    return {"frames": len(values), "mean_mse_mm2": mean, "median_mse_mm2": float(np.median(finite)),
+            "p95_mse_mm2": float(np.percentile(finite, 95)), "max_mse_mm2": float(finite.max()),
+            "rmse_mm": math.sqrt(mean)}
+
+
+class EvaluatorNode(Node):
+    """Records and scores landmark topics (module docstring)."""
+
+    def __init__(self, node_name: str = "evaluator_node", **node_kwargs) -> None:
+        super().__init__(node_name, **node_kwargs)
+        self.params = declare_all(self, EVALUATOR_SPECS)
+        self.out_dir = self._output_dir()
+        self.truth_topic = self.resolve_topic_name(TRUTH_TOPIC)
+        self.scored_topics = self._scored_topics()
+        self.matcher = StampMatcher(self.scored_topics, self.params["max_pending"])
+        self.mse: dict[str, list[float]] = {topic: [] for topic in self.scored_topics}
+        self.received: dict[str, int] = {t: 0 for t in (self.truth_topic, *self.scored_topics)}
+        self.rejected: dict[str, int] = dict.fromkeys(self.received, 0)
+        self._closed = False
+        self._truth_frame_id = ""
+        self.bag = Rosbag2Writer(self.out_dir / "bag", flush_period_s=FLUSH_PERIOD_S)
+        self.csv: IO[str] = (self.out_dir / "mse.csv").open("w")
+        self.csv.write(CSV_HEADER)
+        qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
+        self.mse_pub = self.create_publisher(DiagnosticArray, MSE_TOPIC, qos)
+        self.bag.add_topic(self.mse_pub.topic_name, MSE_TYPE, offered_qos_profiles=self._qos_yaml())
+        for topic in (self.truth_topic, *self.scored_topics):
+            self.bag.add_topic(topic, CLOUD_TYPE, offered_qos_profiles=self._qos_yaml())
+            self.create_subscription(PointCloud2, topic, partial(self._on_message, topic), qos, raw=True)
+        self.create_timer(FLUSH_PERIOD_S, self.csv.flush)
+        self.get_logger().info(f"scoring {', '.join(self.scored_topics)} against {self.truth_topic}; "
+                               f"writing {self.out_dir}")
+
+    # -- set-up -----------------------------------------------------------------------------------
+    def _output_dir(self) -> Path:
+        """``output_dir``, created; StartupError if empty or if its bag folder exists."""
+        text = self.params["output_dir"]
+        if not text:
+            raise StartupError("invalid parameter 'output_dir' = '': must be set (the folder for "
+                               "bag/, mse.csv and summary.json)")
+        out = Path(text).expanduser()
+        if (out / "bag").exists():
+            raise StartupError(f"invalid parameter 'output_dir' = {text!r}: {out / 'bag'} already "
+                               "exists; choose a new folder or remove it")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise StartupError(f"invalid parameter 'output_dir' = {text!r}: {err}") from None
+        return out
+
+    def _scored_topics(self) -> list[str]:
+        """Resolved names of the measured topic and the estimate topics, all distinct."""
+        names = [self.params["measured_topic"], *self.params["estimate_topics"]]
+        try:
+            resolved = [self.resolve_topic_name(name) for name in names]
+        except RuntimeError as err:  # rclpy's RCLError for an invalid topic name
+            raise StartupError(f"invalid parameter 'estimate_topics' or 'measured_topic' ({names}): "
+                               f"{err}") from None
+        if len(set(resolved + [self.truth_topic])) != len(resolved) + 1:
+            raise StartupError(f"invalid parameter 'estimate_topics' = {self.params['estimate_topics']!r}: "
+                               f"topics must be distinct from each other, from measured_topic "
+                               f"and from {self.truth_topic} (resolved: {resolved})")
+        return resolved
+
+    def _qos_yaml(self) -> str:
+        """This node's QoS as rosbag2's offered_qos_profiles text."""
+        return offered_qos_yaml(reliability=self.params["qos_reliability"], depth=self.params["qos_depth"])
+
+    # -- messages ---------------------------------------------------------------------------------
+    def _on_message(self, topic: str, data: bytes) -> None:
+        """Record the CDR bytes, decode, match and score."""
+        self.received[topic] += 1
+        self.bag.write(topic, data, self.get_clock().now().nanoseconds)
+        msg = deserialize_message(data, PointCloud2)
+        try:
+            points_m = cloud_to_points(msg)
+            stamp_ns = cloud_stamp_ns(msg)
+        except MalformedCloudError as err:
+            self._reject(topic, str(err))
+            return
+        if topic == self.truth_topic:
+            self._truth_frame_id = msg.header.frame_id
+            matches = self.matcher.add_truth(stamp_ns, points_m)
+        else:
+            matches = [m for m in [self.matcher.add_estimate(topic, stamp_ns, points_m)] if m]
+        for match in matches:
+            self._score(match)
+
+    def _reject(self, topic: str, reason: str) -> None:
+        """Count an undecodable message (it stays in the bag) and warn, throttled."""
+        self.rejected[topic] += 1
+        self.get_logger().warning(f"{topic}: rejected message: {reason}", throttle_duration_sec=5.0)
+
+    def _score(self, match: Match) -> None:
+        """MSE of one match: CSV row, evaluation/mse message (published and recorded)."""
+        if match.estimate_m.shape != match.truth_m.shape:
+            self._reject(match.topic, f"{match.estimate_m.shape[0]} points, ground truth has "
+                                      f"{match.truth_m.shape[0]}")
+            return
+        mse = float(mse_mm2(match.estimate_m, match.truth_m))
+        self.mse[match.topic].append(mse)
+        self.csv.write(f"{match.topic},{match.stamp_ns},{match.frame},{mse!r}\n")
+        data = serialize_message(self._mse_message(match, mse))
+        self.mse_pub.publish(data)  # published as these bytes, so the bag holds what went out
+        self.bag.write(self.mse_pub.topic_name, data, self.get_clock().now().nanoseconds)
+
+    def _mse_message(self, match: Match, mse: float) -> DiagnosticArray:
+        """The evaluation/mse message of one match."""
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=match.topic,
+                                  message=f"frame {match.frame}", hardware_id=self.get_name())
+        status.values = [KeyValue(key="mse_mm2", value=repr(mse)),
+                         KeyValue(key="rmse_mm", value=repr(math.sqrt(mse))),
+                         KeyValue(key="frame", value=str(match.frame)),
+                         KeyValue(key="stamp_ns", value=str(match.stamp_ns))]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(match.stamp_ns, 1_000_000_000)
+        msg.header.frame_id = self._truth_frame_id
+        return msg
+
+    # -- shutdown ---------------------------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """What summary.json holds: per scored topic the MSE statistics and message counts."""
+        topics = {topic: {**summarize_mse(values), "received": self.received[topic],
+                          "rejected": self.rejected[topic], "evicted_unmatched": self.matcher.evicted[topic]}
+                  for topic, values in self.mse.items()}
+        truth = {"topic": self.truth_topic, "frames": self.matcher.truth_frames,
+                 "received": self.received[self.truth_topic], "rejected": self.rejected[self.truth_topic],
+                 "evicted": self.matcher.evicted_truth}
+        return {"ground_truth": truth, "topics": topics, "bag": "bag", "mse_csv": "mse.csv"}
+
+    def close(self) -> None:
+        """Write summary.json, close the CSV and the bag (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        (self.out_dir / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+        self.csv.close()
+        self.bag.close()
+
+    def destroy_node(self) -> None:
+        """Close the outputs, then destroy the node."""
+        self.close()
+        super().destroy_node()
+
+
+def main(args: Sequence[str] | None = None) -> None:
+    """``evaluator_node``."""
+    sys.exit(run_node(EvaluatorNode, args))
