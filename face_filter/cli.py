@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -76,6 +77,17 @@ def _add_analyze(sub) -> None:
                    help="stamps buffered per topic while waiting for a match")
 
 
+def _add_replay(sub) -> None:
+    p = sub.add_parser("replay", help="run the filter node offline over a bag's measurements")
+    p.add_argument("bag", type=Path, help="rosbag2 folder or bare .mcap with the measurement topic")
+    p.add_argument("--filter", required=True, choices=("ekf", "ukf"))
+    p.add_argument("--params-file", type=Path, help="the node's ROS parameter YAML (as --ros-args --params-file)")
+    p.add_argument("--node-name", help="node whose entries apply in the file (default: ekf_node / ukf_node)")
+    p.add_argument("--measured-topic", default="/landmarks/measured")
+    p.add_argument("--output-topic", default="/landmarks/filtered")
+    p.add_argument("--out", required=True, type=Path, help="new rosbag2 folder (must not exist)")
+
+
 def _add_bag(sub) -> None:
     p = sub.add_parser("bag", help="rosbag2 / MCAP utilities")
     bsub = p.add_subparsers(dest="bag_command", required=True)
@@ -90,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_experiment(sub)
     _add_demo(sub)
     _add_analyze(sub)
+    _add_replay(sub)
     _add_bag(sub)
     return parser
 
@@ -140,28 +153,57 @@ def run_demo_command(args) -> int:
     return 0
 
 
-def run_analyze_command(args) -> int:
+@contextmanager
+def _message_progress(desc: str):
+    """A ``progress(read, total)`` callback drawing a tqdm bar on stderr, created at the first
+    report (so an input error before any message prints no bar) and closed when read = total."""
     from tqdm import tqdm
 
-    from face_filter.experiments.bag_analysis import analyze_bag, format_table, format_topics
-
-    bars: list[tqdm] = []  # created at the first report, once the topics are known
+    bars: list[tqdm] = []
 
     def progress(read: int, total: int) -> None:
         if not bars:
-            bars.append(tqdm(total=total, desc="analyze", unit="msg", file=sys.stderr))
+            bars.append(tqdm(total=total, desc=desc, unit="msg", file=sys.stderr))
         bars[0].update(read - bars[0].n)
+        if read >= total:
+            bars[0].close()
 
     try:
-        result = analyze_bag(args.bag, args.out, args.truth, args.measured, args.estimates, args.landmarks,
-                             args.max_pending, progress=progress,
-                             on_warning=lambda text: print(f"face-filter analyze: warning: {text}", file=sys.stderr))
+        yield progress
     finally:
         for bar in bars:
             bar.close()
+
+
+def run_analyze_command(args) -> int:
+    from face_filter.experiments.bag_analysis import analyze_bag, format_table, format_topics
+
+    with _message_progress("analyze") as progress:
+        result = analyze_bag(args.bag, args.out, args.truth, args.measured, args.estimates, args.landmarks,
+                             args.max_pending, progress=progress,
+                             on_warning=lambda text: print(f"face-filter analyze: warning: {text}", file=sys.stderr))
     print(f"topics in {args.bag}:\n{format_topics(result.topics)}")
     print(format_table(result.summary))
     print(f"wrote {args.out / 'mse.csv'}, {args.out / 'summary.json'}, {args.out / 'figures'}")
+    return 0
+
+
+def run_replay_command(args) -> int:
+    from face_filter.experiments.replay import default_node_name, read_params_file, replay_bag, replay_settings
+
+    node_name = args.node_name or default_node_name(args.filter)
+    values = read_params_file(args.params_file, node_name) if args.params_file else {}
+    settings = replay_settings(args.filter, values, node_name)
+    with _message_progress("replay") as progress:
+        result = replay_bag(args.bag, args.out, settings, args.measured_topic, args.output_topic, progress)
+    counts = result.tracker_counts
+    print(f"{args.filter} ({settings.config.model}, {settings.implementation}): {result.measurements} measurements "
+          f"-> {result.estimates} estimates on {args.output_topic} ({counts.initialized} initialised, "
+          f"{counts.reset} resets, {counts.dropped_stale} stale dropped, {result.rejected} rejected)")
+    if result.rejected:
+        print(f"face-filter replay: warning: {result.rejected} malformed measurement(s) rejected, first: "
+              f"{result.first_rejection}", file=sys.stderr)
+    print(f"wrote {args.out} ({result.copied} input messages copied)")
     return 0
 
 
@@ -174,7 +216,7 @@ def run_bag_command(args) -> int:
 
 
 COMMANDS = {"experiment": run_experiment_command, "dataset": run_dataset_generate, "demo": run_demo_command,
-            "analyze": run_analyze_command, "bag": run_bag_command}
+            "analyze": run_analyze_command, "replay": run_replay_command, "bag": run_bag_command}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,294 @@
+"""``face-filter replay``: the filter node run offline over a recorded bag.
+
+Each measurement message goes through :func:`face_filter.io.filter_messages.filter_measurement`,
+the very function the filter node calls, with a tracker built from the node's own parameter table
+(:func:`face_filter.nodes.filter_node.filter_param_specs`: names, types, defaults, ranges), so the
+estimates are what ``ekf_node``/``ukf_node`` would publish for the same input. The output bag holds
+every input message as raw bytes plus the estimates, each logged at its measurement's log time.
+
+Parameter files are read as rcl reads them (``--ros-args --params-file``): top-level keys are
+node names, optionally nested under namespace keys, each with a ``ros__parameters`` mapping;
+``/**`` and ``*`` wildcards match; entries apply in file order, later ones win; nested mappings
+become dotted names (``ukf: {alpha: …}`` = ``ukf.alpha``); scalars are typed by rcl's rules
+(quoted = string; y/yes/true/on… = bool; integer; float; else string). Unlike the node, which
+ignores parameters it does not declare, replay rejects them, so a typo cannot pass silently.
+"""
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2
+
+from face_filter.core.filters import make_filter
+from face_filter.core.models import FilterConfig
+from face_filter.core.tracker import LandmarkTracker, TrackerCounts
+from face_filter.experiments.bag_analysis import CLOUD_TYPE, absolute_topic
+from face_filter.io.bag import BagError, Rosbag2Writer, bag_topic_info, iter_bag_messages, offered_qos_yaml
+from face_filter.io.filter_messages import config_from_parameters, filter_measurement
+from face_filter.io.pointcloud import MalformedCloudError
+from face_filter.nodes.common import ParamSpec, StartupError
+from face_filter.nodes.filter_node import DEFAULTS, filter_param_specs
+
+DEFAULT_MEASURED_TOPIC = "/landmarks/measured"
+DEFAULT_FILTERED_TOPIC = "/landmarks/filtered"
+IMPLICIT_PARAMETERS = frozenset({"use_sim_time"})  # rclpy declares it on every node
+_PARAMETERS_KEY = "ros__parameters"
+_TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
+_FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
+_C_INTEGER = re.compile(r"\s*[+-]?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)")
+_SPECIAL_FLOATS = {f"{sign}.{word}": float(f"{sign or '+'}{word.lower()}")
+                   for sign in ("", "+", "-") for word in ("inf", "Inf", "INF")}
+_SPECIAL_FLOATS.update({f".{word}": math.nan for word in ("nan", "NaN", "NAN")})
+_INT64_MAX = 2 ** 63 - 1
+
+
+# --- parameter files ----------------------------------------------------------------------------
+
+def default_node_name(filter_kind: str) -> str:
+    """The executable's node name: ``ekf_node`` or ``ukf_node``."""
+    return f"{filter_kind}_node"
+
+
+def read_params_file(path: Path, node_name: str) -> dict[str, Any]:
+    """The parameters the node ``node_name`` (``name`` or ``/ns/name``) takes from ``path``."""
+    try:
+        root = yaml.compose(path.read_text())
+    except OSError as err:
+        raise ValueError(f"cannot read parameter file {path}: {err.strerror}") from None
+    except yaml.YAMLError as err:
+        raise ValueError(f"{path} is not YAML: {' '.join(str(err).split())}") from None
+    if root is None:
+        return {}
+    node_fqn = absolute_topic(node_name)
+    values: dict[str, Any] = {}
+    for pattern, parameters in _node_entries(root, "", path):
+        if _name_pattern(pattern).fullmatch(node_fqn):
+            values.update(_flatten(parameters, "", path))
+    return values
+
+
+def _node_entries(node: yaml.Node, prefix: str, path: Path) -> list[tuple[str, yaml.MappingNode]]:
+    """(node name pattern, its ``ros__parameters`` mapping) in file order, namespaces joined."""
+    if not isinstance(node, yaml.MappingNode):
+        raise ValueError(f"{path}: line {node.start_mark.line + 1}: expected node names mapping to "
+                         f"{_PARAMETERS_KEY}")
+    entries = []
+    for key, value in node.value:
+        if key.value == _PARAMETERS_KEY:
+            if not prefix:
+                raise ValueError(f"{path}: {_PARAMETERS_KEY} at the top level; put it under a node name or /**")
+            if not isinstance(value, yaml.MappingNode):
+                raise ValueError(f"{path}: line {value.start_mark.line + 1}: {_PARAMETERS_KEY} must be a mapping")
+            entries.append((prefix, value))
+        else:
+            entries += _node_entries(value, f"{prefix}/{key.value.strip('/')}", path)
+    return entries
+
+
+def _name_pattern(pattern: str) -> re.Pattern[str]:
+    """rcl's node-name wildcards: ``/**`` is any number of tokens, ``*`` part of one token."""
+    regex = ""
+    for token in pattern.strip("/").split("/"):
+        regex += "(/[^/]+)*" if token == "**" else "/" + re.escape(token).replace(r"\*", "[^/]*")
+    return re.compile(regex)
+
+
+def _flatten(mapping: yaml.MappingNode, prefix: str, path: Path) -> dict[str, Any]:
+    """Parameter name (dotted) -> value of a ``ros__parameters`` mapping."""
+    values: dict[str, Any] = {}
+    for key, value in mapping.value:
+        name = f"{prefix}{key.value}"
+        if isinstance(value, yaml.MappingNode):
+            values.update(_flatten(value, f"{name}.", path))
+        elif isinstance(value, yaml.SequenceNode):
+            values[name] = _sequence(value, name, path)
+        else:
+            values[name] = rcl_scalar(value.value, value.style)
+    return values
+
+
+def _sequence(node: yaml.SequenceNode, name: str, path: Path) -> list[Any]:
+    """An array parameter: scalars of one type."""
+    items = []
+    for item in node.value:
+        if not isinstance(item, yaml.ScalarNode):
+            raise ValueError(f"{path}: parameter {name!r}: arrays hold scalars only")
+        items.append(rcl_scalar(item.value, item.style))
+    if len({type(item) for item in items}) > 1:
+        raise ValueError(f"{path}: parameter {name!r}: array items must all have one type, got {items}")
+    return items
+
+
+def rcl_scalar(text: str, style: str | None) -> bool | int | float | str:
+    """A YAML scalar typed as rcl_yaml_param_parser types it (module docstring)."""
+    if style in ("'", '"'):
+        return text
+    if text in _TRUE or text in _FALSE:
+        return text in _TRUE
+    if _C_INTEGER.fullmatch(text):
+        digits = text.strip()
+        number = int(digits, 8) if _is_c_octal(digits) else int(digits, 0)
+        if -_INT64_MAX - 1 <= number <= _INT64_MAX:
+            return number
+    if text in _SPECIAL_FLOATS:
+        return _SPECIAL_FLOATS[text]
+    try:
+        return float(text) if "_" not in text else text
+    except ValueError:
+        return text
+
+
+def _is_c_octal(text: str) -> bool:
+    """C's ``0nnn`` octal literal (Python's int(…, 0) refuses it)."""
+    digits = text.lstrip("+-")
+    return len(digits) > 1 and digits[0] == "0" and digits[1] not in "xX"
+
+
+# --- settings -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ReplaySettings:
+    """What the filter node would run with, resolved from its parameters."""
+
+    filter_type: str
+    implementation: str
+    n_landmarks: int
+    config: FilterConfig
+    dt_s: float
+    reset_jump_s: float
+    qos_reliability: str
+    qos_depth: int
+
+    def make_tracker(self) -> LandmarkTracker:
+        """The tracker the node builds from these parameters."""
+        landmark_filter = make_filter(self.filter_type, self.config, self.n_landmarks, self.implementation)
+        return LandmarkTracker(landmark_filter, dt_s=self.dt_s, reset_jump_s=self.reset_jump_s)
+
+
+def replay_settings(filter_kind: str, values: dict[str, Any], node_name: str) -> ReplaySettings:
+    """Resolve node parameters (defaults, then ``values``) as ``{filter_kind}_node`` would; a
+    ValueError names an unknown parameter or says what a bad one accepts."""
+    specs = {spec.name: spec for spec in filter_param_specs(filter_kind)}
+    unknown = sorted(set(values) - set(specs) - IMPLICIT_PARAMETERS)
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {', '.join(unknown)} for {node_name} "
+                         f"(it declares {', '.join(sorted(specs))})")
+    resolved = {name: spec.default for name, spec in specs.items()}
+    for name, value in values.items():
+        if name in specs:
+            resolved[name] = _checked_value(specs[name], value)
+    if resolved["filter_type"] != filter_kind:
+        raise ValueError(f"invalid parameter 'filter_type' = {resolved['filter_type']!r}: "
+                         f"replay --filter {filter_kind} runs {filter_kind!r}")
+    return ReplaySettings(
+        filter_type=filter_kind, implementation=resolved["implementation"],
+        n_landmarks=resolved["n_landmarks"], config=config_from_parameters(resolved, DEFAULTS),
+        dt_s=resolved["dt"], reset_jump_s=resolved["reset_jump_s"],
+        qos_reliability=resolved["qos_reliability"], qos_depth=resolved["qos_depth"])
+
+
+def _checked_value(spec: ParamSpec, value: Any) -> Any:
+    """``value`` if rclpy would accept it for ``spec`` (type as the default's, range, choices)."""
+    if not _same_parameter_type(spec.default, value):
+        raise ValueError(f"{spec.error(value)} (got {type(value).__name__}; rclpy does not convert)")
+    if spec.low is not None and not _in_range(value, spec.low, spec.high):
+        raise ValueError(spec.error(value))
+    try:
+        spec.check(value)
+    except StartupError as err:
+        raise ValueError(str(err)) from None
+    return value
+
+
+def _same_parameter_type(default: Any, value: Any) -> bool:
+    """True when ``value`` has the ROS parameter type of ``default`` (bool is not an integer)."""
+    if isinstance(default, list):
+        return isinstance(value, list) and all(isinstance(v, str) for v in value)
+    return type(value) is type(default)
+
+
+def _in_range(value: float, low: float, high: float) -> bool:
+    """rclpy's range check: inside [low, high] or within its tolerance of an end."""
+    return low <= value <= high or math.isclose(value, low) or math.isclose(value, high)
+
+
+# --- the replay ---------------------------------------------------------------------------------
+
+@dataclass
+class ReplayResult:
+    """Counts of one replay."""
+
+    measurements: int
+    estimates: int
+    rejected: int
+    copied: int
+    tracker_counts: TrackerCounts
+    first_rejection: str = ""
+
+
+def replay_bag(bag: Path, out: Path, settings: ReplaySettings, measured_topic: str = DEFAULT_MEASURED_TOPIC,
+               filtered_topic: str = DEFAULT_FILTERED_TOPIC,
+               progress: Callable[[int, int], None] | None = None) -> ReplayResult:
+    """Filter ``measured_topic`` of ``bag`` into a new rosbag2 folder ``out`` (module docstring).
+    ``progress(read, total)`` is called at the start, every 256 messages and at the end."""
+    if out.exists():
+        raise FileExistsError(f"{out} exists; replay writes a new rosbag2 folder")
+    topics = bag_topic_info(bag)
+    measured, filtered = absolute_topic(measured_topic), absolute_topic(filtered_topic)
+    _check_topics(topics, measured, filtered)
+    tracker = settings.make_tracker()
+    result = ReplayResult(0, 0, 0, 0, tracker.counts)
+    total = sum(info.message_count for info in topics.values())
+    if progress:
+        progress(0, total)
+    with Rosbag2Writer(out) as writer:
+        for name, info in topics.items():
+            writer.add_topic(name, info.type_name, info.serialization_format, info.offered_qos_profiles)
+        writer.add_topic(filtered, CLOUD_TYPE, offered_qos_profiles=offered_qos_yaml(
+            reliability=settings.qos_reliability, depth=settings.qos_depth))
+        for read, message in enumerate(iter_bag_messages(bag), start=1):
+            writer.write(message.topic, message.data, message.log_time_ns)
+            result.copied += 1
+            if message.topic == measured:
+                estimate = _filter_one(tracker, message.data, settings.n_landmarks, result)
+                if estimate is not None:
+                    writer.write(filtered, estimate, message.log_time_ns)
+            if progress and read % 256 == 0:
+                progress(read, total)
+    if progress:
+        progress(result.copied, max(result.copied, total))
+    return result
+
+
+def _check_topics(topics: dict, measured: str, filtered: str) -> None:
+    """The measured topic must be a PointCloud2 in the bag; the output topic must not be there."""
+    if measured not in topics:
+        raise BagError(f"topic {measured} is not in the bag (topics: {sorted(topics) or 'none'}); "
+                       f"pass --measured-topic")
+    if topics[measured].type_name != CLOUD_TYPE:
+        raise BagError(f"topic {measured} is {topics[measured].type_name}, not {CLOUD_TYPE}")
+    if filtered in topics:
+        raise BagError(f"the bag already has {filtered}; write the replay elsewhere with "
+                       f"--output-topic (e.g. {filtered}_replay)")
+
+
+def _filter_one(tracker: LandmarkTracker, cdr: bytes, n_landmarks: int, result: ReplayResult) -> bytes | None:
+    """CDR of the estimate answering one measurement, or None (dropped as stale, or rejected)."""
+    result.measurements += 1
+    try:
+        _, estimate = filter_measurement(tracker, deserialize_message(cdr, PointCloud2), n_landmarks)
+    except (MalformedCloudError, RuntimeError) as err:
+        result.rejected += 1
+        result.first_rejection = result.first_rejection or str(err)
+        return None
+    if estimate is None:
+        return None
+    result.estimates += 1
+    return serialize_message(estimate)

@@ -1,0 +1,237 @@
+"""`face-filter replay`: parameter files read as rcl reads them, estimates equal to a direct tracker
+run and, byte for byte, to what a live ukf_node publishes for the same bag."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from ros_env import launch, ros_env, spin_until  # noqa: F401 (fixtures)
+from sensor_msgs.msg import PointCloud2
+from std_msgs.msg import Float64MultiArray
+
+from face_filter.cli import main
+from face_filter.core.filters import make_filter
+from face_filter.core.models import FilterConfig
+from face_filter.core.tracker import LandmarkTracker
+from face_filter.experiments.replay import rcl_scalar, read_params_file, replay_bag, replay_settings
+from face_filter.io.bag import Rosbag2Writer, iter_bag_messages
+from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
+from face_filter.nodes.common import landmark_qos
+
+N = 54
+T0_NS = 1_700_000_000_000_000_000
+FRAME_NS = 33_333_333
+CLOUD, ARRAY = "sensor_msgs/msg/PointCloud2", "std_msgs/msg/Float64MultiArray"
+MEASURED, FILTERED, OTHER = "/landmarks/measured", "/landmarks/filtered", "/evaluation/mse"
+FIELDS = ("x", "y", "z", "var_x", "var_y", "var_z")
+PARAMS = """\
+/**:
+  ros__parameters:
+    measurement_noise_std: 0.002
+    ukf:
+      alpha: 0.5
+      kappa: 1.0
+    use_sim_time: false
+publisher_node:
+  ros__parameters:
+    fps: 30.0
+ukf_node:
+  ros__parameters:
+    ukf.beta: 3.0
+    process_noise_std: 0.001
+"""
+
+
+def _measurement_stamps_ns() -> list[int]:
+    """30 frames, then a repeated stamp (dropped as stale), then a jump back of 2 s (a reset)."""
+    stamps = [T0_NS + k * FRAME_NS for k in range(30)]
+    return stamps + [stamps[-1], stamps[-1] - 2_000_000_000, stamps[-1] - 2_000_000_000 + FRAME_NS]
+
+
+def _input_messages() -> list[tuple[str, str, int, bytes]]:
+    """Measurements (one landmark occluded in each; message 5 malformed) and an unrelated topic."""
+    rng = np.random.default_rng(11)
+    base = rng.normal(0.0, 0.05, (N, 3)) + [0.0, 0.0, 0.6]
+    messages = []
+    for k, stamp_ns in enumerate(_measurement_stamps_ns()):
+        z = base + 0.001 * k + rng.normal(0.0, 0.002, (N, 3))
+        z[k % N] = np.nan
+        cloud = landmarks_to_cloud(z[:-1] if k == 5 else z, stamp_ns, "camera_optical_frame")
+        log_ns = T0_NS + k * FRAME_NS + 500_000
+        messages.append((MEASURED, CLOUD, log_ns, serialize_message(cloud)))
+        messages.append((OTHER, ARRAY, log_ns + 1, serialize_message(Float64MultiArray(data=[k / 3]))))
+    return messages
+
+
+@pytest.fixture
+def input_bag(tmp_path) -> Path:
+    with Rosbag2Writer(tmp_path / "input") as writer:
+        writer.add_topic(MEASURED, CLOUD)
+        writer.add_topic(OTHER, ARRAY)
+        for topic, _, log_ns, data in _input_messages():
+            writer.write(topic, data, log_ns)
+    return tmp_path / "input"
+
+
+@pytest.fixture
+def params_file(tmp_path) -> Path:
+    path = tmp_path / "params.yaml"
+    path.write_text(PARAMS)
+    return path
+
+
+def _replayed(bag: Path, out: Path, params_file: Path | None = None) -> list[PointCloud2]:
+    values = read_params_file(params_file, "ukf_node") if params_file else {}
+    replay_bag(bag, out, replay_settings("ukf", values, "ukf_node"))
+    return [deserialize_message(m.data, PointCloud2) for m in iter_bag_messages(out, [FILTERED])]
+
+
+# -- parameter files ------------------------------------------------------------------------------
+
+def test_params_file_resolution_matches_rcl(tmp_path, ros_env):
+    """The same file through rcl (a node's parameter overrides) and through read_params_file."""
+    path = tmp_path / "p.yaml"
+    path.write_text(PARAMS + """\
+face:
+  ukf_node:
+    ros__parameters:
+      dt: 9.0
+/**/ukf_node:
+  ros__parameters:
+    text: 'yes'
+    flag: on
+    octal: 010
+    hex: 0x1F
+    exp: 1e-3
+    word: hello
+    list: [a, b]
+/*:
+  ros__parameters:
+    measurement_noise_std: 0.003
+""")
+    context = Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context,
+               domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        node = Node("ukf_node", context=context)
+        expected = {name: p.value for name, p in node._parameter_overrides.items()}
+        node.destroy_node()
+    finally:
+        context.try_shutdown()
+    assert read_params_file(path, "ukf_node") == expected
+    assert expected["measurement_noise_std"] == 0.003 and "dt" not in expected
+    assert read_params_file(path, "/face/ukf_node")["dt"] == 9.0
+
+
+@pytest.mark.parametrize("text, style, value", [
+    ("1", None, 1), ("-0x10", None, -16), ("010", None, 8), ("1.5", None, 1.5), ("1e-3", None, 1e-3),
+    ("-.inf", None, -math.inf), ("Yes", None, True), ("OFF", None, False), ("true", "'", "true"),
+    ("1_000", None, "1_000"), ("abc", None, "abc"),
+])
+def test_scalars_are_typed_like_rcl(text, style, value):
+    assert rcl_scalar(text, style) == value and type(rcl_scalar(text, style)) is type(value)
+
+
+def test_settings_take_defaults_then_the_file(params_file):
+    settings = replay_settings("ukf", read_params_file(params_file, "ukf_node"), "ukf_node")
+    assert settings.config == FilterConfig(measurement_noise_std=0.002, process_noise_std=0.001,
+                                           alpha=0.5, beta=3.0, kappa=1.0)
+    assert (settings.n_landmarks, settings.dt_s, settings.implementation) == (54, 0.0, "fast")
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"bogus": 1, "ukf.alfa": 0.1}, "unknown parameter(s) bogus, ukf.alfa for ukf_node"),
+    ({"ukf.alpha": 1}, "invalid parameter 'ukf.alpha' = 1: must be a float"),
+    ({"qos_depth": 0}, "invalid parameter 'qos_depth' = 0: must be an integer in [1, 100000]"),
+    ({"model": "spline"}, "invalid parameter 'model' = 'spline'"),
+    ({"filter_type": "ekf"}, "invalid parameter 'filter_type' = 'ekf'"),
+    ({"measurement_noise_std": 0.0, "process_noise_std": 0.0}, "cannot both be 0"),
+])
+def test_bad_parameters_are_errors_naming_them(values, message):
+    with pytest.raises(ValueError) as excinfo:
+        replay_settings("ukf", values, "ukf_node")
+    assert message in str(excinfo.value)
+
+
+# -- replay ---------------------------------------------------------------------------------------
+
+def test_replay_copies_the_input_and_equals_a_direct_tracker_run(tmp_path, input_bag, params_file):
+    estimates = _replayed(input_bag, tmp_path / "out", params_file)
+    settings = replay_settings("ukf", read_params_file(params_file, "ukf_node"), "ukf_node")
+    tracker = LandmarkTracker(make_filter("ukf", settings.config, N))
+    expected = []
+    measurements = [deserialize_message(data, PointCloud2) for topic, _, _, data in _input_messages()
+                    if topic == MEASURED]
+    for msg in measurements:
+        if msg.width == N and tracker.process(cloud_to_points(msg), cloud_stamp_ns(msg)).has_estimate:
+            filt = tracker.filter
+            expected.append((msg.header, np.hstack([filt.positions, filt.position_variances]).astype(np.float32)))
+    assert len(estimates) == len(expected) == len(_measurement_stamps_ns()) - 2  # malformed and stale
+    for estimate, (header, values) in zip(estimates, expected):
+        assert estimate.header == header
+        np.testing.assert_array_equal(cloud_to_points(estimate, FIELDS).astype(np.float32), values)
+
+    out = list(iter_bag_messages(tmp_path / "out"))
+    assert [m for m in out if m.topic != FILTERED] == list(iter_bag_messages(input_bag))
+    measured_log_ns = {cloud_stamp_ns(deserialize_message(m.data, PointCloud2)): m.log_time_ns
+                       for m in reversed(out) if m.topic == MEASURED}
+    assert all(m.log_time_ns == measured_log_ns[cloud_stamp_ns(deserialize_message(m.data, PointCloud2))]
+               for m in out if m.topic == FILTERED)
+
+
+def test_cli_errors_are_one_line(tmp_path, input_bag, params_file, capsys):
+    base = ["replay", str(input_bag), "--filter", "ukf", "--out"]
+    assert main([*base, str(tmp_path / "a"), "--measured-topic", "/nope"]) == 2
+    assert main([*base, str(tmp_path / "b"), "--output-topic", OTHER]) == 2
+    assert main([*base, str(input_bag)]) == 2
+    assert main([*base, str(tmp_path / "c"), "--params-file", str(tmp_path / "missing.yaml")]) == 2
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert len(errors) == 4 and all(line.startswith("face-filter replay: error: ") for line in errors)
+    assert "/nope is not in the bag" in errors[0] and "already has /evaluation/mse" in errors[1]
+    assert "exists" in errors[2] and "cannot read parameter file" in errors[3]
+
+
+def test_replay_equals_the_live_ukf_node_byte_for_byte(tmp_path, input_bag, params_file, ros_env, launch):
+    """The bag's measurement bytes published to a ukf_node subprocess started with the same
+    parameter file: every estimate it publishes equals replay's, header, layout and data bytes."""
+    replayed = _replayed(input_bag, tmp_path / "out", params_file)
+    node = launch("ukf_node", "--ros-args", "--params-file", str(params_file))
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        live = _play_through_node(context, [m.data for m in iter_bag_messages(input_bag, [MEASURED])],
+                                  len(replayed))
+    finally:
+        context.try_shutdown()
+    assert node.proc.poll() is None, node.stderr()
+    assert len(live) == len(replayed)
+    for got, want in zip(live, replayed):
+        assert (got.header, got.fields, got.point_step, got.width, got.is_dense) == \
+               (want.header, want.fields, want.point_step, want.width, want.is_dense)
+        assert bytes(got.data) == bytes(want.data)
+
+
+def _play_through_node(context: Context, measurements: list[bytes], expected: int) -> list[PointCloud2]:
+    """Publish raw CDR measurements (reliable, depth 100) and collect the node's estimates."""
+    client = Node("replay_test_player", context=context)
+    qos = landmark_qos("reliable", 100)
+    publisher = client.create_publisher(PointCloud2, "landmarks/measured", qos)
+    received: list[PointCloud2] = []
+    client.create_subscription(PointCloud2, "landmarks/filtered", received.append, qos)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(client)
+    spin_until(executor, lambda: publisher.get_subscription_count() >= 1
+               and client.count_publishers("landmarks/filtered") >= 1, timeout_s=30.0, what="ukf_node")
+    for data in measurements:
+        publisher.publish(data)
+    spin_until(executor, lambda: len(received) >= expected, timeout_s=30.0, what=f"{expected} estimates")
+    executor.shutdown()
+    client.destroy_node()
+    return received
