@@ -1,0 +1,78 @@
+# face_filter: ROS 2 parameters of every node (DESIGN.md › Interfaces). SI units: m, s.
+#
+#   ros2 run face_filter ukf_node --ros-args --params-file config/face_filter.yaml -p ukf.alpha:=0.5
+#   ros2 launch face_filter face_filter.launch.py            (uses the installed copy of this file)
+#
+# Values shown are the defaults. Everything sits under `/**` (every node; a node ignores the
+# parameters it does not declare), so a later `-p name:=value` overrides this file. A node-name key
+# (e.g. `ukf_node:`) would take precedence over `-p` regardless of order: rcl prefers node-specific
+# entries; to set one node only, use `-p ukf_node:name:=value`.
+# Floats need a decimal point (0.0, 1.0e-06): an integer where a float is expected is a start-up
+# error. Every node exits at start-up with a one-line error naming the parameter and its allowed
+# range when a value is invalid. "read-only" parameters are fixed at start-up; the others change
+# live with `ros2 param set`, and an invalid value is rejected with the reason.
+
+/**:
+  ros__parameters:
+    # ---- every node ------------------------------------------------------------------------
+    qos_reliability: reliable   # QoS of the landmark topics and evaluation/mse: reliable | best_effort. read-only
+    qos_depth: 100              # KEEP_LAST history depth, messages, [1, 100000]. read-only
+
+    # ---- publisher_node: plays one sequence on landmarks/ground_truth and landmarks/measured --
+    # (all read-only)
+    dataset: ""                 # UPNA-layout root folder; "" = the embedded synthetic database
+    user: 1                     # user number, 1-based, [1, 99]
+    video: 1                    # video number, 1-based, [1, 99]
+    face_model: ""              # path of a 54x3 model file (mm) replacing ROOT/User_XX/user_XX_model3D.txt; "" = none
+    fps: 30.0                   # Hz, [0.1, 10000.0]; frame k is stamped start + round(k * 1e9 / fps) ns
+    rate_scale: 1.0             # [0.0, 1000.0]; 1 = real time, k = k x faster,
+                                # 0 = each frame once every subscriber acknowledged the previous one
+    loop: false                 # replay forever (noise realization = loop index; stamps keep increasing)
+    seed: 0                     # noise seed, [0, 2147483647]; same seed and sigma_m = the offline experiment's noise
+    wait_for_subscribers: 0     # start once each topic has this many matched subscribers, [0, 1000]
+    wait_for_measured_subscribers: 0  # ... and landmarks/measured at least this many, [0, 1000]
+    frame_id: camera_optical_frame    # header.frame_id (x right, y down, z forward)
+
+    # ---- shared by publisher_node and the filter nodes -------------------------------------------
+    measurement_noise_std: 0.001  # sigma_m, m, [0.0, 1.0]. publisher: std of the Gaussian noise it adds
+                                  # (read-only); filters: R = sigma_m^2 I (live)
+
+    # ---- filter nodes: ekf_node, ukf_node, filter_node ------------------------------------------
+    # landmarks/measured -> landmarks/filtered (x, y, z, var_x, var_y, var_z; the measurement's
+    # header), /diagnostics (diagnostic_msgs/DiagnosticArray), service ~/reset (std_srvs/Trigger).
+    # filter_type (ekf | ukf, read-only) is preset by ekf_node / ukf_node; see filter_node below.
+    model: random_walk          # static | random_walk | constant_velocity. read-only
+    implementation: fast        # fast (batched per landmark) | reference (filterpy full state, slow). read-only
+    n_landmarks: 54             # points per message, [1, 100000]. read-only
+    process_noise_std: 0.0005   # sigma_w, m, [0.0, 1.0]; not 0 together with measurement_noise_std
+    velocity_noise_std: 0.05    # sigma_v, m/s, [0.0, 100.0]; random_walk: Q = (sigma_v^2 dt^2 + sigma_w^2) I;
+                                # constant_velocity: std of the initial velocity
+    acceleration_noise_std: 1.0 # sigma_a, m/s^2, [0.0, 1000.0]; constant_velocity only
+    initial_covariance: 1.0e-06 # p0, m^2, [0.0, 1.0]; P0 = p0 I, used at the next (re)initialisation
+    dt: 0.0                     # s, [0.0, 10.0]; 0 = from the header stamps
+    reset_jump_s: 1.0           # s, [0.001, 1000000.0]; a stamp older than the last by more resets the filter
+    ukf:                        # Merwe scaled sigma points (UKF only)
+      alpha: 0.001              # spread, [1.0e-06, 1.0]
+      beta: 2.0                 # prior knowledge, [0.0, 10.0]; 2 is optimal for Gaussians
+      kappa: 0.0                # secondary scaling, [-2.0, 100.0]
+      sqrt_floor: 1.0e-15       # m^2, [0.0, 0.001]; sqrt((n + lambda)(P + floor I)) stays defined as P -> 0
+    diagnostics_period_s: 1.0   # period of /diagnostics, s, [0.05, 60.0]. read-only
+
+    # ---- evaluator_node ------------------------------------------------------------------------
+    # Subscribes landmarks/ground_truth, measured_topic and estimate_topics (raw CDR), records them
+    # into OUTPUT_DIR/bag (rosbag2, MCAP) exactly as received, matches each message to the ground
+    # truth with the same header stamp, and writes OUTPUT_DIR/mse.csv and summary.json.
+    # evaluation/mse is diagnostic_msgs/DiagnosticArray, one message per (topic, frame) match:
+    #   header.stamp = the frame's stamp, header.frame_id = the ground truth's frame;
+    #   status[0].name = the scored topic (resolved, e.g. /landmarks/filtered), level OK,
+    #   status[0].values: mse_mm2 (mm^2), rmse_mm (mm), frame (0-based ground-truth index), stamp_ns.
+    # (all read-only)
+    estimate_topics: [landmarks/filtered]   # PointCloud2 topics to score
+    measured_topic: landmarks/measured      # also scored (the raw baseline) and recorded
+    max_pending: 2000           # stamps buffered per topic awaiting a match, [1, 1000000]; evictions counted
+    # output_dir: REQUIRED, no default (empty = start-up error); OUTPUT_DIR/bag must not exist yet.
+    #   Give it on the command line: -p output_dir:=/tmp/face_filter_eval
+
+filter_node:
+  ros__parameters:
+    filter_type: ekf            # ekf | ukf. read-only (ekf_node / ukf_node refuse anything but their own)
