@@ -1,5 +1,8 @@
 """The landmark filter node: ``landmarks/measured`` → ``LandmarkTracker`` → ``landmarks/filtered``.
 
+Each message goes through :func:`face_filter.io.filter_messages.filter_measurement`, which
+``face-filter replay`` also calls, so a replayed bag gives the bytes this node publishes.
+
 ``filter_node`` takes ``filter_type`` (default ``ekf``); ``ekf_node`` and ``ukf_node`` are the same
 node with it preset. All filter semantics (first message, occlusion, stale and jumping stamps) live
 in :mod:`face_filter.core.tracker`; this node decodes, calls ``tracker.process`` and encodes.
