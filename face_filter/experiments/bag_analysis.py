@@ -4,9 +4,9 @@ Any rosbag2 folder or bare ``.mcap`` with the landmark topics (the evaluator's `
 ``ros2 bag record -s mcap``, a replay's output) is read as a stream (:func:`iter_bag_messages`).
 Estimates are matched to ground truth by exact header stamp in bounded buffers (``max_pending``
 stamps per topic, oldest evicted first), as the evaluator node does; ``frame`` is the 0-based
-index of the ground-truth message in log-time order. Memory holds the buffers, one
-(stamp, frame, MSE) triple per matched frame and the tracks of the few plotted landmarks, so it
-does not grow with the size of the point clouds.
+index of the ground-truth message in log-time order. Memory holds the buffers, a (stamp, MSE)
+pair per matched frame (16 bytes) and the plotted landmarks' tracks on at most
+``MAX_TRACK_FRAMES`` frames, so it does not grow with the size of the point clouds.
 
 Outputs: ``OUT/mse.csv`` (``topic,stamp_ns,frame,mse_mm2``, the evaluator's schema),
 ``OUT/summary.json``, ``OUT/figures/mse_over_time.png`` and ``OUT/figures/landmark_tracks.png``.
@@ -19,7 +19,7 @@ import re
 import warnings
 from array import array
 from collections import OrderedDict
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -39,6 +39,7 @@ MEASURED_SUFFIX = "landmarks/measured"
 CSV_HEADER = "topic,stamp_ns,frame,mse_mm2\n"
 DEFAULT_LANDMARKS = (1, 11, 30, 38)  # 1-based, as the experiment's figures
 DEFAULT_MAX_PENDING = 2000
+MAX_TRACK_FRAMES = 20_000  # landmark tracks keep every k-th ground-truth frame beyond this
 _LANDMARK_TOPIC = re.compile(r"(^|/)landmarks/")
 
 
@@ -114,24 +115,31 @@ def _unique_suffix(candidates: list[str], suffix: str, topics: dict[str, TopicIn
 # --- matching -----------------------------------------------------------------------------------
 
 @dataclass
-class TopicScores:
-    """Per-frame results of one scored topic, as compact arrays (8 bytes a value)."""
+class Track:
+    """Stamps and the chosen landmarks' x, y, z (m, float32 as in the messages) on some frames."""
 
     stamps_ns: array = field(default_factory=lambda: array("q"))
-    frames: array = field(default_factory=lambda: array("q"))
+    positions_m: array = field(default_factory=lambda: array("f"))  # per stamp: landmarks × xyz
+
+
+@dataclass
+class TopicScores:
+    """Per-frame results of one scored topic, as compact arrays."""
+
+    stamps_ns: array = field(default_factory=lambda: array("q"))
     mse_mm2: array = field(default_factory=lambda: array("d"))
-    tracks_m: array = field(default_factory=lambda: array("d"))  # per match: chosen landmarks × xyz
+    track: Track = field(default_factory=Track)
     received: int = 0
     rejected: int = 0
     evicted_unmatched: int = 0
 
 
 @dataclass
-class TruthTrack:
-    """Ground-truth stamps and the chosen landmarks' positions, per truth frame."""
+class TruthCounts:
+    """Ground-truth messages seen, rejected and evicted unmatched, and the plotted track."""
 
-    stamps_ns: array = field(default_factory=lambda: array("q"))
-    tracks_m: array = field(default_factory=lambda: array("d"))
+    track: Track = field(default_factory=Track)
+    first_stamp_ns: int | None = None
     received: int = 0
     rejected: int = 0
     evicted: int = 0
@@ -142,14 +150,15 @@ class StreamingScorer:
     match with :func:`mse_mm2`; rows go to ``csv`` as they are found."""
 
     def __init__(self, selection: TopicSelection, landmarks: Sequence[int], csv: IO[str],
-                 max_pending: int = DEFAULT_MAX_PENDING) -> None:
-        if max_pending < 1:
-            raise ValueError(f"max_pending must be >= 1, got {max_pending}")
+                 max_pending: int = DEFAULT_MAX_PENDING, track_every: int = 1) -> None:
+        if max_pending < 1 or track_every < 1:
+            raise ValueError(f"max_pending and track_every must be >= 1, got {max_pending}, {track_every}")
         self.selection = selection
         self.landmark_index = np.asarray(landmarks, dtype=int) - 1
         self.csv = csv
         self.max_pending = max_pending
-        self.truth = TruthTrack()
+        self.track_every = track_every
+        self.truth = TruthCounts()
         self.scores = {topic: TopicScores() for topic in selection.scored}
         self._truth_buffer: OrderedDict[int, tuple[int, np.ndarray]] = OrderedDict()
         self._pending: dict[str, OrderedDict[int, np.ndarray]] = {t: OrderedDict() for t in selection.scored}
@@ -172,7 +181,7 @@ class StreamingScorer:
         else:
             self._add_estimate(topic, stamp_ns, points_m)
 
-    def _reject(self, topic: str, counts: TopicScores | TruthTrack, reason: str) -> None:
+    def _reject(self, topic: str, counts: TopicScores | TruthCounts, reason: str) -> None:
         """Count an undecodable message; keep the first few reasons for the summary."""
         counts.rejected += 1
         if len(self.rejections) < 10:
@@ -181,8 +190,9 @@ class StreamingScorer:
     def _add_truth(self, stamp_ns: int, truth_m: np.ndarray) -> None:
         frame = self.truth_frames
         self.truth_frames += 1
-        self.truth.stamps_ns.append(stamp_ns)
-        self.truth.tracks_m.extend(self._chosen(truth_m))
+        if self.truth.first_stamp_ns is None:
+            self.truth.first_stamp_ns = stamp_ns
+        self._add_to_track(self.truth.track, frame, stamp_ns, truth_m)
         self._truth_buffer[stamp_ns] = (frame, truth_m)
         self._truth_buffer.move_to_end(stamp_ns)
         if len(self._truth_buffer) > self.max_pending:
@@ -210,17 +220,20 @@ class StreamingScorer:
             return
         mse = float(mse_mm2(estimate_m, truth_m))
         scores.stamps_ns.append(stamp_ns)
-        scores.frames.append(frame)
         scores.mse_mm2.append(mse)
-        scores.tracks_m.extend(self._chosen(estimate_m))
+        self._add_to_track(scores.track, frame, stamp_ns, estimate_m)
         self.csv.write(f"{topic},{stamp_ns},{frame},{mse!r}\n")
 
-    def _chosen(self, points_m: np.ndarray) -> Iterable[float]:
-        """x, y, z of the chosen landmarks (NaN for one the cloud does not have)."""
-        chosen = np.full((self.landmark_index.size, 3), np.nan)
+    def _add_to_track(self, track: Track, frame: int, stamp_ns: int, points_m: np.ndarray) -> None:
+        """Keep the chosen landmarks' x, y, z (NaN for one the cloud lacks) on every
+        ``track_every``-th ground-truth frame."""
+        if frame % self.track_every:
+            return
+        chosen = np.full((self.landmark_index.size, 3), np.nan, dtype=np.float32)
         present = self.landmark_index < points_m.shape[0]
         chosen[present] = points_m[self.landmark_index[present]]
-        return chosen.ravel().tolist()
+        track.stamps_ns.append(stamp_ns)
+        track.positions_m.frombytes(chosen.tobytes())
 
 
 # --- statistics and outputs ---------------------------------------------------------------------
@@ -318,7 +331,8 @@ def analyze_bag(bag: Path, out_dir: Path, truth: str | None = None, measured: st
         out_dir.mkdir(parents=True, exist_ok=True)
         with (out_dir / "mse.csv").open("w") as csv:
             csv.write(CSV_HEADER)
-            scorer = StreamingScorer(selection, landmarks, csv, max_pending)
+            track_every = -(-topics[selection.truth].message_count // MAX_TRACK_FRAMES) or 1
+            scorer = StreamingScorer(selection, landmarks, csv, max_pending, track_every)
             _stream(bag, scorer, sum(topics[t].message_count for t in (selection.truth, *selection.scored)),
                     progress)
     for text in _reader_warnings(caught):

@@ -1,5 +1,6 @@
-"""Figures of ``face-filter analyze``: per-frame MSE over time per topic, and real against
-estimated x, y, z of the chosen landmarks. Long series are decimated for drawing only."""
+"""Figures of ``face-filter analyze``: per-frame MSE over time per topic (long series decimated
+for drawing), and real against estimated x, y, z of the chosen landmarks (tracks as kept by
+the scorer)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -28,7 +29,7 @@ def _every(n: int) -> int:
 
 def _time_origin_ns(scorer: StreamingScorer) -> int:
     """The first ground-truth stamp (0 when there is none)."""
-    return scorer.truth.stamps_ns[0] if scorer.truth.stamps_ns else 0
+    return scorer.truth.first_stamp_ns or 0
 
 
 def plot_mse_over_time(scorer: StreamingScorer, fig_dir: Path) -> Path:
@@ -60,12 +61,11 @@ def plot_landmark_tracks(scorer: StreamingScorer, fig_dir: Path) -> Path:
     landmarks = (scorer.landmark_index + 1).tolist()
     origin_ns = _time_origin_ns(scorer)
     fig, axes = plt.subplots(len(landmarks), 3, figsize=(12, 2.4 * len(landmarks)), squeeze=False, sharex=True)
-    series = [("ground truth", scorer.truth.stamps_ns, scorer.truth.tracks_m, dict(color="k", lw=1.4, zorder=3))]
-    series += [(topic, s.stamps_ns, s.tracks_m, dict(lw=0.9)) for topic, s in scorer.scores.items()]
-    for label, stamps_ns, tracks_m, style in series:
-        step = _every(len(stamps_ns))
-        t_s = (np.asarray(stamps_ns, dtype=np.int64)[::step] - origin_ns) / NS_PER_S
-        xyz_mm = np.asarray(tracks_m).reshape(len(stamps_ns), len(landmarks), 3)[::step] * MM_PER_M
+    series = [("ground truth", scorer.truth.track, dict(color="k", lw=1.4, zorder=3))]
+    series += [(topic, s.track, dict(lw=0.9)) for topic, s in scorer.scores.items()]
+    for label, track, style in series:
+        t_s = (np.asarray(track.stamps_ns, dtype=np.int64) - origin_ns) / NS_PER_S
+        xyz_mm = np.asarray(track.positions_m, dtype=float).reshape(len(t_s), len(landmarks), 3) * MM_PER_M
         for row in range(len(landmarks)):
             for col in range(3):
                 axes[row, col].plot(t_s, xyz_mm[:, row, col], label=label, **style)
