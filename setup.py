@@ -30,7 +30,6 @@ setup(
     maintainer_email="face-filter@example.com",
     description="EKF/UKF tracking of 3D facial landmarks and head pose for ROS 2 Jazzy.",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": ["face-filter = face_filter.cli:main"] + NODE_SCRIPTS,
     },
