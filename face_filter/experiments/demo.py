@@ -73,11 +73,14 @@ def run_demo(out_dir: str | os.PathLike[str], user: int = 1, video: int = 1, *, 
         _start_receivers(procs, out, measurement_noise_std)
         with _Monitor(domain_id) as monitor:
             monitor.wait_for_graph(procs, GRAPH_TIMEOUT_S)
+            echo(f"demo: evaluator, ekf_node, ukf_node up after {time.monotonic() - start_s:.1f} s; "
+                 "starting publisher_node")
             publisher = procs.start("publisher_node", publisher_params)
             monitor.wait_for_exit(procs, publisher, start_s + timeout_s)
             if publisher.returncode != 0:
                 raise DemoError(f"publisher_node exited with {publisher.returncode}: {procs.tail('publisher_node')}")
             monitor.wait_until_scored(procs, n_frames, QUIET_AFTER_PUBLISHER_S)
+        echo(f"demo: sequence played and scored after {time.monotonic() - start_s:.1f} s; stopping the nodes")
         procs.stop_all()
         procs.check_clean_exit("evaluator_node")
     summary = json.loads((out / "summary.json").read_text())

@@ -124,6 +124,8 @@ class PublisherNode(Node):
                 return
             start_ns = self.get_clock().now().nanoseconds
             start_s = time.monotonic()
+            self.get_logger().info(f"playing at rate_scale {self.params['rate_scale']:g}"
+                                   f"{', looping' if self.params['loop'] else ''}")
             loop_index = 0
             while self._play_once(loop_index, start_ns, start_s) and self.params["loop"]:
                 loop_index += 1
