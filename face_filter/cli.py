@@ -192,8 +192,8 @@ def run_replay_command(args) -> int:
     from face_filter.experiments.replay import default_node_name, read_params_file, replay_bag, replay_settings
 
     node_name = args.node_name or default_node_name(args.filter)
-    values = read_params_file(args.params_file, node_name) if args.params_file else {}
-    settings = replay_settings(args.filter, values, node_name)
+    entries = read_params_file(args.params_file, node_name) if args.params_file else []
+    settings = replay_settings(args.filter, entries, node_name)
     with _message_progress("replay") as progress:
         result = replay_bag(args.bag, args.out, settings, args.measured_topic, args.output_topic, progress)
     counts = result.tracker_counts

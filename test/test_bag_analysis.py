@@ -4,16 +4,23 @@ from __future__ import annotations
 import csv
 import json
 import re
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rclpy
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-from rclpy.serialization import serialize_message
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message, serialize_message
+from ros_env import launch, ros_args, ros_env, spin_until  # noqa: F401 (fixtures)
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
 
 from face_filter.cli import main
@@ -21,6 +28,7 @@ from face_filter.core.metrics import mse_mm2
 from face_filter.experiments.bag_analysis import analyze_bag
 from face_filter.io.bag import Rosbag2Writer, describe_bag, ros2msg_definition
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
+from face_filter.nodes.common import landmark_qos
 
 N = 54
 FRAMES = 40
@@ -106,9 +114,6 @@ WRITERS = {
 
 def _expected_rows(messages) -> list[tuple[str, int, int, float]]:
     """(topic, stamp, frame, MSE) computed directly with mse_mm2 on the decoded arrays."""
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import PointCloud2
-
     decoded = [(topic, deserialize_message(data, PointCloud2)) for topic, type_name, _, data in messages
                if type_name == CLOUD]
     truth = {}
@@ -237,3 +242,43 @@ def test_bag_info_reports_topics_times_and_compression(tmp_path, messages, capsy
     assert f"Topic: {FILTERED} | Type: {CLOUD} | Count: {FRAMES - 2} | Serialization Format: cdr" in out
     assert "Storage id:        mcap" in out and "mcap chunks zstd" in out
     assert f"Messages:          {len(messages)}" in out
+
+
+def test_analysis_of_an_evaluator_bag_reproduces_its_mse_csv_and_summary(tmp_path, messages, ros_env, launch):
+    """The evaluator node records and scores the stream live; analyze must find the same rows
+    (same schema, same frames, same float MSE) and statistics in the bag it wrote."""
+    out = tmp_path / "eval"
+    evaluator = launch("evaluator_node", *ros_args(output_dir=str(out)))
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        _publish_to_evaluator(context, [m for m in messages if m[1] == CLOUD], out)
+    finally:
+        context.try_shutdown()
+    assert evaluator.stop(signal.SIGTERM) == 0, evaluator.stderr()
+    summary = analyze_bag(out / "bag", tmp_path / "analysis").summary
+    assert _csv_rows(tmp_path / "analysis" / "mse.csv") == _csv_rows(out / "mse.csv") == _expected_rows(messages)
+    live = json.loads((out / "summary.json").read_text())["topics"]
+    for topic, stats in live.items():
+        for key in ("frames", "mean_mse_mm2", "median_mse_mm2", "p95_mse_mm2", "max_mse_mm2", "rmse_mm"):
+            assert summary["topics"][topic][key] == stats[key]
+
+
+def _publish_to_evaluator(context: Context, clouds, out: Path) -> None:
+    """Publish the stored CDR of each cloud topic (reliable) once the evaluator listens, then wait
+    until its mse.csv holds every match."""
+    node = Node("analysis_test_feeder", context=context)
+    qos = landmark_qos("reliable", 100)
+    publishers = {topic: node.create_publisher(PointCloud2, topic, qos) for topic in (TRUTH, MEASURED, FILTERED)}
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    spin_until(executor, lambda: all(p.get_subscription_count() >= 1 for p in publishers.values()),
+               timeout_s=30.0, what="evaluator subscriptions")
+    for topic, _, _, data in clouds:
+        publishers[topic].publish(data)
+    expected_rows = sum(1 for topic, *_ in clouds if topic != TRUTH)
+    spin_until(executor, lambda: (out / "mse.csv").is_file()
+               and len((out / "mse.csv").read_text().splitlines()) > expected_rows,
+               timeout_s=30.0, what="evaluator mse.csv")
+    executor.shutdown()
+    node.destroy_node()

@@ -20,7 +20,7 @@ from face_filter.cli import main
 from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
-from face_filter.experiments.replay import rcl_scalar, read_params_file, replay_bag, replay_settings
+from face_filter.experiments.replay import ParamsEntry, rcl_scalar, read_params_file, replay_bag, replay_settings
 from face_filter.io.bag import Rosbag2Writer, iter_bag_messages
 from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
 from face_filter.nodes.common import landmark_qos
@@ -31,6 +31,7 @@ FRAME_NS = 33_333_333
 CLOUD, ARRAY = "sensor_msgs/msg/PointCloud2", "std_msgs/msg/Float64MultiArray"
 MEASURED, FILTERED, OTHER = "/landmarks/measured", "/landmarks/filtered", "/evaluation/mse"
 FIELDS = ("x", "y", "z", "var_x", "var_y", "var_z")
+REPO_CONFIG = Path(__file__).resolve().parents[1] / "config" / "face_filter.yaml"
 PARAMS = """\
 /**:
   ros__parameters:
@@ -88,8 +89,8 @@ def params_file(tmp_path) -> Path:
 
 
 def _replayed(bag: Path, out: Path, params_file: Path | None = None) -> list[PointCloud2]:
-    values = read_params_file(params_file, "ukf_node") if params_file else {}
-    replay_bag(bag, out, replay_settings("ukf", values, "ukf_node"))
+    entries = read_params_file(params_file, "ukf_node") if params_file else []
+    replay_bag(bag, out, replay_settings("ukf", entries, "ukf_node"))
     return [deserialize_message(m.data, PointCloud2) for m in iter_bag_messages(out, [FILTERED])]
 
 
@@ -125,9 +126,14 @@ face:
         node.destroy_node()
     finally:
         context.try_shutdown()
-    assert read_params_file(path, "ukf_node") == expected
+    assert _merged(read_params_file(path, "ukf_node")) == expected
     assert expected["measurement_noise_std"] == 0.003 and "dt" not in expected
-    assert read_params_file(path, "/face/ukf_node")["dt"] == 9.0
+    assert _merged(read_params_file(path, "/face/ukf_node"))["dt"] == 9.0
+
+
+def _merged(entries: list[ParamsEntry]) -> dict:
+    """Every parameter of the entries, later ones winning (what rcl hands the node)."""
+    return {name: value for entry in entries for name, value in entry.values.items()}
 
 
 @pytest.mark.parametrize("text, style, value", [
@@ -146,8 +152,29 @@ def test_settings_take_defaults_then_the_file(params_file):
     assert (settings.n_landmarks, settings.dt_s, settings.implementation) == (54, 0.0, "fast")
 
 
+def test_the_repository_config_gives_the_node_defaults():
+    """config/face_filter.yaml sets every node's parameters under /**: the publisher's and the
+    evaluator's are skipped, the filter node's are its defaults."""
+    settings = replay_settings("ukf", read_params_file(REPO_CONFIG, "ukf_node"), "ukf_node")
+    assert settings == replay_settings("ukf", [], "ukf_node")
+
+
+@pytest.mark.parametrize("pattern, values, message", [
+    ("/**", {"dataset": "x", "output_dir": "y", "use_sim_time": True}, None),
+    ("/**/ukf_node", {"dataset": "x"}, "unknown parameter(s) dataset (under /**/ukf_node)"),
+    ("/**", {"bogus": 1, "ukf.alfa": 0.1}, "unknown parameter(s) bogus (under /**), ukf.alfa (under /**)"),
+])
+def test_other_nodes_parameters_are_skipped_only_under_wildcards(pattern, values, message):
+    entries = [ParamsEntry(pattern, values)]
+    if message is None:
+        assert replay_settings("ukf", entries, "ukf_node") == replay_settings("ukf", [], "ukf_node")
+    else:
+        with pytest.raises(ValueError) as excinfo:
+            replay_settings("ukf", entries, "ukf_node")
+        assert message in str(excinfo.value)
+
+
 @pytest.mark.parametrize("values, message", [
-    ({"bogus": 1, "ukf.alfa": 0.1}, "unknown parameter(s) bogus, ukf.alfa for ukf_node"),
     ({"ukf.alpha": 1}, "invalid parameter 'ukf.alpha' = 1: must be a float"),
     ({"qos_depth": 0}, "invalid parameter 'qos_depth' = 0: must be an integer in [1, 100000]"),
     ({"model": "spline"}, "invalid parameter 'model' = 'spline'"),
@@ -156,7 +183,7 @@ def test_settings_take_defaults_then_the_file(params_file):
 ])
 def test_bad_parameters_are_errors_naming_them(values, message):
     with pytest.raises(ValueError) as excinfo:
-        replay_settings("ukf", values, "ukf_node")
+        replay_settings("ukf", [ParamsEntry("/ukf_node", values)], "ukf_node")
     assert message in str(excinfo.value)
 
 

@@ -10,14 +10,17 @@ Parameter files are read as rcl reads them (``--ros-args --params-file``): top-l
 node names, optionally nested under namespace keys, each with a ``ros__parameters`` mapping;
 ``/**`` and ``*`` wildcards match; entries apply in file order, later ones win; nested mappings
 become dotted names (``ukf: {alpha: …}`` = ``ukf.alpha``); scalars are typed by rcl's rules
-(quoted = string; y/yes/true/on… = bool; integer; float; else string). Unlike the node, which
-ignores parameters it does not declare, replay rejects them, so a typo cannot pass silently.
+(quoted = string; y/yes/true/on… = bool; integer; float; else string). The node ignores
+parameters it does not declare; replay is stricter, so a typo cannot pass silently: under a
+wildcard key (``/**``, as ``config/face_filter.yaml`` does for every node) it skips only the
+parameters another face_filter node declares, and under this node's own key it accepts only the
+filter node's parameters.
 """
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +37,9 @@ from face_filter.io.bag import BagError, Rosbag2Writer, bag_topic_info, iter_bag
 from face_filter.io.filter_messages import config_from_parameters, filter_measurement
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import ParamSpec, StartupError
+from face_filter.nodes.evaluator import EVALUATOR_SPECS
 from face_filter.nodes.filter_node import DEFAULTS, filter_param_specs
+from face_filter.nodes.publisher import PUBLISHER_SPECS
 
 DEFAULT_MEASURED_TOPIC = "/landmarks/measured"
 DEFAULT_FILTERED_TOPIC = "/landmarks/filtered"
@@ -56,8 +61,23 @@ def default_node_name(filter_kind: str) -> str:
     return f"{filter_kind}_node"
 
 
-def read_params_file(path: Path, node_name: str) -> dict[str, Any]:
-    """The parameters the node ``node_name`` (``name`` or ``/ns/name``) takes from ``path``."""
+@dataclass(frozen=True)
+class ParamsEntry:
+    """One node entry of a parameter file: its node-name pattern and its parameters."""
+
+    pattern: str
+    values: dict[str, Any]
+
+    @property
+    def wildcard(self) -> bool:
+        """True for an entry that names no node in particular: a wildcard in the node-name token
+        (``/**``, ``/*``, ``/ns/ukf_*``; not ``/**/ukf_node``)."""
+        return "*" in self.pattern.rsplit("/", 1)[-1]
+
+
+def read_params_file(path: Path, node_name: str) -> list[ParamsEntry]:
+    """The entries of ``path`` that apply to the node ``node_name`` (``name`` or ``/ns/name``),
+    in file order (later ones win)."""
     try:
         root = yaml.compose(path.read_text())
     except OSError as err:
@@ -65,13 +85,11 @@ def read_params_file(path: Path, node_name: str) -> dict[str, Any]:
     except yaml.YAMLError as err:
         raise ValueError(f"{path} is not YAML: {' '.join(str(err).split())}") from None
     if root is None:
-        return {}
+        return []
     node_fqn = absolute_topic(node_name)
-    values: dict[str, Any] = {}
-    for pattern, parameters in _node_entries(root, "", path):
-        if _name_pattern(pattern).fullmatch(node_fqn):
-            values.update(_flatten(parameters, "", path))
-    return values
+    return [ParamsEntry(pattern, _flatten(parameters, "", path))
+            for pattern, parameters in _node_entries(root, "", path)
+            if _name_pattern(pattern).fullmatch(node_fqn)]
 
 
 def _node_entries(node: yaml.Node, prefix: str, path: Path) -> list[tuple[str, yaml.MappingNode]]:
@@ -172,14 +190,11 @@ class ReplaySettings:
         return LandmarkTracker(landmark_filter, dt_s=self.dt_s, reset_jump_s=self.reset_jump_s)
 
 
-def replay_settings(filter_kind: str, values: dict[str, Any], node_name: str) -> ReplaySettings:
-    """Resolve node parameters (defaults, then ``values``) as ``{filter_kind}_node`` would; a
-    ValueError names an unknown parameter or says what a bad one accepts."""
+def replay_settings(filter_kind: str, entries: Sequence[ParamsEntry], node_name: str) -> ReplaySettings:
+    """Resolve node parameters (defaults, then ``entries`` in order) as ``{filter_kind}_node``
+    would; a ValueError names unknown parameters or says what a bad one accepts."""
     specs = {spec.name: spec for spec in filter_param_specs(filter_kind)}
-    unknown = sorted(set(values) - set(specs) - IMPLICIT_PARAMETERS)
-    if unknown:
-        raise ValueError(f"unknown parameter(s) {', '.join(unknown)} for {node_name} "
-                         f"(it declares {', '.join(sorted(specs))})")
+    values = _filter_node_values(entries, set(specs))
     resolved = {name: spec.default for name, spec in specs.items()}
     for name, value in values.items():
         if name in specs:
@@ -192,6 +207,23 @@ def replay_settings(filter_kind: str, values: dict[str, Any], node_name: str) ->
         n_landmarks=resolved["n_landmarks"], config=config_from_parameters(resolved, DEFAULTS),
         dt_s=resolved["dt"], reset_jump_s=resolved["reset_jump_s"],
         qos_reliability=resolved["qos_reliability"], qos_depth=resolved["qos_depth"])
+
+
+def _filter_node_values(entries: Sequence[ParamsEntry], filter_names: set[str]) -> dict[str, Any]:
+    """The filter node's parameters among ``entries``, later entries winning (module docstring)."""
+    other_nodes = {spec.name for spec in (*PUBLISHER_SPECS, *EVALUATOR_SPECS)}
+    values: dict[str, Any] = {}
+    unknown: list[str] = []
+    for entry in entries:
+        for name, value in entry.values.items():
+            if name in filter_names:
+                values[name] = value
+            elif name not in IMPLICIT_PARAMETERS and not (entry.wildcard and name in other_nodes):
+                unknown.append(f"{name} (under {entry.pattern})")
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {', '.join(unknown)}: the filter node declares "
+                         f"{', '.join(sorted(filter_names))}")
+    return values
 
 
 def _checked_value(spec: ParamSpec, value: Any) -> Any:
