@@ -1,0 +1,309 @@
+"""Rigid-head pose models: state, error state, f, F, Q, h, H (SI units: m, s, rad; pixels for 2D).
+
+State (nominal) of one head, ``HeadState``: position T (m) of the face model's origin in the camera
+optical frame, orientation q (unit quaternion, w first; ``rotations``), linear velocity v (m/s) and
+angular velocity ω (rad/s, camera frame). Landmark i of the face model m_i (m, head frame) sits at
+
+    p_i = R(q) m_i + T                                            (UPNA: R = Rz(roll)·Ry(yaw)·Rx(pitch))
+
+Error state δx = [δT, δθ, δv, δω] ∈ R¹² with the *left* rotation error R = Exp(δθ) R̂, so
+x ⊞ δx = (T + δT, Exp(δθ) ⊗ q, v + δv, ω + δω) and x_a ⊟ x_b = (T_a − T_b, Log(q_a ⊗ q_b⁻¹), …).
+Euler angles never enter the filters; they are only an output (``geometry.rotation_to_upna_angles``).
+
+Motion (constant velocity, white accelerations held over a step):
+    T' = T + v Δt,  q' = Exp(ω Δt) ⊗ q,  v' = v,  ω' = ω
+    F = ∂δx'/∂δx = [[I, 0, IΔt, 0], [0, Exp(ωΔt), 0, J_l(ωΔt)Δt], [0, 0, I, 0], [0, 0, 0, I]]
+    Q = σ_a² G Gᵀ on (δT, δv) and σ_α² G Gᵀ on (δθ, δω), G = [Δt²/2 · I; Δt · I]
+(the exact noise input of δθ is J_l(ωΔt)Δt²/2; J_l = I + O(ωΔt) is dropped there, as in
+``models.ConstantVelocityModel``).
+
+Measurements, per visible landmark (NaN rows are occluded and carry no information):
+``rigid_head_3d``  z_i = p_i (m), R = σ_m² I;      H_i = [I, −[R m_i]×, 0, 0]
+``rigid_head_2d``  z_i = π(p_i) = (f_x p_x/p_z + c_x, f_y p_y/p_z + c_y) (px), R = σ_px² I;
+                   H_i = J_π(p_i) [I, −[R m_i]×, 0, 0],  J_π = [[f_x/p_z, 0, −f_x p_x/p_z²],
+                                                             [0, f_y/p_z, −f_y p_y/p_z²]]
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from face_filter.core.rotations import (cross, exp_quat, hat, left_jacobian, log_quat, matrix_from_quat,
+                                        quat_conjugate, quat_multiply, quat_normalize)
+
+POSE_MODEL_NAMES = ("rigid_head_3d", "rigid_head_2d")
+ERROR_STATE_DIM = 12
+POSITION, ROTATION, VELOCITY, ANGULAR_VELOCITY = (slice(3 * i, 3 * i + 3) for i in range(4))
+
+
+@dataclass(frozen=True)
+class PoseFilterConfig:
+    """Settings of a pose filter, SI units.
+
+    ``measurement_noise_std`` σ_m [m] (3D landmarks), ``pixel_noise_std`` σ_px [px] (2D landmarks),
+    ``acceleration_noise_std`` σ_a [m/s²] and ``angular_acceleration_noise_std`` σ_α [rad/s²] (the
+    white accelerations of the motion model), ``velocity_noise_std`` σ_v [m/s] and
+    ``angular_velocity_noise_std`` σ_ω [rad/s] (prior spread of the unknown initial velocities),
+    ``alpha``, ``beta``, ``kappa`` (Merwe sigma points of the UKF, n = 12). α = 1 by default, not
+    the landmark filters' 1e-3: at n = 12 it places the sigma points at ±√12 σ, where they sample
+    the nonlinearity; as α → 0 the UKF tends to a central-difference EKF (docs/POSE.md).
+    σ_a = 0.3 m/s² and σ_α = 1 rad/s² were chosen on held-out synthetic users 9–10 (30 fps, σ_m = 1 mm,
+    EKF; ``bench/pose_study.py``), the best of σ_a ∈ {0.1, 0.3, 1}, σ_α ∈ {0.25, 0.5, 1, 2, 4}.
+    """
+
+    model: str = "rigid_head_3d"
+    measurement_noise_std: float = 0.001
+    pixel_noise_std: float = 1.0
+    acceleration_noise_std: float = 0.3
+    angular_acceleration_noise_std: float = 1.0
+    velocity_noise_std: float = 0.1
+    angular_velocity_noise_std: float = 0.5
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.model not in POSE_MODEL_NAMES:
+            raise ValueError(f"model must be one of {POSE_MODEL_NAMES}, got {self.model!r}")
+        for name in ("measurement_noise_std", "pixel_noise_std", "acceleration_noise_std",
+                     "angular_acceleration_noise_std", "velocity_noise_std", "angular_velocity_noise_std"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
+            raise ValueError(f"alpha must be in (0, 1], got {self.alpha!r}")
+        if not (np.isfinite(self.beta) and np.isfinite(self.kappa) and ERROR_STATE_DIM + self.kappa > 0):
+            raise ValueError(f"beta and kappa must be finite with 12 + kappa > 0, got {self.beta!r}, {self.kappa!r}")
+
+    def with_changes(self, **changes) -> "PoseFilterConfig":
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class HeadState:
+    """Nominal head state, each field with leading batch axes: position_m (..., 3), quat (..., 4),
+    velocity_m_s (..., 3), angular_velocity_rad_s (..., 3)."""
+
+    position_m: np.ndarray
+    quat: np.ndarray
+    velocity_m_s: np.ndarray
+    angular_velocity_rad_s: np.ndarray
+
+    @classmethod
+    def at_rest(cls, rotation_quat: np.ndarray, position_m: np.ndarray) -> "HeadState":
+        """A head at a pose with zero velocities."""
+        position_m = np.asarray(position_m, dtype=float)
+        zeros = np.zeros_like(position_m)
+        return cls(position_m, quat_normalize(rotation_quat), zeros, zeros.copy())
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """R(q), (..., 3, 3)."""
+        return matrix_from_quat(self.quat)
+
+    def boxplus(self, delta: np.ndarray) -> "HeadState":
+        """x ⊞ δx = (T + δT, Exp(δθ) ⊗ q, v + δv, ω + δω) for δx (..., 12)."""
+        return HeadState(self.position_m + delta[..., POSITION],
+                         quat_normalize(quat_multiply(exp_quat(delta[..., ROTATION]), self.quat)),
+                         self.velocity_m_s + delta[..., VELOCITY],
+                         self.angular_velocity_rad_s + delta[..., ANGULAR_VELOCITY])
+
+    def boxminus(self, other: "HeadState") -> np.ndarray:
+        """x ⊟ y = (T_x − T_y, Log(q_x ⊗ q_y⁻¹), v_x − v_y, ω_x − ω_y), (..., 12)."""
+        return np.concatenate([self.position_m - other.position_m,
+                               log_quat(quat_multiply(self.quat, quat_conjugate(other.quat))),
+                               self.velocity_m_s - other.velocity_m_s,
+                               self.angular_velocity_rad_s - other.angular_velocity_rad_s], axis=-1)
+
+    def expand(self, axis: int = -2) -> "HeadState":
+        """A new axis before each field's last one (e.g. to broadcast against sigma points)."""
+        return HeadState(*(np.expand_dims(f, axis) for f in self.fields()))
+
+    def fields(self) -> tuple[np.ndarray, ...]:
+        return self.position_m, self.quat, self.velocity_m_s, self.angular_velocity_rad_s
+
+    def where(self, mask: np.ndarray, other: "HeadState") -> "HeadState":
+        """Fields of self where ``mask`` (batch shape) is true, else other's."""
+        return HeadState(*(np.where(mask[..., None], a, b) for a, b in zip(self.fields(), other.fields())))
+
+    def to_vector(self) -> np.ndarray:
+        """[T, φ, v, ω] with φ = Log(q): the 12-vector filterpy's UKF carries (``pose_filters``)."""
+        return np.concatenate([self.position_m, log_quat(self.quat), self.velocity_m_s,
+                               self.angular_velocity_rad_s], axis=-1)
+
+    @classmethod
+    def from_vector(cls, x: np.ndarray) -> "HeadState":
+        """Inverse of ``to_vector``: q = Exp(φ)."""
+        x = np.asarray(x, dtype=float)
+        return cls(x[..., POSITION], exp_quat(x[..., ROTATION]), x[..., VELOCITY], x[..., ANGULAR_VELOCITY])
+
+
+def camera_landmarks_m(rotation: np.ndarray, position_m: np.ndarray, face_model_m: np.ndarray) -> np.ndarray:
+    """p_i = R m_i + T for R (..., 3, 3), T (..., 3) and a face model (..., N, 3) → (..., N, 3)."""
+    return face_model_m @ np.swapaxes(rotation, -1, -2) + position_m[..., None, :]
+
+
+def pose_jacobian_3d(rotation: np.ndarray, face_model_m: np.ndarray) -> np.ndarray:
+    """∂p_i/∂(δT, δθ) = [I, −[R m_i]×] under R = Exp(δθ) R̂, (..., N, 3, 6)."""
+    rotated = face_model_m @ np.swapaxes(rotation, -1, -2)
+    eye = np.broadcast_to(np.eye(3), rotated.shape + (3,))
+    return np.concatenate([eye, -hat(rotated)], axis=-1)
+
+
+def project(points_m: np.ndarray, focal_length_px: np.ndarray, principal_point_px: np.ndarray) -> np.ndarray:
+    """π(p) = (f_x p_x/p_z + c_x, f_y p_y/p_z + c_y), (..., 3) → (..., 2) px."""
+    return points_m[..., :2] / points_m[..., 2:3] * focal_length_px + principal_point_px
+
+
+def projection_jacobian(points_m: np.ndarray, focal_length_px: np.ndarray) -> np.ndarray:
+    """J_π(p) = [[f_x/p_z, 0, −f_x p_x/p_z²], [0, f_y/p_z, −f_y p_y/p_z²]], (..., 3) → (..., 2, 3)."""
+    inv_z = 1.0 / points_m[..., 2]
+    J = np.zeros(points_m.shape[:-1] + (2, 3))
+    for a in range(2):
+        J[..., a, a] = focal_length_px[a] * inv_z
+        J[..., a, 2] = -focal_length_px[a] * points_m[..., a] * inv_z ** 2
+    return J
+
+
+
+
+def projected_pose_jacobian(rotation: np.ndarray, position_m: np.ndarray, face_model_m: np.ndarray,
+                            focal_length_px: np.ndarray) -> np.ndarray:
+    """∂π(p_i)/∂(δT, δθ) = J_π [I, −[R m_i]×] (..., N, 2, 6), row by row: a row a of J_π gives
+    [a, a(−[R m_i]×)] = [a, (R m_i) × a], which avoids a 2×3·3×6 product per landmark."""
+    rotated = face_model_m @ np.swapaxes(rotation, -1, -2)
+    points = rotated + position_m[..., None, :]
+    J_pi = projection_jacobian(points, focal_length_px)
+    return np.concatenate([J_pi, cross(rotated[..., None, :], J_pi)], axis=-1)
+
+
+class RigidHeadModel:
+    """The constant-velocity rigid head (module docstring); subclasses define the measurement."""
+
+    name = ""
+    measurement_dim = 3
+    #: Fewest visible landmarks from which one frame determines the pose.
+    min_landmarks = 3
+
+    def __init__(self, config: PoseFilterConfig, camera=None) -> None:
+        self.config = config
+        self.camera = camera
+
+    # -- motion -------------------------------------------------------------------------------
+    @staticmethod
+    def propagate(state: HeadState, dt_s: float) -> HeadState:
+        """f: T' = T + vΔt, q' = Exp(ωΔt) ⊗ q, v' = v, ω' = ω."""
+        return HeadState(state.position_m + state.velocity_m_s * dt_s,
+                         quat_normalize(quat_multiply(exp_quat(state.angular_velocity_rad_s * dt_s), state.quat)),
+                         state.velocity_m_s, state.angular_velocity_rad_s)
+
+    @staticmethod
+    def transition_jacobian(state: HeadState, dt_s: float) -> np.ndarray:
+        """F (..., 12, 12) of the error state (module docstring)."""
+        phi = state.angular_velocity_rad_s * dt_s
+        F = np.broadcast_to(np.eye(ERROR_STATE_DIM), phi.shape[:-1] + (12, 12)).copy()
+        F[..., POSITION, VELOCITY] = dt_s * np.eye(3)
+        F[..., ROTATION, ROTATION] = matrix_from_quat(exp_quat(phi))
+        F[..., ROTATION, ANGULAR_VELOCITY] = dt_s * left_jacobian(phi)
+        return F
+
+    def process_covariance(self, dt_s: float) -> np.ndarray:
+        """Q (12, 12): white linear and angular accelerations (module docstring)."""
+        c = self.config
+        G = np.array([dt_s ** 2 / 2.0, dt_s])
+        GG = np.outer(G, G)
+        Q = np.zeros((4, 4))
+        Q[np.ix_([0, 2], [0, 2])] = c.acceleration_noise_std ** 2 * GG      # (δT, δv)
+        Q[np.ix_([1, 3], [1, 3])] = c.angular_acceleration_noise_std ** 2 * GG  # (δθ, δω)
+        return np.kron(Q, np.eye(3))
+
+    def velocity_prior_variances(self) -> np.ndarray:
+        """Diagonal prior (6,) of (δv, δω) at initialisation: σ_v², σ_ω²."""
+        c = self.config
+        return np.repeat([c.velocity_noise_std ** 2, c.angular_velocity_noise_std ** 2], 3)
+
+    # -- measurement ----------------------------------------------------------------------------
+    def measure(self, state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        """h(x), (..., N, measurement_dim)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def measure_3d(state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        """The landmarks p_i = R m_i + T (..., N, 3) m, whatever the measurement."""
+        return camera_landmarks_m(state.rotation, state.position_m, face_model_m)
+
+    @staticmethod
+    def landmark_jacobian_3d(state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        """∂p_i/∂(δT, δθ) (..., N, 3, 6)."""
+        return pose_jacobian_3d(state.rotation, face_model_m)
+
+    def pose_jacobian(self, state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        """∂h_i/∂(δT, δθ), (..., N, measurement_dim, 6)."""
+        raise NotImplementedError
+
+    def measurement_jacobian(self, state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        """H = [∂h/∂(δT, δθ), 0] stacked over landmarks, (..., N·measurement_dim, 12)."""
+        J = self.pose_jacobian(state, face_model_m)
+        H = np.concatenate([J, np.zeros(J.shape[:-1] + (6,))], axis=-1)
+        return H.reshape(H.shape[:-3] + (-1, ERROR_STATE_DIM))
+
+    def measurement_variance(self) -> float:
+        """r, the variance of one measured coordinate (m² or px²)."""
+        raise NotImplementedError
+
+    def visible(self, z: np.ndarray) -> np.ndarray:
+        """Landmarks whose coordinates are all finite, (..., N)."""
+        return np.all(np.isfinite(z), axis=-1)
+
+
+class RigidHead3DModel(RigidHeadModel):
+    """z_i = R m_i + T (m), R = σ_m² I."""
+
+    name = "rigid_head_3d"
+    measurement_dim = 3
+    min_landmarks = 3
+
+    def measure(self, state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        return camera_landmarks_m(state.rotation, state.position_m, face_model_m)
+
+    def pose_jacobian(self, state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        return pose_jacobian_3d(state.rotation, face_model_m)
+
+    def measurement_variance(self) -> float:
+        return self.config.measurement_noise_std ** 2
+
+
+class RigidHead2DModel(RigidHeadModel):
+    """z_i = π(R m_i + T) (px), R = σ_px² I; ``camera`` has ``focal_length`` and ``principal_point``
+    (px, shape (2,)), e.g. ``data.upna.CameraParameters``."""
+
+    name = "rigid_head_2d"
+    measurement_dim = 2
+    min_landmarks = 4
+
+    def __init__(self, config: PoseFilterConfig, camera=None) -> None:
+        if camera is None:
+            raise ValueError("rigid_head_2d needs the camera intrinsics (focal_length, principal_point)")
+        super().__init__(config, camera)
+        self.focal_length_px = np.asarray(camera.focal_length, dtype=float)
+        self.principal_point_px = np.asarray(camera.principal_point, dtype=float)
+
+    def measure(self, state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        points = camera_landmarks_m(state.rotation, state.position_m, face_model_m)
+        return project(points, self.focal_length_px, self.principal_point_px)
+
+    def pose_jacobian(self, state: HeadState, face_model_m: np.ndarray) -> np.ndarray:
+        return projected_pose_jacobian(state.rotation, state.position_m, face_model_m, self.focal_length_px)
+
+    def measurement_variance(self) -> float:
+        return self.config.pixel_noise_std ** 2
+
+
+_POSE_MODELS = {cls.name: cls for cls in (RigidHead3DModel, RigidHead2DModel)}
+
+
+def make_pose_model(config: PoseFilterConfig, camera=None) -> RigidHeadModel:
+    """The rigid-head model named by ``config.model``."""
+    return _POSE_MODELS[config.model](config, camera)
