@@ -343,3 +343,9 @@ def test_startup_error_exits_nonzero_with_one_line(launch):
     assert proc.wait(timeout_s=20) != 0
     lines = proc.stderr().strip().splitlines()
     assert len(lines) == 1 and "measurement_noise_std" in lines[0] and "[0.0, 1.0]" in lines[0]
+
+
+def test_unreadable_params_file_exits_nonzero(launch, tmp_path):
+    proc = launch("ukf_node", "--ros-args", "--params-file", str(tmp_path / "missing.yaml"))
+    assert proc.wait(timeout_s=20) != 0
+    assert "ukf_node: error:" in proc.stderr() and "missing.yaml" in proc.stderr()

@@ -123,9 +123,14 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
 
     Returns the exit code: 0 after SIGINT/SIGTERM or when the node finishes its job (a node may
     expose ``done``, an ``rclpy.task.Future`` whose result is the exit code), and
-    ``STARTUP_ERROR_EXIT_CODE`` with a one-line message on stderr when a parameter is invalid.
+    ``STARTUP_ERROR_EXIT_CODE`` with a one-line message on stderr when a parameter is invalid or
+    the ``--ros-args`` (``-p`` rule, params file) cannot be parsed.
     """
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as err:  # rclpy's RCLError: unparsable --ros-args or params file
+        print(f"{_program_name()}: error: {_one_line(err)}", file=sys.stderr)
+        return STARTUP_ERROR_EXIT_CODE
     node = None
     try:
         node = node_factory()
