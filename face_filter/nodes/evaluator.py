@@ -197,7 +197,8 @@ class EvaluatorNode(Node):
             self._truth_frame_id = msg.header.frame_id
             matches = self.matcher.add_truth(stamp_ns, points_m)
         else:
-            matches = [m for m in [self.matcher.add_estimate(topic, stamp_ns, points_m)] if m]
+            match = self.matcher.add_estimate(topic, stamp_ns, points_m)
+            matches = [] if match is None else [match]
         for match in matches:
             self._score(match)
 
