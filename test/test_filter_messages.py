@@ -53,3 +53,23 @@ def test_config_from_parameters_maps_node_names_and_ignores_others():
     assert (config.alpha, config.measurement_noise_std) == (0.5, 0.002)
     with pytest.raises(ValueError):
         config_from_parameters({"model": "nope"}, FilterConfig())
+
+
+def test_padded_rows_are_malformed_on_the_filter_input():
+    """DESIGN: data length ≠ width·height·point_step is malformed, even if row_step accounts for it."""
+    import numpy as np
+    import pytest
+
+    from face_filter.core.filters import make_filter
+    from face_filter.core.models import FilterConfig
+    from face_filter.core.tracker import LandmarkTracker
+    from face_filter.io.filter_messages import filter_measurement
+    from face_filter.io.pointcloud import MalformedCloudError, landmarks_to_cloud
+
+    msg = landmarks_to_cloud(np.full((4, 3), 0.5), 1_000, "camera_optical_frame")
+    msg.row_step += 4
+    msg.data = bytes(msg.data) + b"\0\0\0\0"
+    tracker = LandmarkTracker(make_filter("ekf", FilterConfig(), 4))
+    with pytest.raises(MalformedCloudError, match="width·height·point_step"):
+        filter_measurement(tracker, msg, 4)
+    assert tracker.last_stamp_ns is None

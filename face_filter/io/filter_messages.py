@@ -18,7 +18,7 @@ from sensor_msgs.msg import PointCloud2
 from face_filter.core.filters import LandmarkFilter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
-from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
+from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
 # Filter node parameter -> FilterConfig field, for the parameters that shape the filter.
@@ -55,6 +55,16 @@ def estimate_cloud(landmark_filter: LandmarkFilter, header: Any) -> PointCloud2:
     return landmarks_to_cloud(landmark_filter.positions, header.stamp, header.frame_id, extra)
 
 
+def _require_unpadded(msg: Any) -> None:
+    """DESIGN › Semantics: a landmark message whose data length ≠ width·height·point_step is
+    malformed. The generic decoder also reads padded rows (row_step > point_step·width, valid
+    PointCloud2 from other tools, e.g. in bags); the filter's input contract does not."""
+    expected = msg.width * msg.height * msg.point_step
+    if len(msg.data) != expected:
+        raise MalformedCloudError(f"data has {len(msg.data)} bytes, expected width·height·point_step = {expected} "
+                                  f"(padded rows are not accepted on landmarks/measured)")
+
+
 def filter_measurement(tracker: LandmarkTracker, msg: Any,
                        n_landmarks: int) -> tuple[TrackOutcome, PointCloud2 | None]:
     """Decode one measurement cloud, ``tracker.process`` it, encode the answer.
@@ -64,6 +74,7 @@ def filter_measurement(tracker: LandmarkTracker, msg: Any,
     touched, so the state is unchanged.
     """
     z_m = cloud_to_points(msg, expected_count=n_landmarks)
+    _require_unpadded(msg)
     stamp_ns = cloud_stamp_ns(msg)
     outcome = tracker.process(z_m, stamp_ns)
     if not outcome.has_estimate:
