@@ -34,7 +34,7 @@ def _add_dataset_generate(sub) -> None:
 
 def _add_experiment(sub) -> None:
     p = sub.add_parser("experiment", help="the paper's offline EKF vs UKF experiments")
-    p.add_argument("--case", required=True, choices=("deterministic", "stochastic"))
+    p.add_argument("--case", required=True, choices=("deterministic", "stochastic", "pose3d", "pose2d"))
     p.add_argument("--dataset", default="", help="UPNA-layout root (default: the embedded synthetic database)")
     p.add_argument("--users", type=parse_range, default=parse_range("1-8"))
     p.add_argument("--videos", type=parse_range, default=None, help="default: all of each user")
@@ -52,6 +52,31 @@ def _add_experiment(sub) -> None:
         p.add_argument(f"--{name}", type=float, help="override the case's filter setting (SI units)")
     p.add_argument("--data-noise-std", type=float, help="σ_m of the noise put on the data, m")
     p.add_argument("--out", required=True, type=Path)
+    _add_pose_arguments(p)
+
+
+def parse_floats(text: str) -> tuple[float, ...]:
+    """'30,15,10' → (30.0, 15.0, 10.0)."""
+    try:
+        return tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 30,15,10, got {text!r}") from None
+
+
+def _add_pose_arguments(p) -> None:
+    """Options of --case pose3d|pose2d (issue 4); --acceleration-noise-std, --velocity-noise-std,
+    --alpha, --beta, --kappa also apply to them."""
+    g = p.add_argument_group("pose cases (pose3d, pose2d)")
+    g.add_argument("--noise-std", type=float, help="σ of the data noise: mm (pose3d) or px (pose2d); default 1")
+    g.add_argument("--sweep-fps", type=parse_floats, default=(30.0, 15.0, 10.0, 5.0),
+                   help="frame rates, each dividing --fps (subsampling); default 30,15,10,5")
+    g.add_argument("--sweep-noise-std", type=parse_floats,
+                   help="σ values of the sweep (mm or px); default 0.5,1,2,5 mm or 0.5,1,2,3 px")
+    g.add_argument("--face-model", choices=("dataset", "estimated"), default="dataset",
+                   help="the user's model file, or Procrustes over the first --model-frames frames")
+    g.add_argument("--model-frames", type=int, default=10, help="K frames for --face-model estimated")
+    for name in ("angular-acceleration-noise-std", "angular-velocity-noise-std"):
+        g.add_argument(f"--{name}", type=float, help="override the pose filters' setting (rad/s², rad/s)")
 
 
 def _add_demo(sub) -> None:
@@ -123,6 +148,9 @@ def _case_setup(args):
 def run_experiment_command(args) -> int:
     from tqdm import tqdm
 
+    if args.case in ("pose3d", "pose2d"):
+        return run_pose_experiment_command(args)
+
     from face_filter.data.sequence import open_database
     from face_filter.experiments.paper import format_summary_table, run_experiment, write_outputs
 
@@ -135,6 +163,37 @@ def run_experiment_command(args) -> int:
     summary = write_outputs(result, args.out, args.frames, args.snapshot_frame)
     print(format_summary_table(summary))
     print(f"wrote {args.out / 'mse.csv'}, {args.out / 'summary.json'}, {args.out / 'figures'}")
+    return 0
+
+
+def _pose_setup(args):
+    from face_filter.experiments.pose import default_pose_setup
+
+    changes = {"sweep_fps": args.sweep_fps, "face_model": args.face_model, "model_frames": args.model_frames,
+               "source_fps": args.fps}
+    changes |= {name: getattr(args, name) for name in ("noise_std", "sweep_noise_std") if getattr(args, name) is not None}
+    setup = default_pose_setup(args.case, **changes)
+    overrides = {name: getattr(args, name) for name in (
+        "acceleration_noise_std", "velocity_noise_std", "angular_acceleration_noise_std", "angular_velocity_noise_std",
+        "alpha", "beta", "kappa") if getattr(args, name) is not None}
+    return replace(setup, filter_config=setup.filter_config.with_changes(**overrides))
+
+
+def run_pose_experiment_command(args) -> int:
+    from tqdm import tqdm
+
+    from face_filter.data.sequence import open_database
+    from face_filter.experiments.pose import format_pose_table, measure_step_us, run_pose_experiment, write_pose_outputs
+
+    setup = _pose_setup(args)
+    db = open_database(args.dataset)
+    with tqdm(total=len(args.users), desc=f"{args.case} users", unit="user", file=sys.stderr) as bar:
+        result = run_pose_experiment(setup, db, args.users, args.videos, args.realizations, args.seed,
+                                     progress=lambda _user: bar.update())
+    step_us = measure_step_us(setup, db, user=args.users[0], video=(args.videos or db.videos(args.users[0]))[0])
+    summary = write_pose_outputs(result, args.out, step_us)
+    print(format_pose_table(summary))
+    print(f"wrote {args.out / 'pose_error.csv'}, mse.csv, sweep.csv, summary.json, figures/")
     return 0
 
 
