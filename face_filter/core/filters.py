@@ -131,6 +131,8 @@ class LandmarkFilter:
         z = self._checked(z)
         visible = visible_landmarks(z, mask)
         tracked = visible & self.initialized
+        if tracked.all():                                 # the common case: nothing to mask
+            return self._correct(z, tracked)
         nis = self._correct(np.where(tracked[..., None], z, 0.0), tracked)
         self._initialize_landmarks(z, visible & ~self.initialized)
         return nis

@@ -12,9 +12,23 @@ MM_PER_M = 1000.0
 
 
 def mse_mm2(estimate_m: np.ndarray, truth_m: np.ndarray) -> np.ndarray:
-    """Per-frame MSE in mm² of landmark arrays (..., N, 3) given in metres → shape (...)."""
-    err_mm = (np.asarray(estimate_m, dtype=float) - np.asarray(truth_m, dtype=float)) * MM_PER_M
-    sq = err_mm.reshape(err_mm.shape[:-2] + (-1,)) ** 2
+    """Per-frame MSE in mm² of landmark arrays (..., N, 3) given in metres → shape (...).
+
+    MSE = 10⁶ · Σ (x̂ − x)² / count over the finite coordinates. The common all-finite case takes
+    three passes over the data; frames with a NaN are recomputed with the mask.
+    """
+    sq = np.subtract(estimate_m, truth_m, dtype=float)
+    np.square(sq, out=sq)
+    sq = sq.reshape(sq.shape[:-2] + (-1,))
+    mse = np.asarray(sq.sum(axis=-1) * (MM_PER_M ** 2 / sq.shape[-1]))
+    holes = ~np.isfinite(mse)
+    if np.any(holes):
+        mse[holes] = _masked_mean(sq[holes]) * MM_PER_M ** 2
+    return mse
+
+
+def _masked_mean(sq: np.ndarray) -> np.ndarray:
+    """Mean of each row over its finite entries; NaN for a row with none."""
     valid = np.isfinite(sq)
     count = valid.sum(axis=-1)
     total = np.where(valid, sq, 0.0).sum(axis=-1)

@@ -74,12 +74,11 @@ def run_filter_sequence(kind: str, config: FilterConfig, measurements_m: np.ndar
         out = [run_filter_sequence(kind, config, s, stamps_ns, dt_s, reset_jump_s, implementation) for s in flat]
         return _rounded(np.stack(out).reshape(z.shape), float32_messages)
     tracker = LandmarkTracker(make_filter(kind, config, n_landmarks, implementation, batch_shape), dt_s, reset_jump_s)
-    frames_first = np.moveaxis(z, -3, 0)
-    estimates = np.empty_like(frames_first)
+    estimates = np.empty_like(z)
     for k in range(n_frames):
-        tracker.process(frames_first[k], stamps_ns[k])
-        estimates[k] = tracker.filter.positions
-    return _rounded(np.moveaxis(estimates, 0, -3), float32_messages)
+        tracker.process(z[..., k, :, :], stamps_ns[k])
+        estimates[..., k, :, :] = tracker.filter.positions
+    return _rounded(estimates, float32_messages)
 
 
 def _rounded(estimates: np.ndarray, float32_messages: bool) -> np.ndarray:
