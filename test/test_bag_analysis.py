@@ -13,6 +13,7 @@ import rclpy
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
@@ -276,6 +277,7 @@ def _publish_to_evaluator(context: Context, clouds, out: Path) -> None:
                timeout_s=30.0, what="evaluator subscriptions")
     for topic, _, _, data in clouds:
         publishers[topic].publish(data)
+    assert all(p.wait_for_all_acked(Duration(seconds=20)) for p in publishers.values()), "not acknowledged"
     expected_rows = sum(1 for topic, *_ in clouds if topic != TRUTH)
     spin_until(executor, lambda: (out / "mse.csv").is_file()
                and len((out / "mse.csv").read_text().splitlines()) > expected_rows,

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from mcap.writer import Writer as McapWriter
 from rclpy.context import Context
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
@@ -21,7 +23,7 @@ from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.experiments.replay import ParamsEntry, rcl_scalar, read_params_file, replay_bag, replay_settings
-from face_filter.io.bag import Rosbag2Writer, iter_bag_messages
+from face_filter.io.bag import MessageSchema, Rosbag2Writer, bag_topic_info, iter_bag_messages, ros2msg_definition
 from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
 from face_filter.nodes.common import landmark_qos
 
@@ -258,7 +260,30 @@ def _play_through_node(context: Context, measurements: list[bytes], expected: in
                and client.count_publishers("landmarks/filtered") >= 1, timeout_s=30.0, what="ukf_node")
     for data in measurements:
         publisher.publish(data)
+    assert publisher.wait_for_all_acked(Duration(seconds=20)), "measurements not acknowledged"
     spin_until(executor, lambda: len(received) >= expected, timeout_s=30.0, what=f"{expected} estimates")
     executor.shutdown()
     client.destroy_node()
     return received
+
+
+def test_replay_copies_topics_of_types_not_installed_here(tmp_path):
+    """A recorded type this machine has no .msg for keeps its schema, hash and bytes."""
+    source = tmp_path / "custom.mcap"
+    measurements = [(data, log_ns) for topic, _, log_ns, data in _input_messages()[:6] if topic == MEASURED]
+    with source.open("wb") as stream:
+        writer = McapWriter(stream)
+        writer.start(profile="ros2")
+        cloud_schema = writer.register_schema(CLOUD, "ros2msg", ros2msg_definition(CLOUD).encode())
+        custom_schema = writer.register_schema("my_pkg/msg/Custom", "ros2msg", b"int32 a\n")
+        cloud = writer.register_channel(MEASURED, "cdr", cloud_schema)
+        custom = writer.register_channel("/custom", "cdr", custom_schema, {"topic_type_hash": "RIHS01_ab"})
+        for data, log_ns in measurements:
+            writer.add_message(cloud, log_ns, data, log_ns)
+            writer.add_message(custom, log_ns + 1, b"\x00\x01\x00\x00\x07\x00\x00\x00", log_ns + 1)
+        writer.finish()
+    replay_bag(source, tmp_path / "out", replay_settings("ukf", [], "ukf_node"))
+    info = bag_topic_info(tmp_path / "out")
+    assert info["/custom"].schema == MessageSchema("ros2msg", b"int32 a\n")
+    assert info["/custom"].type_hash == "RIHS01_ab" and info["/custom"].message_count == 3
+    assert [m for m in iter_bag_messages(tmp_path / "out") if m.topic != FILTERED] == list(iter_bag_messages(source))

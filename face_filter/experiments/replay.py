@@ -282,7 +282,8 @@ def replay_bag(bag: Path, out: Path, settings: ReplaySettings, measured_topic: s
         progress(0, total)
     with Rosbag2Writer(out) as writer:
         for name, info in topics.items():
-            writer.add_topic(name, info.type_name, info.serialization_format, info.offered_qos_profiles)
+            writer.add_topic(name, info.type_name, info.serialization_format, info.offered_qos_profiles,
+                             info.schema, info.type_hash)
         writer.add_topic(filtered, CLOUD_TYPE, offered_qos_profiles=offered_qos_yaml(
             reliability=settings.qos_reliability, depth=settings.qos_depth))
         for read, message in enumerate(iter_bag_messages(bag), start=1):

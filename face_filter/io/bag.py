@@ -162,6 +162,13 @@ def offered_qos_yaml(*, reliability: str = "reliable", durability: str = "volati
 
 # --- writer --------------------------------------------------------------------------------
 
+class MessageSchema(NamedTuple):
+    """An MCAP schema: its encoding (``ros2msg``, ``ros2idl``) and its text as bytes."""
+
+    encoding: str
+    data: bytes
+
+
 @dataclass
 class _TopicInfo:
     """What metadata.yaml needs about one topic, and its MCAP channel id."""
@@ -227,22 +234,27 @@ class Rosbag2Writer:
         self.close()
 
     def add_topic(self, name: str, type_name: str, serialization_format: str = "cdr",
-                  offered_qos_profiles: str = "") -> None:
+                  offered_qos_profiles: str = "", schema: MessageSchema | None = None,
+                  type_hash: str | None = None) -> None:
         """Register a topic: its schema (once per type) and its channel.
 
         ``offered_qos_profiles`` is the YAML list rosbag2 stores (see :func:`offered_qos_yaml`);
-        empty means none recorded.
+        empty means none recorded. ``schema`` and ``type_hash`` default to the installed
+        definition (:func:`ros2msg_definition`) and hash; pass another bag's (``TopicInfo``) to
+        copy a type that is not installed here.
         """
-        definition = ros2msg_definition(type_name).encode()
+        if schema is None:
+            schema = MessageSchema("ros2msg", ros2msg_definition(type_name).encode())
         qos_profiles = _parse_qos(offered_qos_profiles)
-        type_hash = type_description_hash(type_name)
+        if type_hash is None:
+            type_hash = type_description_hash(type_name)
         with self._lock:
             self._check_open()
             if name in self._topics:
                 raise BagError(f"topic {name!r} already added")
             if type_name not in self._schema_ids:
                 self._schema_ids[type_name] = self._writer.register_schema(
-                    type_name, "ros2msg", definition)
+                    type_name, schema.encoding, schema.data)
             channel_id = self._writer.register_channel(
                 name, serialization_format, self._schema_ids[type_name],
                 {"offered_qos_profiles": offered_qos_profiles, "topic_type_hash": type_hash})
@@ -379,12 +391,13 @@ class _RecordRef(NamedTuple):
 
 class _FileIndex(NamedTuple):
     """What one MCAP file holds: channel id -> (topic, type), record refs, message counts, and
-    the channel records themselves (message encoding, metadata)."""
+    the channel and schema records themselves (message encoding, metadata, definitions)."""
 
     channels: dict[int, tuple[str, str]]
     refs: list[_RecordRef]
     counts: dict[int, int]
     channel_records: dict[int, Channel]
+    schemas: dict[int, Schema]
 
 
 def iter_bag_messages(path: str | os.PathLike[str],
@@ -419,12 +432,15 @@ def bag_topics(path: str | os.PathLike[str]) -> dict[str, tuple[str, int]]:
 
 class TopicInfo(NamedTuple):
     """One topic of a bag: type, message count, serialization format (the MCAP channel's message
-    encoding, ``cdr`` for ROS 2) and the ``offered_qos_profiles`` YAML recorded with it."""
+    encoding, ``cdr`` for ROS 2), the ``offered_qos_profiles`` YAML and type hash recorded with
+    it, and its schema (None for a schemaless channel)."""
 
     type_name: str
     message_count: int
     serialization_format: str
     offered_qos_profiles: str
+    type_hash: str
+    schema: MessageSchema | None
 
 
 @dataclass(frozen=True)
@@ -496,8 +512,11 @@ def _add_topic_infos(topics: dict[str, TopicInfo], index: _FileIndex) -> None:
         record = index.channel_records[channel_id]
         previous = topics.get(topic)
         count = index.counts.get(channel_id, 0) + (previous.message_count if previous else 0)
+        schema = index.schemas.get(record.schema_id)
         topics[topic] = TopicInfo(type_name, count, record.message_encoding,
-                                  record.metadata.get("offered_qos_profiles", ""))
+                                  record.metadata.get("offered_qos_profiles", ""),
+                                  record.metadata.get("topic_type_hash", ""),
+                                  MessageSchema(schema.encoding, schema.data) if schema else None)
 
 
 def _record_spans(stream: IO[bytes], index: _FileIndex,
@@ -628,7 +647,8 @@ def _index_from_summary(stream: IO[bytes]) -> _FileIndex | None:
                        frozenset(c.message_index_offsets) or None)
             for c in summary.chunk_indexes]
     return _FileIndex(_channel_types(summary), refs,
-                      dict(summary.statistics.channel_message_counts), dict(summary.channels))
+                      dict(summary.statistics.channel_message_counts), dict(summary.channels),
+                      dict(summary.schemas))
 
 
 def _channel_types(summary: Summary) -> dict[int, tuple[str, str]]:
@@ -658,7 +678,7 @@ def _index_by_scan(stream: IO[bytes], path: Path) -> _FileIndex:
         if offset + _RECORD_PREFIX.size + length > size:
             break
         if opcode in (Opcode.DATA_END, Opcode.FOOTER):
-            return _FileIndex(channels, refs, dict(counts), channel_records)
+            return _FileIndex(channels, refs, dict(counts), channel_records, schemas)
         ref = _RecordRef(0, offset, opcode, length, None)
         messages = []
         for record in _read_records(stream, ref, path):
@@ -676,7 +696,7 @@ def _index_by_scan(stream: IO[bytes], path: Path) -> _FileIndex:
         offset += _RECORD_PREFIX.size + length
     warnings.warn(f"{path}: file ends mid-way (writer not closed?); read the first {offset} "
                   f"of {size} bytes", RuntimeWarning, stacklevel=3)
-    return _FileIndex(channels, refs, dict(counts), channel_records)
+    return _FileIndex(channels, refs, dict(counts), channel_records, schemas)
 
 
 def _read_records(stream: IO[bytes], ref: _RecordRef, path: Path) -> list[McapRecord]:
