@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from contextlib import contextmanager
 from dataclasses import replace
@@ -51,6 +52,8 @@ def _add_experiment(sub) -> None:
                  "initial-covariance", "alpha", "beta", "kappa", "sqrt-floor"):
         p.add_argument(f"--{name}", type=float, help="override the case's filter setting (SI units)")
     p.add_argument("--data-noise-std", type=float, help="σ_m of the noise put on the data, m")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="users filtered in parallel processes (default: one per core); results do not depend on it")
     p.add_argument("--out", required=True, type=Path)
     _add_pose_arguments(p)
 
@@ -159,7 +162,7 @@ def run_experiment_command(args) -> int:
     with tqdm(total=len(args.users), desc=f"{args.case} users", unit="user", file=sys.stderr) as bar:
         result = run_experiment(setup, db, args.users, args.videos, args.realizations, args.seed,
                                 implementation=args.implementation, fps=args.fps, dt_s=args.dt,
-                                progress=lambda _user: bar.update())
+                                progress=lambda _user: bar.update(), workers=args.workers)
     summary = write_outputs(result, args.out, args.frames, args.snapshot_frame)
     print(format_summary_table(summary))
     print(f"wrote {args.out / 'mse.csv'}, {args.out / 'summary.json'}, {args.out / 'figures'}")

@@ -89,3 +89,12 @@ def test_bad_dataset_is_a_clear_error(tmp_path, capsys):
 def test_parse_range():
     from face_filter.cli import parse_range
     assert parse_range("1-3,5") == [1, 2, 3, 5]
+
+
+def test_parallel_users_give_the_same_result(small_db):
+    setup = default_case_setup("stochastic")
+    serial = run_experiment(setup, small_db, [1, 2], [1], realizations=2, seed=5)
+    parallel = run_experiment(setup, small_db, [1, 2], [1], realizations=2, seed=5, workers=2)
+    assert serial.frame_mse.keys() == parallel.frame_mse.keys()
+    for key, mse in serial.frame_mse.items():
+        np.testing.assert_array_equal(parallel.frame_mse[key], mse)

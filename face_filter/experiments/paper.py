@@ -14,8 +14,10 @@ over videos × realizations); per-frame MSE (mm²) is averaged over realizations
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -100,18 +102,42 @@ class ExperimentResult:
 def run_experiment(setup: CaseSetup, db: UpnaDatabase, users: Sequence[int], videos: Sequence[int] | None,
                    realizations: int, seed: int, filters: Sequence[str] = ("ekf", "ukf"),
                    implementation: str = "fast", fps: float = 30.0, dt_s: float = 0.0,
-                   progress: Callable | None = None) -> ExperimentResult:
-    """Run one case over users × videos × realizations. ``progress(user)`` is called per user."""
-    result = ExperimentResult(setup)
+                   progress: Callable | None = None, workers: int = 1) -> ExperimentResult:
+    """Run one case over users × videos × realizations, ``workers`` users at a time in separate
+    processes (results do not depend on it). ``progress(user)`` is called as each user finishes."""
     started = time.perf_counter()
-    for user in users:
-        user_videos = list(videos) if videos else db.videos(user)
-        truths = {v: ground_truth_m(db, user, v) for v in user_videos}
-        for group in _equal_length_groups(truths):
-            _run_group(result, setup, user, group, truths, realizations, seed, filters, implementation, fps, dt_s)
-        if progress:
-            progress(user)
+    jobs = [(setup, db.root, db.face_model_path, user, videos, realizations, seed, tuple(filters), implementation,
+             fps, dt_s) for user in users]
+    result = ExperimentResult(setup)
+    if workers > 1 and len(jobs) > 1:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=context) as pool:
+            for user, part in zip(users, pool.map(_run_user, jobs)):
+                _merge(result, part, user, progress)
+    else:
+        for user, job in zip(users, jobs):
+            _merge(result, _run_user(job), user, progress)
     result.wall_s = time.perf_counter() - started
+    return result
+
+
+def _merge(result: ExperimentResult, part: ExperimentResult, user: int, progress: Callable | None) -> None:
+    result.frame_mse.update(part.frame_mse)
+    result.realization_mse.update(part.realization_mse)
+    result.example_tracks.update(part.example_tracks)
+    if progress:
+        progress(user)
+
+
+def _run_user(job: tuple) -> ExperimentResult:
+    """All videos of one user (a process-pool task: arguments are plain, picklable values)."""
+    setup, root, face_model_path, user, videos, realizations, seed, filters, implementation, fps, dt_s = job
+    db = UpnaDatabase(root, face_model_path=face_model_path)
+    result = ExperimentResult(setup)
+    user_videos = list(videos) if videos else db.videos(user)
+    truths = {v: ground_truth_m(db, user, v) for v in user_videos}
+    for group in _equal_length_groups(truths):
+        _run_group(result, setup, user, group, truths, realizations, seed, filters, implementation, fps, dt_s)
     return result
 
 
