@@ -311,7 +311,6 @@ class AnalysisResult:
 
     summary: dict[str, Any]
     topics: dict[str, TopicInfo]
-    out_dir: Path
 
 
 def analyze_bag(bag: Path, out_dir: Path, truth: str | None = None, measured: str | None = None,
@@ -342,7 +341,7 @@ def analyze_bag(bag: Path, out_dir: Path, truth: str | None = None, measured: st
     figures = [plot_mse_over_time(scorer, out_dir / "figures"), plot_landmark_tracks(scorer, out_dir / "figures")]
     summary = summary_of(scorer, bag, topics, warning_texts, figures)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return AnalysisResult(summary, topics, out_dir)
+    return AnalysisResult(summary, topics)
 
 
 def _reader_warnings(caught: list[warnings.WarningMessage]) -> list[str]:
