@@ -1,7 +1,7 @@
 """Wall time of the paper's full offline reproduction with the fast path.
 
 Both cases × 10 users × 12 videos × 300 frames × 100 realizations × EKF and UKF (issue 7):
-    .venv/bin/python bench/reproduction.py [--users 10] [--realizations 100]
+    .venv/bin/python bench/reproduction.py [--quick] [--users 10] [--realizations 100]
 Prints one JSON object: wall time per case, filtered frames per second.
 """
 import argparse
@@ -15,7 +15,10 @@ from face_filter.data.sequence import open_database
 from face_filter.experiments.paper import CASES, default_case_setup, run_experiment, summarize
 
 
-def run(users: int = 10, realizations: int = 100) -> dict:
+def run(quick: bool = False, users: int | None = None, realizations: int | None = None) -> dict:
+    """Both cases at full size (10 users, 100 realizations), or 2 users × 20 with ``quick``."""
+    users = users or (2 if quick else 10)
+    realizations = realizations or (20 if quick else 100)
     db = open_database()
     out = {"users": users, "videos_per_user": 12, "realizations": realizations, "filters": ["ekf", "ukf"],
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores", "cases": {}}
@@ -34,7 +37,8 @@ def run(users: int = 10, realizations: int = 100) -> dict:
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--users", type=int, default=10)
-    parser.add_argument("--realizations", type=int, default=100)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--users", type=int)
+    parser.add_argument("--realizations", type=int)
     args = parser.parse_args()
-    print(json.dumps(run(args.users, args.realizations), indent=2))
+    print(json.dumps(run(args.quick, args.users, args.realizations), indent=2))

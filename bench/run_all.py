@@ -1,0 +1,74 @@
+"""`make bench`: every benchmark in one run; prints one JSON object and writes BENCHMARKS.md.
+
+    .venv/bin/python bench/run_all.py [--quick] [--out BENCHMARKS.md] [--json bench.json]
+
+Each part is a module beside this file with ``run(quick) -> dict``. A part that fails is reported
+with its error instead of silently missing.
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")   # see filter_step.py: multi-threaded BLAS under load misleads
+
+import argparse  # noqa: E402
+import datetime  # noqa: E402
+import importlib  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import traceback  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+BENCH_DIR = Path(__file__).resolve().parent
+PARTS = ("filter_step", "reproduction", "node_latency", "node_throughput", "node_rss")
+
+
+def run_part(name: str, quick: bool) -> dict:
+    """Import bench/<name>.py and call its run(quick); time it; catch and report failures."""
+    started = time.perf_counter()
+    try:
+        module = importlib.import_module(name)
+        result = module.run(quick=quick)
+    except Exception as exc:  # a broken benchmark must show in the report, not abort the others
+        result = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+    result["bench_wall_s"] = round(time.perf_counter() - started, 1)
+    print(f"bench: {name} done in {result['bench_wall_s']} s", file=sys.stderr)
+    return result
+
+
+def machine() -> dict:
+    """What the figures were measured on."""
+    with open("/proc/cpuinfo") as f:
+        model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), platform.machine())
+    load = os.getloadavg()
+    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "load_average_1_5_15": [round(x, 2) for x in load]}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="short runs (a smoke test, not figures to quote)")
+    parser.add_argument("--out", type=Path, default=BENCH_DIR.parent / "BENCHMARKS.md")
+    parser.add_argument("--json", type=Path, default=None, help="also write the JSON here")
+    parser.add_argument("--parts", nargs="*", default=list(PARTS), choices=PARTS)
+    args = parser.parse_args()
+    sys.path.insert(0, str(BENCH_DIR))
+    report = {"machine": machine(), "quick": args.quick}
+    for name in args.parts:
+        report[name] = run_part(name, args.quick)
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.json:
+        args.json.write_text(text + "\n")
+    from benchmarks_md import render
+    args.out.write_text(render(report))
+    print(f"bench: wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
