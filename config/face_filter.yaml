@@ -51,6 +51,9 @@
     initial_covariance: 1.0e-06 # p0, m^2, [0.0, 1.0]; P0 = p0 I, used at the next (re)initialisation
     dt: 0.0                     # s, [0.0, 10.0]; 0 = from the header stamps
     reset_jump_s: 1.0           # s, [0.001, 1000000.0]; a stamp older than the last by more resets the filter
+    max_gap_s: 0.0              # s, [0.0, 1000000.0]; a stamp newer than the last by more re-initialises the
+                                # filter instead of extrapolating across the gap; 0 = never (e.g. 0.5 for a
+                                # 30 fps camera whose publisher may restart; see docs/RELIABILITY.md)
     ukf:                        # Merwe scaled sigma points (UKF only)
       alpha: 0.001              # spread, [1.0e-06, 1.0]
       beta: 2.0                 # prior knowledge, [0.0, 10.0]; 2 is optimal for Gaussians

@@ -7,7 +7,12 @@ the offline experiment and replay do with each frame, so the three agree by cons
 - a later message: Δt from the stamps (or the fixed ``dt_s``), predict, update;
 - a stamp not newer than the last one processed is dropped (and counted);
 - a stamp older than the last one by more than ``reset_jump_s`` (a looped bag, a restarted
-  publisher) resets the filter, which re-initialises from that message.
+  publisher whose stamps ran ahead of the clock) resets the filter, which re-initialises from
+  that message;
+- a stamp newer than the last one by more than ``max_gap_s`` (> 0; 0 disables the rule, the
+  default) re-initialises from that message instead of extrapolating across the gap (a sensor
+  outage, a publisher restarted in real time). The gap is measured on the stamps, also when a
+  fixed ``dt_s`` is used for the step.
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ INITIALIZED = "initialized"
 UPDATED = "updated"
 DROPPED_STALE = "dropped_stale"
 RESET = "reset"
+GAP_RESET = "gap_reset"
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,7 @@ class TrackerCounts:
     updated: int = 0
     dropped_stale: int = 0
     reset: int = 0
+    gap_reset: int = 0
 
     def add(self, status: str) -> None:
         setattr(self, status, getattr(self, status) + 1)
@@ -55,12 +62,15 @@ class TrackerCounts:
 class LandmarkTracker:
     """Drives a ``LandmarkFilter`` from stamped measurements (module docstring)."""
 
-    def __init__(self, landmark_filter: LandmarkFilter, dt_s: float = 0.0, reset_jump_s: float = 1.0) -> None:
-        if dt_s < 0 or reset_jump_s <= 0:
-            raise ValueError(f"need dt_s >= 0 and reset_jump_s > 0, got {dt_s}, {reset_jump_s}")
+    def __init__(self, landmark_filter: LandmarkFilter, dt_s: float = 0.0, reset_jump_s: float = 1.0,
+                 max_gap_s: float = 0.0) -> None:
+        if not (dt_s >= 0 and reset_jump_s > 0 and max_gap_s >= 0):
+            raise ValueError(f"need dt_s >= 0, reset_jump_s > 0 and max_gap_s >= 0, "
+                             f"got {dt_s}, {reset_jump_s}, {max_gap_s}")
         self.filter = landmark_filter
         self.dt_s = float(dt_s)
         self.reset_jump_s = float(reset_jump_s)
+        self.max_gap_s = float(max_gap_s)
         self.last_stamp_ns: int | None = None
         self.counts = TrackerCounts()
 
@@ -80,6 +90,8 @@ class LandmarkTracker:
                 return self._start(z, stamp_ns, RESET)
             self.counts.add(DROPPED_STALE)
             return TrackOutcome(DROPPED_STALE)
+        if self.max_gap_s > 0 and elapsed_ns > self.max_gap_s * NS_PER_S:
+            return self._start(z, stamp_ns, GAP_RESET)
         dt_s = self.dt_s if self.dt_s > 0 else elapsed_ns / NS_PER_S
         self.filter.predict(dt_s)
         nis = self.filter.update(z)

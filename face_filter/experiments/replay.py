@@ -183,11 +183,13 @@ class ReplaySettings:
     reset_jump_s: float
     qos_reliability: str
     qos_depth: int
+    max_gap_s: float = 0.0
 
     def make_tracker(self) -> LandmarkTracker:
         """The tracker the node builds from these parameters."""
         landmark_filter = make_filter(self.filter_type, self.config, self.n_landmarks, self.implementation)
-        return LandmarkTracker(landmark_filter, dt_s=self.dt_s, reset_jump_s=self.reset_jump_s)
+        return LandmarkTracker(landmark_filter, dt_s=self.dt_s, reset_jump_s=self.reset_jump_s,
+                               max_gap_s=self.max_gap_s)
 
 
 def replay_settings(filter_kind: str, entries: Sequence[ParamsEntry], node_name: str) -> ReplaySettings:
@@ -205,7 +207,7 @@ def replay_settings(filter_kind: str, entries: Sequence[ParamsEntry], node_name:
     return ReplaySettings(
         filter_type=filter_kind, implementation=resolved["implementation"],
         n_landmarks=resolved["n_landmarks"], config=config_from_parameters(resolved, DEFAULTS),
-        dt_s=resolved["dt"], reset_jump_s=resolved["reset_jump_s"],
+        dt_s=resolved["dt"], reset_jump_s=resolved["reset_jump_s"], max_gap_s=resolved["max_gap_s"],
         qos_reliability=resolved["qos_reliability"], qos_depth=resolved["qos_depth"])
 
 

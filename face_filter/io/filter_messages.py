@@ -35,7 +35,7 @@ CONFIG_FIELDS = {
     "ukf.sqrt_floor": "sqrt_floor",
 }
 # Filter node parameter -> LandmarkTracker attribute (s).
-TRACKER_FIELDS = {"dt": "dt_s", "reset_jump_s": "reset_jump_s"}
+TRACKER_FIELDS = {"dt": "dt_s", "reset_jump_s": "reset_jump_s", "max_gap_s": "max_gap_s"}
 
 
 def config_from_parameters(values: Mapping[str, Any], base: FilterConfig) -> FilterConfig:

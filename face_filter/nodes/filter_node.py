@@ -16,7 +16,8 @@ in :mod:`face_filter.core.tracker`; this node decodes, calls ``tracker.process``
 - ``~/reset`` (std_srvs/Trigger) forgets the state; the next message initialises.
 - ``/diagnostics`` every ``diagnostics_period_s``: input rate, processing latency, counts, mean
   NIS, square-root fallbacks; level WARN when a message was rejected in the window.
-- Noise, UKF, ``dt`` and ``reset_jump_s`` parameters change live; the rest are read-only.
+- Noise, UKF, ``dt``, ``reset_jump_s`` and ``max_gap_s`` parameters change live; the rest are
+  read-only.
 """
 from __future__ import annotations
 
@@ -75,6 +76,9 @@ def filter_param_specs(preset_type: str | None) -> tuple[ParamSpec, ...]:
         ParamSpec("reset_jump_s", 1.0,
                   "A stamp older than the last one by more than this resets the filter, s",
                   low=1.0e-3, high=1.0e6),
+        ParamSpec("max_gap_s", 0.0,
+                  "A stamp newer than the last one by more than this re-initialises the filter instead "
+                  "of extrapolating across the gap, s; 0 = never", low=0.0, high=1.0e6),
         ParamSpec("ukf.alpha", DEFAULTS.alpha, "Merwe sigma-point spread alpha (UKF only)",
                   low=1.0e-6, high=1.0),
         ParamSpec("ukf.beta", DEFAULTS.beta, "Merwe prior-knowledge parameter beta (UKF only; 2 = Gaussian)",
@@ -144,7 +148,8 @@ class FilterNode(Node):
         self.tracker = LandmarkTracker(
             make_filter(self.params["filter_type"], self.config, self.params["n_landmarks"],
                         self.params["implementation"]),
-            dt_s=self.params["dt"], reset_jump_s=self.params["reset_jump_s"])
+            dt_s=self.params["dt"], reset_jump_s=self.params["reset_jump_s"],
+            max_gap_s=self.params["max_gap_s"])
         self.received = 0
         self.rejected = 0
         self.last_rejection = ""
@@ -244,6 +249,7 @@ class FilterNode(Node):
             "updated": str(counts.updated),
             "initialized": str(counts.initialized),
             "reset": str(counts.reset),
+            "gap_reset": str(counts.gap_reset),
             "dropped_stale": str(counts.dropped_stale),
             "rejected": str(self.rejected),
             "sqrt_fallbacks": str(self.tracker.filter.sqrt_fallbacks),
