@@ -5,7 +5,7 @@ import pytest
 from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import DROPPED_STALE, INITIALIZED, UPDATED, LandmarkTracker
-from face_filter.io.filter_messages import config_from_parameters, filter_measurement
+from face_filter.io.filter_messages import TRACKER_FIELDS, config_from_parameters, filter_measurement, make_tracker
 from face_filter.io.pointcloud import MalformedCloudError, cloud_to_points, landmarks_to_cloud
 
 N = 54
@@ -73,3 +73,11 @@ def test_padded_rows_are_malformed_on_the_filter_input():
     with pytest.raises(MalformedCloudError, match="width·height·point_step"):
         filter_measurement(tracker, msg, 4)
     assert tracker.last_stamp_ns is None
+
+
+def test_make_tracker_applies_every_tracker_parameter():
+    values = {"n_landmarks": 7, "implementation": "fast", "dt": 0.01, "reset_jump_s": 2.0, "max_gap_s": 0.3}
+    tracker = make_tracker("ekf", FilterConfig(), values)
+    assert tracker.filter.positions.shape == (7, 3)
+    assert {attribute: getattr(tracker, attribute) for attribute in TRACKER_FIELDS.values()} == \
+        {attribute: values[name] for name, attribute in TRACKER_FIELDS.items()}

@@ -29,12 +29,11 @@ import yaml
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackerCounts
 from face_filter.experiments.bag_analysis import CLOUD_TYPE, absolute_topic
 from face_filter.io.bag import BagError, Rosbag2Writer, bag_topic_info, iter_bag_messages, offered_qos_yaml
-from face_filter.io.filter_messages import config_from_parameters, filter_measurement
+from face_filter.io.filter_messages import config_from_parameters, filter_measurement, make_tracker
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import ParamSpec, StartupError
 from face_filter.nodes.evaluator import EVALUATOR_SPECS
@@ -173,23 +172,44 @@ def _is_c_octal(text: str) -> bool:
 
 @dataclass(frozen=True)
 class ReplaySettings:
-    """What the filter node would run with, resolved from its parameters."""
+    """What the filter node would run with: its filter, config and every parameter's value
+    (the properties read the parameters of the same meaning)."""
 
     filter_type: str
-    implementation: str
-    n_landmarks: int
     config: FilterConfig
-    dt_s: float
-    reset_jump_s: float
-    qos_reliability: str
-    qos_depth: int
-    max_gap_s: float = 0.0
+    parameters: dict[str, Any]
 
     def make_tracker(self) -> LandmarkTracker:
-        """The tracker the node builds from these parameters."""
-        landmark_filter = make_filter(self.filter_type, self.config, self.n_landmarks, self.implementation)
-        return LandmarkTracker(landmark_filter, dt_s=self.dt_s, reset_jump_s=self.reset_jump_s,
-                               max_gap_s=self.max_gap_s)
+        """The tracker the node builds from these parameters (the same function)."""
+        return make_tracker(self.filter_type, self.config, self.parameters)
+
+    @property
+    def implementation(self) -> str:
+        return self.parameters["implementation"]
+
+    @property
+    def n_landmarks(self) -> int:
+        return self.parameters["n_landmarks"]
+
+    @property
+    def qos_reliability(self) -> str:
+        return self.parameters["qos_reliability"]
+
+    @property
+    def qos_depth(self) -> int:
+        return self.parameters["qos_depth"]
+
+    @property
+    def dt_s(self) -> float:
+        return self.parameters["dt"]
+
+    @property
+    def reset_jump_s(self) -> float:
+        return self.parameters["reset_jump_s"]
+
+    @property
+    def max_gap_s(self) -> float:
+        return self.parameters["max_gap_s"]
 
 
 def replay_settings(filter_kind: str, entries: Sequence[ParamsEntry], node_name: str) -> ReplaySettings:
@@ -204,11 +224,7 @@ def replay_settings(filter_kind: str, entries: Sequence[ParamsEntry], node_name:
     if resolved["filter_type"] != filter_kind:
         raise ValueError(f"invalid parameter 'filter_type' = {resolved['filter_type']!r}: "
                          f"replay --filter {filter_kind} runs {filter_kind!r}")
-    return ReplaySettings(
-        filter_type=filter_kind, implementation=resolved["implementation"],
-        n_landmarks=resolved["n_landmarks"], config=config_from_parameters(resolved, DEFAULTS),
-        dt_s=resolved["dt"], reset_jump_s=resolved["reset_jump_s"], max_gap_s=resolved["max_gap_s"],
-        qos_reliability=resolved["qos_reliability"], qos_depth=resolved["qos_depth"])
+    return ReplaySettings(filter_kind, config_from_parameters(resolved, DEFAULTS), resolved)
 
 
 def _filter_node_values(entries: Sequence[ParamsEntry], filter_names: set[str]) -> dict[str, Any]:

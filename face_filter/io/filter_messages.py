@@ -15,7 +15,7 @@ from typing import Any
 
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.filters import LandmarkFilter
+from face_filter.core.filters import LandmarkFilter, make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
@@ -45,6 +45,14 @@ def config_from_parameters(values: Mapping[str, Any], base: FilterConfig) -> Fil
     """
     changes = {CONFIG_FIELDS[name]: value for name, value in values.items() if name in CONFIG_FIELDS}
     return base.with_changes(**changes)
+
+
+def make_tracker(filter_type: str, config: FilterConfig, values: Mapping[str, Any]) -> LandmarkTracker:
+    """The tracker a filter node builds: ``filter_type`` with ``config``, and from its parameters
+    ``values`` the ``n_landmarks``, ``implementation`` and every :data:`TRACKER_FIELDS` entry."""
+    landmark_filter = make_filter(filter_type, config, values["n_landmarks"], values["implementation"])
+    return LandmarkTracker(landmark_filter, **{attribute: float(values[name])
+                                               for name, attribute in TRACKER_FIELDS.items()})
 
 
 def estimate_cloud(landmark_filter: LandmarkFilter, header: Any) -> PointCloud2:

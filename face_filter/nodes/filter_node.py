@@ -34,10 +34,10 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
-from face_filter.core.filters import FILTER_KINDS, IMPLEMENTATIONS, make_filter
+from face_filter.core.filters import FILTER_KINDS, IMPLEMENTATIONS
 from face_filter.core.models import MODEL_NAMES, FilterConfig
-from face_filter.core.tracker import LandmarkTracker, TrackOutcome
-from face_filter.io.filter_messages import TRACKER_FIELDS, config_from_parameters, filter_measurement
+from face_filter.core.tracker import TrackOutcome
+from face_filter.io.filter_messages import TRACKER_FIELDS, config_from_parameters, filter_measurement, make_tracker
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
 
@@ -145,11 +145,7 @@ class FilterNode(Node):
             raise StartupError(f"invalid parameter 'filter_type' = {self.params['filter_type']!r}: "
                                f"{node_name} runs {preset_type!r}; use filter_node to choose")
         self.config = self._config_with(self.params, DEFAULTS)
-        self.tracker = LandmarkTracker(
-            make_filter(self.params["filter_type"], self.config, self.params["n_landmarks"],
-                        self.params["implementation"]),
-            dt_s=self.params["dt"], reset_jump_s=self.params["reset_jump_s"],
-            max_gap_s=self.params["max_gap_s"])
+        self.tracker = make_tracker(self.params["filter_type"], self.config, self.params)
         self.received = 0
         self.rejected = 0
         self.last_rejection = ""
