@@ -18,7 +18,7 @@ from sensor_msgs.msg import PointCloud2
 from face_filter.core.metrics import mse_mm2
 from face_filter.io.pointcloud import landmarks_to_cloud
 from face_filter.nodes.common import landmark_qos
-from face_filter.nodes.evaluator import summarize_mse
+from face_filter.core.matching import mse_statistics
 
 N = 54
 FRAMES = 20
@@ -141,7 +141,7 @@ def check_summary(out: Path, rows) -> None:
     assert summary["ground_truth"]["frames"] == FRAMES + 1
     for topic in (TOPICS["measured"], TOPICS["a"], TOPICS["b"]):
         stats = summary["topics"][topic]
-        assert stats == {**summarize_mse([m for t, _, _, m in rows if t == topic]),
+        assert stats == {**mse_statistics([m for t, _, _, m in rows if t == topic]),
                          "received": stats["received"], "rejected": stats["rejected"],
                          "evicted_unmatched": 0}
     assert summary["topics"][TOPICS["b"]]["frames"] == FRAMES

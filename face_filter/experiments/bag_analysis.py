@@ -14,11 +14,9 @@ Outputs: ``OUT/mse.csv`` (``topic,stamp_ns,frame,mse_mm2``, the evaluator's sche
 from __future__ import annotations
 
 import json
-import math
 import re
 import warnings
 from array import array
-from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +26,7 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import PointCloud2
 
+from face_filter.core.matching import StampMatcher, mse_statistics
 from face_filter.core.metrics import mse_mm2
 from face_filter.experiments.bag_figures import plot_landmark_tracks, plot_mse_over_time
 from face_filter.io.bag import TopicInfo, bag_topic_info, iter_bag_messages
@@ -156,13 +155,10 @@ class StreamingScorer:
         self.selection = selection
         self.landmark_index = np.asarray(landmarks, dtype=int) - 1
         self.csv = csv
-        self.max_pending = max_pending
         self.track_every = track_every
         self.truth = TruthCounts()
         self.scores = {topic: TopicScores() for topic in selection.scored}
-        self._truth_buffer: OrderedDict[int, tuple[int, np.ndarray]] = OrderedDict()
-        self._pending: dict[str, OrderedDict[int, np.ndarray]] = {t: OrderedDict() for t in selection.scored}
-        self.truth_frames = 0
+        self.matcher = StampMatcher(selection.scored, max_pending)
         self.rejections: list[str] = []
 
     def add(self, topic: str, cdr: bytes) -> None:
@@ -187,31 +183,24 @@ class StreamingScorer:
         if len(self.rejections) < 10:
             self.rejections.append(f"{topic}: {reason}")
 
+    @property
+    def truth_frames(self) -> int:
+        """Ground-truth frames seen so far."""
+        return self.matcher.truth_frames
+
     def _add_truth(self, stamp_ns: int, truth_m: np.ndarray) -> None:
-        frame = self.truth_frames
-        self.truth_frames += 1
         if self.truth.first_stamp_ns is None:
             self.truth.first_stamp_ns = stamp_ns
-        self._add_to_track(self.truth.track, frame, stamp_ns, truth_m)
-        self._truth_buffer[stamp_ns] = (frame, truth_m)
-        self._truth_buffer.move_to_end(stamp_ns)
-        if len(self._truth_buffer) > self.max_pending:
-            self._truth_buffer.popitem(last=False)
-            self.truth.evicted += 1
-        for topic, pending in self._pending.items():
-            if stamp_ns in pending:
-                self._score(topic, stamp_ns, frame, pending.pop(stamp_ns), truth_m)
+        self._add_to_track(self.truth.track, self.matcher.truth_frames, stamp_ns, truth_m)
+        for match in self.matcher.add_truth(stamp_ns, truth_m):
+            self._score(match.topic, match.stamp_ns, match.frame, match.estimate_m, match.truth_m)
+        self.truth.evicted = self.matcher.evicted_truth
 
     def _add_estimate(self, topic: str, stamp_ns: int, estimate_m: np.ndarray) -> None:
-        if stamp_ns in self._truth_buffer:
-            frame, truth_m = self._truth_buffer[stamp_ns]
-            self._score(topic, stamp_ns, frame, estimate_m, truth_m)
-            return
-        pending = self._pending[topic]
-        pending[stamp_ns] = estimate_m
-        if len(pending) > self.max_pending:
-            pending.popitem(last=False)
-            self.scores[topic].evicted_unmatched += 1
+        match = self.matcher.add_estimate(topic, stamp_ns, estimate_m)
+        if match is not None:
+            self._score(topic, stamp_ns, match.frame, estimate_m, match.truth_m)
+        self.scores[topic].evicted_unmatched = self.matcher.evicted[topic]
 
     def _score(self, topic: str, stamp_ns: int, frame: int, estimate_m: np.ndarray, truth_m: np.ndarray) -> None:
         scores = self.scores[topic]
@@ -237,20 +226,6 @@ class StreamingScorer:
 
 
 # --- statistics and outputs ---------------------------------------------------------------------
-
-def mse_statistics(values_mm2: Sequence[float]) -> dict[str, float | int | None]:
-    """frames, mean/median/p95/max of the finite per-frame MSE (mm²) and RMSE = √mean (mm);
-    the keys of the evaluator's summary.json."""
-    finite = np.asarray(values_mm2, dtype=float)
-    finite = finite[np.isfinite(finite)]
-    if finite.size == 0:
-        return {"frames": len(values_mm2), "mean_mse_mm2": None, "median_mse_mm2": None,
-                "p95_mse_mm2": None, "max_mse_mm2": None, "rmse_mm": None}
-    mean = float(finite.mean())
-    return {"frames": len(values_mm2), "mean_mse_mm2": mean, "median_mse_mm2": float(np.median(finite)),
-            "p95_mse_mm2": float(np.percentile(finite, 95)), "max_mse_mm2": float(finite.max()),
-            "rmse_mm": math.sqrt(mean)}
-
 
 def summary_of(scorer: StreamingScorer, bag: Path, topics: dict[str, TopicInfo],
                warning_texts: list[str], figures: list[Path]) -> dict[str, Any]:
