@@ -89,7 +89,8 @@ def cloud_to_points(
     """Decode the named FLOAT32 fields of all points: a (height·width, len(fields)) float64 array.
 
     Raises :class:`MalformedCloudError` for: a missing or duplicated field name, a requested field
-    that is not FLOAT32 with count 1 or does not fit inside ``point_step``, ``row_step`` <
+    that is not FLOAT32 with count 1 or does not fit inside ``point_step``, ``point_step`` 0 in a
+    cloud with points, ``row_step`` <
     ``point_step``·``width``, ``len(data)`` ≠ ``row_step``·``height``, a point count other than
     ``expected_count``, ±Inf in a requested field, or any attribute of the wrong kind.
     NaN (an occluded landmark) is returned as NaN.
@@ -102,6 +103,8 @@ def cloud_to_points(
     if expected_count is not None and count != expected_count:
         raise MalformedCloudError(f"cloud has {count} points, expected {expected_count}")
     offsets = _field_offsets(_attr(msg, "fields"), fields, point_step)
+    if count and not point_step:  # zero-byte points: the count would be bounded by nothing
+        raise MalformedCloudError(f"point_step is 0 in a cloud of {count} points")
     if row_step < point_step * width:
         raise MalformedCloudError(
             f"row_step {row_step} < point_step {point_step} · width {width}")
@@ -109,10 +112,9 @@ def cloud_to_points(
     if data.size != row_step * height:
         raise MalformedCloudError(
             f"data has {data.size} bytes, expected row_step {row_step} · height {height}")
+    dtype = np.dtype(">f4" if _bool_attr(msg, "is_bigendian") else "<f4")
     if count == 0:
         return np.empty((0, len(fields)))
-
-    dtype = np.dtype(">f4" if _bool_attr(msg, "is_bigendian") else "<f4")
     points = _gather(data, dtype, (height, width), (row_step, point_step), offsets)
     if np.isinf(points).any():
         raise MalformedCloudError("cloud contains ±Inf (NaN marks an unknown landmark)")
