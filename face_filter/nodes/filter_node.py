@@ -21,6 +21,7 @@ in :mod:`face_filter.core.tracker`; this node decodes, calls ``tracker.process``
 """
 from __future__ import annotations
 
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -37,7 +38,8 @@ from std_srvs.srv import Trigger
 from face_filter.core.filters import FILTER_KINDS, IMPLEMENTATIONS
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 from face_filter.core.tracker import TrackOutcome
-from face_filter.io.filter_messages import TRACKER_FIELDS, config_from_parameters, filter_measurement, make_tracker
+from face_filter.io.filter_messages import (CONFIG_FIELDS, TRACKER_FIELDS, config_from_parameters,
+                                           filter_measurement, make_tracker)
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
 
@@ -130,6 +132,15 @@ class DiagnosticWindow:
         }
 
 
+def _as_parameter_names(text: str) -> str:
+    """A FilterConfig error with its field names written as the node's parameter names
+    (``alpha`` → ``ukf.alpha``), so the message names the parameter to fix."""
+    for name, config_field in CONFIG_FIELDS.items():
+        if name != config_field:
+            text = re.sub(rf"(?<![\w.]){re.escape(config_field)}\b", name, text)
+    return text
+
+
 def _ms(seconds: float) -> str:
     """Seconds as a millisecond string."""
     return f"{1000.0 * seconds:.4f}"
@@ -169,7 +180,7 @@ class FilterNode(Node):
         try:
             return config_from_parameters(values, base)
         except ValueError as err:
-            raise StartupError(f"invalid filter parameters: {err}") from None
+            raise StartupError(f"invalid filter parameters: {_as_parameter_names(str(err))}") from None
 
     def _validate_changes(self, params: list[Parameter]) -> SetParametersResult:
         """on_set callback: accept a change only if the resulting FilterConfig is valid."""
