@@ -27,5 +27,8 @@ experiment: $(STAMP)
 	$(BIN)/face-filter experiment --case deterministic --users 1-8 --realizations 20 --out out/deterministic
 	$(BIN)/face-filter experiment --case stochastic --users 1-8 --realizations 20 --out out/stochastic
 
+bench: $(STAMP)
+	$(BIN)/python bench/run_all.py --json out/bench.json
+
 clean:
 	rm -rf build install log out .pytest_cache
