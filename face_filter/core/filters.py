@@ -381,6 +381,11 @@ class BatchedUKF(BatchedFilter):
         y = z - (self.xa[..., 0] + offset_z[..., 0])
         xa_new = self.xa + K * y[..., None]
         Pa_new = self.Pa - S[..., None, None] * K[..., :, None] * K[..., None, :]
+        # (S·K_i)·K_j and (S·K_j)·K_i round differently: symmetrise, else the asymmetry grows with
+        # Q/R (7e-6 relative at Q/R = 1e6, test_numerics); then the floored update's P_00 = −ε
+        # at R = 0 (see ScalarAxisUKF) is clipped at 0.
+        Pa_new = 0.5 * (Pa_new + np.swapaxes(Pa_new, -1, -2))
+        Pa_new[..., 0, 0] = np.maximum(Pa_new[..., 0, 0], 0.0)
         self._commit(tracked, xa_new, Pa_new)
         self._deviations = None
         return _landmark_nis(y, S, tracked)
@@ -414,7 +419,10 @@ class ScalarAxisUKF(BatchedUKF):
     folded per-landmark weights (W_0, W_1, W_1); f and h are the identity on the deviations:
     predict  δ = Σ W^(m) D;  x⁻ = x + δ;  p⁻ = Σ W^(c) (D − δ)² + q;  redraw L from p⁻
     update   δ = Σ W^(m) D;  S = Σ W^(c) (D − δ)² + r;  P_xz = S − r;  K = P_xz/S;
-             x = x⁻ + K (z − x⁻ − δ);  p = p⁻ − S K²
+             x = x⁻ + K (z − x⁻ − δ);  p = max(p⁻ − S K², 0)
+    The floor makes p⁻ − S K² = p⁻ − (p⁻ + ε)²/(p⁻ + ε + r), which is −ε for r = 0 (the
+    deterministic case) and negative whenever r < ε(1 + ε/p⁻); it is clipped at 0, the exact
+    posterior variance for r = 0. For r ≥ ε nothing changes.
     """
 
     def _scalar_sqrt(self, p: np.ndarray) -> np.ndarray:
@@ -446,7 +454,7 @@ class ScalarAxisUKF(BatchedUKF):
         K = spread / S
         x, p = self.xa[..., 0], self.Pa[..., 0, 0]
         y = z - (x + offset)
-        self._commit_scalar(tracked, x + K * y, p - S * K ** 2)
+        self._commit_scalar(tracked, x + K * y, np.maximum(p - S * K ** 2, 0.0))
         self._deviations = None
         return _landmark_nis(y, S, tracked)
 
