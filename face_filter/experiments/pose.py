@@ -140,7 +140,7 @@ class PoseExperimentResult:
 # -- one user --------------------------------------------------------------------------------------
 
 @dataclass
-class _UserData:
+class UserData:
     """The truth of a group of equal-length videos of one user (V videos, T frames at 30 fps)."""
 
     user: int
@@ -151,7 +151,8 @@ class _UserData:
     model_m: np.ndarray         # (N, 3)
 
 
-def _user_groups(db: UpnaDatabase, user: int, videos: Sequence[int] | None) -> list[_UserData]:
+def load_user_groups(db: UpnaDatabase, user: int, videos: Sequence[int] | None) -> list[UserData]:
+    """The truth of a user's videos (default: all), one ``UserData`` per group of equal length."""
     poses = {v: db.pose(user, v) for v in (list(videos) if videos else db.videos(user))}
     model_m = db.face_model(user) / MM_PER_M
     groups: dict[int, list[int]] = {}
@@ -162,12 +163,12 @@ def _user_groups(db: UpnaDatabase, user: int, videos: Sequence[int] | None) -> l
         pose = np.stack([poses[v] for v in group])
         rotation = rotation_matrices(pose[..., 3], pose[..., 4], pose[..., 5])
         position_m = pose[..., :3] / MM_PER_M
-        out.append(_UserData(user, group, rotation, position_m,
+        out.append(UserData(user, group, rotation, position_m,
                              camera_landmarks_m(rotation, position_m, model_m), model_m))
     return out
 
 
-def _measurements(setup: PoseCaseSetup, data: _UserData, camera, noise_std: float, realizations: int,
+def simulate_measurements(setup: PoseCaseSetup, data: UserData, camera, noise_std: float, realizations: int,
                   seed: int) -> np.ndarray:
     """z (V, R, T, N, d): 3D landmarks in m, or pixels."""
     r = range(realizations)
@@ -179,7 +180,7 @@ def _measurements(setup: PoseCaseSetup, data: _UserData, camera, noise_std: floa
                      for i, v in enumerate(data.videos)])
 
 
-def _face_models(setup: PoseCaseSetup, data: _UserData, z: np.ndarray, realizations: int, seed: int):
+def _face_models(setup: PoseCaseSetup, data: UserData, z: np.ndarray, realizations: int, seed: int):
     """The filters' face model ((N, 3) or (V, R, N, 3)) and the gauge (R_g, t_g) or None."""
     if setup.face_model == "dataset":
         return data.model_m, None
@@ -240,7 +241,7 @@ def run_pose_filter(kind: str, config: PoseFilterConfig, z: np.ndarray, stamps_n
     return tuple(np.moveaxis(np.stack(a), 0, z.ndim - 3) for a in (R, T, points))
 
 
-def _record(point: PointResult, name: str, data: _UserData, frames: np.ndarray, R, T, points, gauge) -> None:
+def _record(point: PointResult, name: str, data: UserData, frames: np.ndarray, R, T, points, gauge) -> None:
     R, T = _in_true_frame(R, T, gauge)
     truth_R, truth_T = data.rotation[:, None, frames], data.position_m[:, None, frames]
     rot = geodesic_distance_deg(R, truth_R)
@@ -252,12 +253,12 @@ def _record(point: PointResult, name: str, data: _UserData, frames: np.ndarray, 
         point.frames[(data.user, video)] = frames
 
 
-def _run_group(result: PoseExperimentResult, data: _UserData, camera, realizations: int, seed: int,
+def _run_group(result: PoseExperimentResult, data: UserData, camera, realizations: int, seed: int,
                filters: Sequence[str]) -> None:
     setup = result.setup
     baseline = BASELINE_OF_CASE[setup.case]
     for noise_std in dict.fromkeys(s for _, s in setup.points):
-        z = _measurements(setup, data, camera, noise_std, realizations, seed)
+        z = simulate_measurements(setup, data, camera, noise_std, realizations, seed)
         model_m, gauge = _face_models(setup, data, z, realizations, seed)
         started = time.perf_counter()
         base = _baseline_by_video(setup, z, model_m, camera)
@@ -277,7 +278,7 @@ def _run_group(result: PoseExperimentResult, data: _UserData, camera, realizatio
                 _record(point, kind, data, frames, *out, gauge)
 
 
-def _record_raw(point: PointResult, data: _UserData, frames: np.ndarray, z: np.ndarray) -> None:
+def _record_raw(point: PointResult, data: UserData, frames: np.ndarray, z: np.ndarray) -> None:
     mse = mse_mm2(z, data.landmarks_m[:, None, frames])
     for i, video in enumerate(data.videos):
         point.mse_mm2[(RAW, data.user, video)] = mse[i]
@@ -298,7 +299,7 @@ def run_pose_experiment(setup: PoseCaseSetup, db: UpnaDatabase, users: Sequence[
     camera = db.camera()
     started = time.perf_counter()
     for user in users:
-        for data in _user_groups(db, user, videos):
+        for data in load_user_groups(db, user, videos):
             _run_group(result, data, camera, realizations, seed, filters)
         if progress:
             progress(user)
@@ -313,9 +314,9 @@ def measure_step_us(setup: PoseCaseSetup, db: UpnaDatabase, user: int = 1, video
     """Wall time of one predict + update of a single head (the node's case), µs, per estimator:
     the fast EKF and UKF over ``steps`` frames, filterpy's UKF over ``reference_steps``, and the
     per-frame baseline on one frame (median of ``steps`` calls); a short video caps the counts."""
-    data = next(d for d in _user_groups(db, user, [video]))
+    data = next(d for d in load_user_groups(db, user, [video]))
     camera = db.camera()
-    z = _measurements(setup, data, camera, setup.noise_std, 1, seed)[0, 0]
+    z = simulate_measurements(setup, data, camera, setup.noise_std, 1, seed)[0, 0]
     config = setup.config_for(setup.noise_std)
     steps, reference_steps = min(steps, len(z) - 1), min(reference_steps, len(z) - 1)
     out = {}
