@@ -121,6 +121,11 @@ def _add_bag(sub) -> None:
     bsub = p.add_subparsers(dest="bag_command", required=True)
     info = bsub.add_parser("info", help="duration, start/end, messages, topics, storage, compression")
     info.add_argument("bag", type=Path, help="rosbag2 folder or bare .mcap file")
+    recover = bsub.add_parser("recover", help="rewrite the readable prefix of a damaged bag (writer killed) "
+                                              "as a complete MCAP + metadata.yaml")
+    recover.add_argument("bag", type=Path, help="rosbag2 folder (repaired in place, the original kept as "
+                                                "*.mcap.damaged) or bare .mcap file (needs --out)")
+    recover.add_argument("--out", type=Path, help="write the recovered bag to this new folder instead")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -261,7 +266,8 @@ def run_replay_command(args) -> int:
     counts = result.tracker_counts
     print(f"{args.filter} ({settings.config.model}, {settings.implementation}): {result.measurements} measurements "
           f"-> {result.estimates} estimates on {args.output_topic} ({counts.initialized} initialised, "
-          f"{counts.reset} resets, {counts.dropped_stale} stale dropped, {result.rejected} rejected)")
+          f"{counts.reset} resets, {counts.gap_reset} gap resets, {counts.dropped_stale} stale dropped, "
+          f"{result.rejected} rejected)")
     if result.rejected:
         print(f"face-filter replay: warning: {result.rejected} malformed measurement(s) rejected, first: "
               f"{result.first_rejection}", file=sys.stderr)
@@ -270,6 +276,11 @@ def run_replay_command(args) -> int:
 
 
 def run_bag_command(args) -> int:
+    if args.bag_command == "recover":
+        from face_filter.io.bag_recover import format_report, recover_bag
+
+        print(format_report(recover_bag(args.bag, args.out)))
+        return 0
     from face_filter.experiments.bag_info import format_bag_info
     from face_filter.io.bag import describe_bag
 

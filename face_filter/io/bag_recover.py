@@ -1,0 +1,226 @@
+"""``face-filter bag recover``: rewrite the readable prefix of a damaged bag as a complete one.
+
+A writer that is killed (SIGKILL, power loss, a full disk) leaves an MCAP file without its summary
+and footer, often cut inside a chunk, and a ``metadata.yaml`` from its last flush (or none).
+``rosbags`` and ``ros2 bag`` refuse such a file ("File end magic is invalid"). Recovery walks the
+file's top-level records from the start, keeps every schema, channel and message up to the first
+record that is cut short or fails its CRC (the readable prefix; nothing after it is trusted), and
+writes them through :class:`~face_filter.io.bag.Rosbag2Writer` into a fresh, complete MCAP
+(summary, statistics, chunk indexes, footer) with a new ``metadata.yaml`` whose counts are the
+recovered messages. Schemas (type definitions), channel metadata (offered QoS, type hash), log and
+publish times and the CDR bytes are copied unchanged, in file order.
+
+In place (the default) the damaged file is kept beside the new one as ``<file>.damaged``, which no
+reader picks up; ``out`` writes a new bag folder instead and leaves the input untouched. A bag
+whose files are all complete is left alone.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mcap.opcode import Opcode
+from mcap.records import Channel, Message, Schema
+
+from face_filter.io.bag import (_RECORD_PREFIX, BagError, MessageSchema, Rosbag2Writer, _dump_yaml,
+                                _folder_metadata, _index_from_summary, _mcap_files, _open_mcap, _read_records,
+                                _RecordRef)
+
+DAMAGED_SUFFIX = ".damaged"
+_MAGIC_SIZE = 8
+
+
+@dataclass
+class RecoveryReport:
+    """What recovery found and wrote."""
+
+    path: Path
+    output: Path | None  # the recovered bag folder; None when nothing needed doing
+    complete: bool  # every input file was already complete (then nothing is written in place)
+    messages: int = 0
+    per_topic: dict[str, int] = field(default_factory=dict)
+    bytes_read: int = 0  # of the input files, up to the end of the readable prefix
+    bytes_total: int = 0
+    first_log_time_ns: int | None = None
+    last_log_time_ns: int | None = None
+    stop_reasons: list[str] = field(default_factory=list)  # per damaged file, why reading stopped
+    damaged_files: list[Path] = field(default_factory=list)  # where the originals were kept (in place)
+
+
+@dataclass
+class _Prefix:
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[Message] = field(default_factory=list)
+    end_offset: int = _MAGIC_SIZE
+    complete: bool = False
+    stop_reason: str = ""
+
+
+def _readable_prefix(path: Path) -> _Prefix:
+    """Every record of ``path`` up to its footer or its first unreadable record."""
+    prefix = _Prefix()
+    with _open_mcap(path) as stream:
+        size = stream.seek(0, os.SEEK_END)
+        has_summary = _index_from_summary(stream) is not None
+        offset = _MAGIC_SIZE
+        while True:
+            if offset + _RECORD_PREFIX.size > size:
+                prefix.stop_reason = f"file ends at byte {size} inside a record header" if offset < size \
+                    else f"file ends at byte {size} without a footer"
+                break
+            stream.seek(offset)
+            opcode, length = _RECORD_PREFIX.unpack(stream.read(_RECORD_PREFIX.size))
+            end = offset + _RECORD_PREFIX.size + length
+            if opcode in (Opcode.DATA_END, Opcode.FOOTER):
+                prefix.complete = has_summary
+                prefix.stop_reason = "" if has_summary else "data end reached, but no usable summary"
+                prefix.end_offset = offset
+                break
+            if end > size:
+                prefix.stop_reason = (f"record (opcode 0x{opcode:02x}) at byte {offset} needs {length} bytes, "
+                                      f"the file ends {end - size} bytes short")
+                break
+            try:
+                records = _read_records(stream, _RecordRef(0, offset, opcode, length, None), path)
+            except BagError as err:
+                prefix.stop_reason = str(err)
+                break
+            for record in records:
+                if isinstance(record, Schema):
+                    prefix.schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    prefix.channels[record.id] = record
+                elif isinstance(record, Message):
+                    prefix.messages.append(record)
+            offset = end
+            prefix.end_offset = end
+    return prefix
+
+
+def _topics(prefixes: list[_Prefix], metadata: dict[str, Any]
+            ) -> Iterator[tuple[str, str, str, str, MessageSchema | None, str]]:
+    """(topic, type, encoding, offered QoS, schema, type hash) of every channel, first seen first,
+    then the topics that only the folder's (last flushed) metadata.yaml still knows, e.g. when the
+    first chunk, which holds the channel records, was cut (schema: the installed definition)."""
+    seen: set[str] = set()
+    for prefix in prefixes:
+        for channel in prefix.channels.values():
+            if channel.topic in seen:
+                continue
+            seen.add(channel.topic)
+            schema = prefix.schemas.get(channel.schema_id)
+            yield (channel.topic, schema.name if schema else "", channel.message_encoding,
+                   channel.metadata.get("offered_qos_profiles", ""),
+                   MessageSchema(schema.encoding, schema.data) if schema else None,
+                   channel.metadata.get("topic_type_hash", ""))
+    for entry in metadata.get("topics_with_message_count") or []:
+        topic = entry.get("topic_metadata") or {}
+        name, type_name = topic.get("name"), topic.get("type")
+        if not name or not type_name or name in seen:
+            continue
+        seen.add(name)
+        qos = topic.get("offered_qos_profiles") or []
+        yield (name, type_name, topic.get("serialization_format") or "cdr",
+               qos if isinstance(qos, str) else _dump_yaml(qos), None, topic.get("type_description_hash") or None)
+
+
+def recover_bag(path: str | os.PathLike[str], out: str | os.PathLike[str] | None = None) -> RecoveryReport:
+    """Recover the bag at ``path`` (module docstring); ``out`` writes a new folder instead of
+    repairing in place. Raises BagError for a path that is not a bag, FileExistsError if ``out``
+    exists."""
+    path = Path(path)
+    files = _mcap_files(path)
+    if path.is_file() and out is None:
+        raise BagError(f"{path} is a bare .mcap file: give --out FOLDER for the recovered bag")
+    prefixes = [_readable_prefix(file) for file in files]
+    report = RecoveryReport(path=path, output=None, complete=all(p.complete for p in prefixes),
+                            bytes_total=sum(f.stat().st_size for f in files))
+    report.stop_reasons = [f"{file.name}: {p.stop_reason}" for file, p in zip(files, prefixes) if not p.complete]
+    if report.complete and out is None:
+        report.bytes_read = report.bytes_total
+        report.messages = sum(len(p.messages) for p in prefixes)
+        return report
+    target = Path(out) if out is not None else path.parent / f".{path.name}.recovering-{os.getpid()}" / path.name
+    if out is not None and target.exists():
+        raise FileExistsError(f"{target} exists; choose a new folder for the recovered bag")
+    try:
+        _write(target, prefixes, _stale_metadata(path), report)
+    except BaseException:
+        if out is None:
+            shutil.rmtree(target.parent, ignore_errors=True)
+        raise
+    report.bytes_read = sum(p.end_offset for p in prefixes)
+    report.output = target if out is not None else path
+    if out is None:
+        _swap_in(path, files, target, report)
+    return report
+
+
+def _stale_metadata(path: Path) -> dict[str, Any]:
+    """The folder's metadata.yaml as last flushed, {} if there is none or it is unreadable."""
+    try:
+        return _folder_metadata(path)
+    except BagError:
+        return {}
+
+
+def _write(target: Path, prefixes: list[_Prefix], metadata: dict[str, Any], report: RecoveryReport) -> None:
+    """The recovered bag: every channel, then every message in file order."""
+    counts: Counter[str] = Counter()
+    with Rosbag2Writer(target, flush_period_s=3600.0) as writer:
+        for topic, type_name, encoding, qos, schema, type_hash in _topics(prefixes, metadata):
+            try:
+                writer.add_topic(topic, type_name, encoding, qos, schema, type_hash)
+            except BagError as err:  # no schema in the file and none installed
+                report.stop_reasons.append(f"topic {topic} ({type_name}) left out: {err}")
+        for prefix in prefixes:
+            for message in prefix.messages:
+                channel = prefix.channels.get(message.channel_id)
+                if channel is None:  # a message before its channel: not a valid MCAP prefix
+                    continue
+                writer.write(channel.topic, message.data, message.log_time, message.publish_time)
+                counts[channel.topic] += 1
+                t = message.log_time
+                report.first_log_time_ns = t if report.first_log_time_ns is None else min(report.first_log_time_ns, t)
+                report.last_log_time_ns = t if report.last_log_time_ns is None else max(report.last_log_time_ns, t)
+    report.messages = sum(counts.values())
+    report.per_topic = dict(counts)
+
+
+def _swap_in(folder: Path, files: list[Path], recovered: Path, report: RecoveryReport) -> None:
+    """Put the recovered bag in ``folder``: each original file kept as ``<name>.damaged``, the
+    new MCAP moved in, metadata.yaml replaced last (a crash in between leaves the originals)."""
+    for file in files:
+        kept = file.with_name(file.name + DAMAGED_SUFFIX)
+        if kept.exists():
+            raise FileExistsError(f"{kept} exists from an earlier recovery; move it away first")
+        os.replace(file, kept)
+        report.damaged_files.append(kept)
+    for item in recovered.iterdir():
+        if item.name != "metadata.yaml":
+            os.replace(item, folder / item.name)
+    os.replace(recovered / "metadata.yaml", folder / "metadata.yaml")
+    shutil.rmtree(recovered.parent, ignore_errors=True)
+
+
+def format_report(report: RecoveryReport) -> str:
+    """A few lines for the command line."""
+    if report.output is None:
+        return f"{report.path}: complete ({report.messages} messages); nothing to recover"
+    span = ""
+    if report.first_log_time_ns is not None:
+        span = f", log times {report.first_log_time_ns} .. {report.last_log_time_ns} ns " \
+               f"({(report.last_log_time_ns - report.first_log_time_ns) / 1e9:.3f} s)"
+    lines = [f"recovered {report.messages} messages{span} from {report.bytes_read} of {report.bytes_total} bytes "
+             f"into {report.output}"]
+    lines += [f"  {topic}: {count}" for topic, count in sorted(report.per_topic.items())]
+    lines += [f"  stopped: {reason}" for reason in report.stop_reasons]
+    lines += [f"  kept the original as {kept}" for kept in report.damaged_files]
+    return "\n".join(lines)
+
