@@ -141,8 +141,7 @@ def quat_from_matrix(rot: np.ndarray) -> np.ndarray:
     """Unit q with R(q) = R (w ≥ 0), by Shepperd's method: of 4w², 4x², 4y², 4z² (from the trace and
     the diagonal) take the largest, then the other components from the off-diagonal sums/differences.
     """
-    rot = np.asarray(rot, dtype=float)
-    m = rot
+    m = np.asarray(rot, dtype=float)
     trace = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
     # Rows: candidate quaternions scaled by 4·(chosen component); pick the best-conditioned one.
     cands = np.stack([
