@@ -124,18 +124,30 @@ class LandmarkFilter:
         self.reset()
         self._initialize_landmarks(self._checked(z), visible_landmarks(z, mask))
 
-    def update(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    def update(self, z: np.ndarray, mask: np.ndarray | None = None,
+               r_scale: np.ndarray | None = None) -> np.ndarray:
         """Correct with z (..., N, 3): visible tracked landmarks get the Kalman update, visible new
-        ones are initialised, occluded ones keep their prediction. Returns the per-landmark NIS
-        yᵀS⁻¹y (NaN where no update happened)."""
+        ones are initialised, occluded ones keep their prediction. ``r_scale`` (..., N), finite and
+        > 0, scales each landmark's R = σ_m² I for this update only (the robust and adaptive
+        updates of ``core.robust``; None = 1). Returns the per-landmark NIS yᵀS⁻¹y (NaN where no
+        update happened)."""
         z = self._checked(z)
         visible = visible_landmarks(z, mask)
         tracked = visible & self.initialized
-        if tracked.all():                                 # the common case: nothing to mask
-            return self._correct(z, tracked)
-        nis = self._correct(np.where(tracked[..., None], z, 0.0), tracked)
+        self._r_scale = None if r_scale is None else np.asarray(r_scale, dtype=float)[..., None]
+        try:
+            if tracked.all():                             # the common case: nothing to mask
+                return self._correct(z, tracked)
+            nis = self._correct(np.where(tracked[..., None], z, 0.0), tracked)
+        finally:
+            self._r_scale = None
         self._initialize_landmarks(z, visible & ~self.initialized)
         return nis
+
+    def _measurement_variance(self) -> float | np.ndarray:
+        """r = σ_m² (m²), times this update's ``r_scale`` (then shaped (..., N, 1)) if one is set."""
+        r = self.model.measurement_variance()
+        return r if getattr(self, "_r_scale", None) is None else r * self._r_scale
 
     @property
     def positions(self) -> np.ndarray:
@@ -239,6 +251,12 @@ class BatchedFilter(LandmarkFilter):
     def _on_state_overwritten(self) -> None:
         """Hook: a subclass caching anything derived from (x, P) drops it here."""
 
+    def inflate_position_variance(self, extra_m2: np.ndarray) -> None:
+        """P⁻_00 += Δq (m², (..., N) or broadcastable, ≥ 0) on every axis: an added position process
+        noise for this step (the adaptive Q of ``core.robust``), applied between predict and update."""
+        self.Pa[..., 0, 0] += np.asarray(extra_m2, dtype=float)[..., None]
+        self._on_state_overwritten()
+
     def _commit(self, tracked: np.ndarray, xa_new: np.ndarray, Pa_new: np.ndarray) -> None:
         """Keep the corrected blocks of tracked landmarks, the prior blocks elsewhere."""
         self.xa = np.where(tracked[..., None, None], xa_new, self.xa)
@@ -283,14 +301,14 @@ class BatchedEKF(BatchedFilter):
         self.Pa = self.Pa + self.model.axis_process_covariance(dt_s)
 
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
-        r = self.model.measurement_variance()
+        r = self._measurement_variance()
         y = z - self.xa[..., 0]
         S = self.Pa[..., 0, 0] + r
         K = self.Pa[..., :, 0] / S[..., None]
         xa_new = self.xa + K * y[..., None]
         I_KH = np.eye(self.model.axis_dim) - K[..., :, None] * np.eye(self.model.axis_dim)[0]
         Pa_new = small_matmul(small_matmul(I_KH, self.Pa), np.swapaxes(I_KH, -1, -2)) \
-            + r * K[..., :, None] * K[..., None, :]
+            + np.asarray(r)[..., None, None] * K[..., :, None] * K[..., None, :]
         self._commit(tracked, xa_new, Pa_new)
         return _landmark_nis(y, S, tracked)
 
@@ -375,7 +393,7 @@ class BatchedUKF(BatchedFilter):
         D = self._deviations if self._deviations is not None else self.sigma_deviations(self.Pa)
         offset, centred = self._unscented(D)
         offset_z, centred_z = offset[..., :1], centred[..., :1]          # h: the position
-        S = self._weighted_outer(centred_z, centred_z)[..., 0, 0] + self.model.measurement_variance()
+        S = self._weighted_outer(centred_z, centred_z)[..., 0, 0] + self._measurement_variance()
         P_sz = self._weighted_outer(centred, centred_z)[..., 0]
         K = P_sz / S[..., None]
         y = z - (self.xa[..., 0] + offset_z[..., 0])
@@ -400,7 +418,7 @@ class ScalarAxisEKF(BatchedEKF):
         self.Pa[..., 0, 0] += self.model.axis_process_covariance(dt_s)[0, 0]
 
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
-        r = self.model.measurement_variance()
+        r = self._measurement_variance()
         x, p = self.xa[..., 0], self.Pa[..., 0, 0]
         y = z - x
         S = p + r
@@ -450,7 +468,7 @@ class ScalarAxisUKF(BatchedUKF):
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
         L = self._deviations if self._deviations is not None else self._scalar_sqrt(self.Pa[..., 0, 0])
         offset, spread = self._scalar_unscented(L)
-        S = spread + self.model.measurement_variance()
+        S = spread + self._measurement_variance()
         K = spread / S
         x, p = self.xa[..., 0], self.Pa[..., 0, 0]
         y = z - (x + offset)

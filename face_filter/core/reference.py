@@ -101,7 +101,7 @@ class ReferenceEKF(FullStateFilter):
             return np.full(self.n_landmarks, np.nan)
         rows = self._position_indices(tracked)
         H = np.eye(self.n_landmarks * self.state_dim)[rows]
-        R = self.config.measurement_noise_std ** 2 * np.eye(len(rows))
+        R = np.diag(np.broadcast_to(self._measurement_variance(), (self.n_landmarks, 3))[tracked].ravel())
         self._kf.update(z[tracked].ravel(), HJacobian=lambda _x: H, Hx=lambda x: H @ x, R=R)
         return self._nis(self._kf.y, self._kf.S, tracked)
 
@@ -165,7 +165,7 @@ class ReferenceUKF(FullStateFilter):
         if not self._fresh_sigmas:
             self._kf.sigmas_f = self._kf.points_fn.sigma_points(self._kf.x, self._kf.P)
         rows = self._position_indices(tracked)
-        R = self.config.measurement_noise_std ** 2 * np.eye(len(rows))
+        R = np.diag(np.broadcast_to(self._measurement_variance(), (self.n_landmarks, 3))[tracked].ravel())
         self._kf.update(z[tracked].ravel(), R=R, hx=lambda x: x[rows])
         self._fresh_sigmas = False
         return self._nis(self._kf.y, self._kf.S, tracked)

@@ -1,0 +1,99 @@
+"""The paper's proposed hybrid: the EKF step on noisy frames, the UKF step on smooth ones (issue 5).
+
+Both fast filters hold the same state. Each frame, per batch element (one face), the prior's
+mean normalised innovation squared per degree of freedom
+
+    ν̄ = (1 / 3|J|) Σ_{j ∈ J} y_jᵀ S_j⁻¹ y_j    (J: the tracked, visible landmarks; E[ν̄] = 1 when
+                                                 the filter is consistent)
+
+chooses the step with hysteresis: from UKF ("smooth") to EKF when ν̄ > ``switch_to_ekf_nis``,
+back to UKF when ν̄ < ``switch_to_ukf_nis`` (< the first). Both filters update, the chosen one's
+(x, P) is copied into the other, so the next frame starts from one state. The decision uses frame
+k's own prior innovation (available before the update), so it is causal. With the linear models
+here the two steps agree to ~1e-9 relative (docs/REPRODUCTION.md), so the hybrid cannot beat
+either; it is built so that a nonlinear model could use it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from face_filter.core.filters import make_filter, visible_landmarks
+from face_filter.core.models import FilterConfig
+
+EKF_MODE, UKF_MODE = 0, 1
+
+
+class HybridFilter:
+    """EKF/UKF switching on ν̄ with hysteresis (module docstring); the ``LandmarkFilter`` API."""
+
+    kind = "hybrid"
+
+    def __init__(self, config: FilterConfig, n_landmarks: int, batch_shape: tuple[int, ...] = (),
+                 switch_to_ekf_nis: float = 2.0, switch_to_ukf_nis: float = 1.3) -> None:
+        if not 0 < switch_to_ukf_nis < switch_to_ekf_nis:
+            raise ValueError("need 0 < switch_to_ukf_nis < switch_to_ekf_nis (the hysteresis band)")
+        self.ekf = make_filter("ekf", config, n_landmarks, "fast", batch_shape)
+        self.ukf = make_filter("ukf", config, n_landmarks, "fast", batch_shape)
+        self.high, self.low = float(switch_to_ekf_nis), float(switch_to_ukf_nis)
+        self.reset()
+
+    config = property(lambda self: self.ekf.config)
+    n_landmarks = property(lambda self: self.ekf.n_landmarks)
+    batch_shape = property(lambda self: self.ekf.batch_shape)
+    model = property(lambda self: self.ekf.model)
+    initialized = property(lambda self: self.ekf.initialized)
+    positions = property(lambda self: self.ekf.positions)
+    position_variances = property(lambda self: self.ekf.position_variances)
+    x = property(lambda self: self.ekf.x)
+    P = property(lambda self: self.ekf.P)
+    sqrt_fallbacks = property(lambda self: self.ukf.sqrt_fallbacks)
+
+    def set_config(self, config: FilterConfig) -> None:
+        self.ekf.set_config(config)
+        self.ukf.set_config(config)
+
+    def reset(self) -> None:
+        """Forget the state; start in the UKF ("smooth") mode."""
+        self.ekf.reset()
+        self.ukf.reset()
+        self.mode = np.full(self.ekf.batch_shape, UKF_MODE)
+        self.switches = 0
+
+    def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
+        self.reset()
+        self.ekf.initialize(z, mask)
+        self.ukf.initialize(z, mask)
+
+    def predict(self, dt_s: float) -> None:
+        self.ekf.predict(dt_s)
+        self.ukf.predict(dt_s)
+
+    def mean_nis_per_dof(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """ν̄ of the prior (module docstring), (...); NaN when no landmark is tracked."""
+        r = self.ekf.model.measurement_variance()
+        d2 = np.sum((z - self.positions) ** 2 / (self.position_variances + r), axis=-1)
+        used = visible_landmarks(z, mask) & self.initialized
+        count = used.sum(axis=-1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(count > 0, np.where(used, d2, 0.0).sum(axis=-1) / (3.0 * count), np.nan)
+
+    def update(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Switch on ν̄, update both, keep the chosen step's state in both. Returns its NIS."""
+        z = np.asarray(z, dtype=float)
+        nu = self.mean_nis_per_dof(z, mask)
+        new_mode = np.where(nu > self.high, EKF_MODE, np.where(nu < self.low, UKF_MODE, self.mode))
+        self.switches += int(np.sum(new_mode != self.mode))
+        self.mode = new_mode
+        nis_e, nis_u = self.ekf.update(z, mask), self.ukf.update(z, mask)
+        use_ukf = (self.mode == UKF_MODE)[..., None]
+        self._synchronise(use_ukf)
+        return np.where(use_ukf, nis_u, nis_e)
+
+    def _synchronise(self, use_ukf: np.ndarray) -> None:
+        """x, P ← the chosen filter's, in both filters."""
+        xa = np.where(use_ukf[..., None, None], self.ukf.xa, self.ekf.xa)
+        Pa = np.where(use_ukf[..., None, None, None], self.ukf.Pa, self.ekf.Pa)
+        for f in (self.ekf, self.ukf):
+            f.xa, f.Pa = xa.copy(), Pa.copy()
+            f.initialized = self.ekf.initialized | self.ukf.initialized
+            f._on_state_overwritten()

@@ -1,0 +1,193 @@
+"""Gating, a Huber update and innovation-based adaptive R/Q around a landmark filter (issue 5).
+
+``RobustFilter(inner, options)`` keeps the ``LandmarkFilter`` API (``initialize``, ``predict``,
+``update(z, mask)`` → NIS, ``positions``, ``position_variances``, ``x``, ``P``, ``reset``,
+``set_config``), so ``LandmarkTracker`` drives it unchanged. Every feature is off by default, and
+with all of them off it is the inner filter, bit for bit. Per landmark j, from the prior:
+
+    y_j = z_j − x⁻_j (m),  S_j,a = P⁻_j,aa + r (m², per axis a),  d²_j = Σ_a y²_j,a / S_j,a
+
+(exact for the EKF; the UKF's S is P⁻ + ε + r with ε = sqrt_floor ≈ 10⁻¹⁵ m², 10⁻⁹ relative).
+
+Gating, ``gate_probability`` p ∈ (0, 1) — a χ² **probability**, not sigmas
+    a landmark is rejected (predicted only) when d²_j > χ²₃⁻¹(p): p = 0.997 rejects 0.3 % of
+    consistent measurements of a 3D landmark. robot_localization's ``*_rejection_threshold`` is
+    instead in **sigmas** (it tests d² ≥ n_σ², whatever the measurement's dimension), so its
+    "3 sigmas" on a 3D measurement is χ²₃ probability 0.971 (2.9 % of good data rejected, not the
+    0.3 % a 1D 3σ suggests) and "2 sigmas" is 0.739 (26 %); its users keep mixing the two up.
+    ``sigmas_to_probability`` converts. After ``reacquire_frames``
+    consecutive rejections the landmark is accepted again, so a real jump cannot lose it forever.
+Huber update, ``huber_k`` k > 0 (in sigmas)
+    iteratively reweighted least squares on the landmark's posterior residual
+    e_j = √(Σ_a (z − x̂(w))²_a / (3 r)) (RMS per axis, in σ_m): w_j = min(1, k/e_j), R_j = r/w_j,
+    x̂(w) = x⁻ + P⁻/(P⁻ + r/w)·y, ``robust_iterations`` times from w = 1 (Huber's M-estimator of
+    the measurement with the prior kept quadratic).
+Adaptive R and Q, ``adaptive_forgetting`` λ ∈ (0, 1] (per frame)
+    innovation-based (Mohamed & Schwarz 1999) with exponential forgetting instead of a window
+    (Sage–Husa): Ĉ_j ← (1−λ)Ĉ_j + λ |y_j|²/3 (m², per axis), R̂_j = max(Ĉ_j − P̄⁻_j, r_min),
+    q̂_j ← (1−λ) q̂_j + λ |Δx_j|²/3 with Δx = K y the correction (m²). R̂/r scales the update's R,
+    and max(q̂ − q, 0) is added to P⁻_00 after each predict (``inflate_position_variance``).
+    Gated landmarks do not feed the statistics. Needs a fast (batched) inner filter.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from face_filter.core.models import FilterConfig
+
+MEASUREMENT_DOF = 3
+
+
+def chi2_3_cdf(x: float) -> float:
+    """P(χ²₃ ≤ x) = erf(√(x/2)) − √(2x/π) e^{−x/2}."""
+    return math.erf(math.sqrt(x / 2.0)) - math.sqrt(2.0 * x / math.pi) * math.exp(-x / 2.0) if x > 0 else 0.0
+
+
+def chi2_3_ppf(probability: float) -> float:
+    """x with P(χ²₃ ≤ x) = p, by bisection on ``chi2_3_cdf`` (to 1e-12)."""
+    if not 0.0 < probability < 1.0:
+        raise ValueError(f"gate probability must be in (0, 1), got {probability}")
+    lo, hi = 0.0, 1.0
+    while chi2_3_cdf(hi) < probability:
+        hi *= 2.0
+    while hi - lo > 1e-12 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if chi2_3_cdf(mid) < probability else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def sigmas_to_probability(n_sigmas: float) -> float:
+    """The χ²₃ probability of robot_localization's n-sigma gate d² < n²: P(χ²₃ ≤ n²)."""
+    return chi2_3_cdf(n_sigmas ** 2)
+
+
+@dataclass(frozen=True)
+class RobustOptions:
+    """Robustness options (module docstring); 0 switches a feature off."""
+
+    gate_probability: float = 0.0
+    reacquire_frames: int = 10
+    huber_k: float = 0.0
+    robust_iterations: int = 3
+    adaptive_forgetting: float = 0.0
+    adaptive_r_min_scale: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.gate_probability:
+            chi2_3_ppf(self.gate_probability)
+        if self.reacquire_frames < 1 or self.robust_iterations < 1:
+            raise ValueError("reacquire_frames and robust_iterations must be >= 1")
+        if self.huber_k < 0 or not 0.0 <= self.adaptive_forgetting <= 1.0 or self.adaptive_r_min_scale <= 0:
+            raise ValueError("need huber_k >= 0, adaptive_forgetting in [0, 1], adaptive_r_min_scale > 0")
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.gate_probability or self.huber_k or self.adaptive_forgetting)
+
+
+class RobustFilter:
+    """A ``LandmarkFilter`` with gating, a Huber update and adaptive R/Q (module docstring)."""
+
+    def __init__(self, inner, options: RobustOptions) -> None:
+        self.inner = inner
+        self.options = options
+        self._gate_d2 = chi2_3_ppf(options.gate_probability) if options.gate_probability else math.inf
+        self.reset()
+
+    # -- the delegated API ------------------------------------------------------------------------
+    kind = property(lambda self: self.inner.kind)
+    config = property(lambda self: self.inner.config)
+    n_landmarks = property(lambda self: self.inner.n_landmarks)
+    batch_shape = property(lambda self: self.inner.batch_shape)
+    initialized = property(lambda self: self.inner.initialized)
+    positions = property(lambda self: self.inner.positions)
+    position_variances = property(lambda self: self.inner.position_variances)
+    x = property(lambda self: self.inner.x)
+    P = property(lambda self: self.inner.P)
+    sqrt_fallbacks = property(lambda self: self.inner.sqrt_fallbacks)
+
+    def set_config(self, config: FilterConfig) -> None:
+        self.inner.set_config(config)
+
+    def reset(self) -> None:
+        """Forget the state and the robustness statistics."""
+        self.inner.reset()
+        shape = self.inner.batch_shape + (self.inner.n_landmarks,)
+        self.rejected_run = np.zeros(shape, dtype=int)
+        self.gated_total = 0
+        self.last_gated = np.zeros(shape, dtype=bool)
+        self.last_distance2 = np.full(shape, np.nan)
+        self._innovation_var = np.full(shape, np.nan)
+        self._process_var = np.zeros(shape)
+
+    def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
+        self.reset()
+        self.inner.initialize(z, mask)
+
+    def predict(self, dt_s: float) -> None:
+        """The inner predict, then P⁻_00 += max(q̂ − q(Δt), 0) when adaptive."""
+        self.inner.predict(dt_s)
+        if self.options.adaptive_forgetting:
+            q = self.inner.model.axis_process_covariance(dt_s)[0, 0]
+            self.inner.inflate_position_variance(np.maximum(self._process_var - q, 0.0))
+
+    def update(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Gate, weight and adapt (module docstring), then the inner update. Returns its NIS."""
+        z = np.asarray(z, dtype=float)
+        r = self.inner.model.measurement_variance()
+        prior, p_prior = self.inner.positions, self.inner.position_variances
+        y = z - prior
+        r_scale = self._adaptive_r_scale(p_prior, r)
+        d2 = np.sum(y ** 2 / (p_prior + r * r_scale[..., None]), axis=-1)
+        accept = self._gate(d2)
+        if self.options.huber_k:
+            r_scale = r_scale / self._huber_weights(y, p_prior, r * r_scale)
+        keep = accept if mask is None else accept & np.asarray(mask, dtype=bool)
+        nis = self.inner.update(z, keep, r_scale if self.options.enabled else None)
+        self._adapt(y, self.inner.positions - prior, np.isfinite(d2) & keep, p_prior)
+        return nis
+
+    # -- the features -------------------------------------------------------------------------------
+    def _gate(self, d2: np.ndarray) -> np.ndarray:
+        """Accept d² ≤ χ²₃⁻¹(p), or any landmark rejected ``reacquire_frames`` times in a row;
+        NaN d² (occluded or new) passes to the inner filter's own bookkeeping."""
+        with np.errstate(invalid="ignore"):
+            reject = (d2 > self._gate_d2) & (self.rejected_run < self.options.reacquire_frames)
+        self.rejected_run = np.where(reject, self.rejected_run + 1, np.where(np.isfinite(d2), 0, self.rejected_run))
+        self.last_gated, self.last_distance2 = reject, d2
+        self.gated_total += int(reject.sum())
+        return ~reject
+
+    def _huber_weights(self, y: np.ndarray, p_prior: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """IRLS weights w_j = min(1, k/e_j) (module docstring), (..., N); 1 where y is NaN."""
+        w = np.ones(y.shape[:-1])
+        rr = np.broadcast_to(np.asarray(r)[..., None] if np.ndim(r) else r, y.shape)
+        for _ in range(self.options.robust_iterations):
+            residual = y * (rr / w[..., None]) / (p_prior + rr / w[..., None])   # z − x̂(w)
+            e = np.sqrt(np.mean(residual ** 2 / rr, axis=-1))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                w = np.where(e > self.options.huber_k, self.options.huber_k / e, 1.0)
+        return np.where(np.isfinite(w), w, 1.0)
+
+    def _adaptive_r_scale(self, p_prior: np.ndarray, r: float) -> np.ndarray:
+        """R̂/r = max(Ĉ − P̄⁻, r_min)/r per landmark, 1 until Ĉ has a value or when off."""
+        if not self.options.adaptive_forgetting:
+            return np.ones(self.rejected_run.shape)
+        r_hat = self._innovation_var - np.mean(p_prior, axis=-1)
+        scale = np.maximum(r_hat / r, self.options.adaptive_r_min_scale)
+        return np.where(np.isfinite(scale), scale, 1.0)
+
+    def _adapt(self, y: np.ndarray, correction: np.ndarray, used: np.ndarray, p_prior: np.ndarray) -> None:
+        """Ĉ and q̂ by exponential forgetting over the accepted landmarks (module docstring)."""
+        lam = self.options.adaptive_forgetting
+        if not lam:
+            return
+        c_new = np.mean(y ** 2, axis=-1)
+        q_new = np.mean(correction ** 2, axis=-1)
+        first = used & ~np.isfinite(self._innovation_var)
+        self._innovation_var = np.where(first, c_new, np.where(used, (1 - lam) * self._innovation_var + lam * c_new,
+                                                               self._innovation_var))
+        self._process_var = np.where(used, (1 - lam) * self._process_var + lam * q_new, self._process_var)
