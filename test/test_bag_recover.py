@@ -73,7 +73,7 @@ def test_truncated_at_any_byte_recovers_a_complete_prefix(reference_bag, tmp_pat
     folder, written = reference_bag
     size = next(folder.glob("*.mcap")).stat().st_size
     rng = random.Random(8)
-    offsets = sorted({rng.randrange(8, size) for _ in range(25)} | {8, 9, size - 1, size - 30})
+    offsets = sorted({rng.randrange(8, size) for _ in range(25)} | {0, 3, 8, 9, size - 1, size - 30})
     previous = -1
     for offset in offsets:
         damaged = tmp_path / f"damaged_{offset}"

@@ -27,7 +27,7 @@ from typing import Any
 from mcap.opcode import Opcode
 from mcap.records import Channel, Message, Schema
 
-from face_filter.io.bag import (_RECORD_PREFIX, BagError, MessageSchema, Rosbag2Writer, _dump_yaml,
+from face_filter.io.bag import (_MCAP_MAGIC, _RECORD_PREFIX, BagError, MessageSchema, Rosbag2Writer, _dump_yaml,
                                 _folder_metadata, _index_from_summary, _mcap_files, _open_mcap, _read_records,
                                 _RecordRef)
 
@@ -65,6 +65,11 @@ class _Prefix:
 def _readable_prefix(path: Path) -> _Prefix:
     """Every record of ``path`` up to its footer or its first unreadable record."""
     prefix = _Prefix()
+    head = path.read_bytes()[:_MAGIC_SIZE] if path.stat().st_size < _MAGIC_SIZE else b""
+    if path.stat().st_size < _MAGIC_SIZE and _MCAP_MAGIC.startswith(head):
+        prefix.stop_reason = f"file has {len(head)} bytes: killed before its header reached the disk"
+        prefix.end_offset = 0
+        return prefix
     with _open_mcap(path) as stream:
         size = stream.seek(0, os.SEEK_END)
         has_summary = _index_from_summary(stream) is not None

@@ -1,0 +1,54 @@
+"""Crashes (issue 8 › Crashes): the evaluator's bag is complete after SIGINT/SIGTERM and
+recoverable after SIGKILL with at most 1 s lost (CI: KILL_RUNS kills; ``bench/reliability.py kill``
+makes 20); a filter node killed mid-stream is restarted and re-converges; a restarted publisher
+resets the filter through the time rules."""
+from __future__ import annotations
+
+import signal
+
+import pytest
+from ros_env import ros_env  # noqa: F401 (fixture)
+from reliability_scenarios import (CLOUD_TOPICS, MSE, evaluator_sigkill, evaluator_signal, filter_restart,
+                                   publisher_restart)
+
+KILL_RUNS = 3
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_evaluator_bag_is_complete_after_sigint_and_sigterm(ros_env, tmp_path, sig):
+    report = evaluator_signal(ros_env, tmp_path, sig, seed=int(sig))
+    assert report.exit_code == 0
+    for topic in CLOUD_TOPICS:
+        assert report.received[topic] > 50
+        assert report.metadata[topic] == report.rosbags[topic] == report.mcap_summary[topic] == report.received[topic]
+    assert report.metadata[MSE] == report.rosbags[MSE] == report.scored
+
+
+def test_evaluator_sigkill_bag_is_recovered_with_under_a_second_lost(ros_env, tmp_path):
+    runs = evaluator_sigkill(ros_env, tmp_path, KILL_RUNS, seed=8)
+    for run in runs:
+        assert run.recovered and run.prefix_ok, run
+        assert run.lost_s <= 1.0, run
+        assert run.lost_frames <= 100, run  # 1 s at 100 Hz
+        assert run.recovered_truth_frames > 0 or run.killed_after_s < 0.6, run
+
+
+RECONVERGE_FRAMES = 10  # the stated bound: measured 4–6 (docs/RELIABILITY.md)
+
+
+def test_filter_node_killed_and_restarted_mid_stream(ros_env, tmp_path):
+    report = filter_restart(ros_env, tmp_path)
+    assert report.evaluator_alive_throughout and report.evaluator_exit_code == 0
+    assert report.frames == 300
+    assert report.filtered_before_kill >= 60 and report.filtered_after_restart >= 30  # restart: 0.7–4 s of frames
+    assert report.before_equals_clean_run and report.after_equals_restarted_oracle, report
+    assert report.reconverged_after_frames is not None and report.reconverged_after_frames <= RECONVERGE_FRAMES, report
+
+
+def test_restarted_publisher_resets_the_filter_through_the_time_rules(ros_env, tmp_path):
+    report = publisher_restart(ros_env, tmp_path)
+    a, b, c = report.phases
+    assert b["jump_s"] > 0.3 and c["jump_s"] < -1.0, report.phases  # a forward gap, then a jump back
+    assert a["reinitialised"] and b["reinitialised"] and c["reinitialised"], report.phases
+    d = report.diagnostics
+    assert (d["initialized"], d["gap_reset"], d["reset"], d["rejected"]) == ("1", "1", "1", "0"), d
