@@ -1,0 +1,433 @@
+"""Shared plumbing of the node benchmarks (node_latency, node_throughput, node_rss).
+
+- :func:`bench_session`: an isolated ROS environment (a ROS_DOMAIN_ID in 1..100 reserved with the
+  test suite's lock, LOCALHOST discovery, ROS_LOG_DIR in a temp dir: ``test/ros_env.py``'s
+  helpers), applied to this process for its in-process rclpy Context, and a :class:`Session`
+  that starts node subprocesses in it and stops every one of them (SIGINT, then SIGKILL, by PID)
+  on the way out, whatever happens.
+- :class:`Probe`: an in-process node that publishes pre-serialized 54-point landmark clouds
+  (stamp = ``time.time_ns()`` at send, patched into the CDR bytes) to ``/<target>/landmarks/measured``
+  and takes the answers on ``/<target>/landmarks/filtered`` as raw bytes, reading only the stamp:
+  latency = receive time − stamp, on one clock in one process. Every estimate keeps its
+  measurement's header (DESIGN › Landmark messages), so the stamp identifies the message.
+- ``/proc`` readers: CPU time and RSS of a child by PID.
+
+Everything prints human text on stderr (:func:`log`); stdout is left for the one JSON object.
+"""
+from __future__ import annotations
+
+import gc
+import os
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+BENCH_DIR = Path(__file__).resolve().parent
+REPO_ROOT = BENCH_DIR.parent
+if str(REPO_ROOT / "test") not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT / "test"))
+
+from ros_env import executable, isolated_environment, reserved_domain_id  # noqa: E402
+
+N_LANDMARKS = 54
+STOP_GRACE_S = 5.0
+MATCH_TIMEOUT_S = 30.0
+FILTER_KINDS = ("ukf", "ekf")
+# target name -> (command, extra ROS arguments); every target runs in namespace /<target>.
+TARGETS: dict[str, tuple[list[str], list[str]]] = {
+    "relay": ([sys.executable, str(BENCH_DIR / "relay_node.py")], []),
+    "relay_raw": ([sys.executable, str(BENCH_DIR / "relay_node.py")], ["-p", "raw:=true"]),
+    "ukf": (["@ukf_node"], []),
+    "ekf": (["@ekf_node"], []),
+}
+_CDR_STAMP_OFFSET = 4  # after the 4-byte encapsulation header: Header.stamp.sec (int32), .nanosec (uint32)
+_NS_PER_S = 1_000_000_000
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+_PAGE_KIB = os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def log(text: str) -> None:
+    """Human progress text, on stderr."""
+    print(text, file=sys.stderr, flush=True)
+
+
+def machine() -> dict[str, Any]:
+    """Where a figure came from: host, CPUs, load, Python, rclpy's RMW."""
+    import platform
+    model = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"host": platform.node(), "cpus": os.cpu_count(), "cpu_model": model,
+            "load_avg_1_5_15": [round(x, 2) for x in os.getloadavg()],
+            "python": platform.python_version(),
+            "rmw": os.environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp (default)"}
+
+
+# -- processes --------------------------------------------------------------------------------------
+
+class BenchProcess:
+    """One child process, its output in log files; stopped by PID."""
+
+    def __init__(self, name: str, command: list[str], env: dict[str, str], log_dir: Path) -> None:
+        self.name = name
+        self.command = command
+        self.log_path = log_dir / f"{name}.log"
+        with self.log_path.open("wb") as out:
+            self.proc = subprocess.Popen(command, env=env, stdout=out, stderr=subprocess.STDOUT,
+                                         stdin=subprocess.DEVNULL)
+        self.pid = self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+    def stop(self, timeout_s: float = STOP_GRACE_S) -> int | None:
+        """SIGINT, wait, SIGKILL if needed; the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+    def cpu_s(self) -> float:
+        """User + system CPU time so far, s (``/proc/PID/stat``; clock-tick resolution)."""
+        stat = Path(f"/proc/{self.pid}/stat").read_text()
+        fields = stat.rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+
+    def memory_kib(self) -> dict[str, int]:
+        """``VmRSS`` (resident now) and ``VmHWM`` (peak resident) in KiB."""
+        values = {}
+        for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
+            key, _, rest = line.partition(":")
+            if key in ("VmRSS", "VmHWM"):
+                values[key] = int(rest.split()[0])
+        return values
+
+
+class Session:
+    """Node subprocesses in one isolated environment; :meth:`stop_all` stops them by PID."""
+
+    def __init__(self, env: dict[str, str], work: Path) -> None:
+        self.env = env
+        self.work = work
+        self.domain_id = int(env["ROS_DOMAIN_ID"])
+        self.log_dir = work / "logs"
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.processes: list[BenchProcess] = []
+
+    def start(self, name: str, command: Sequence[str], ros_args: Sequence[str] = (),
+              env: dict[str, str] | None = None) -> BenchProcess:
+        """Start ``command`` (``@exe`` = the venv's console script ``exe``) with ``--ros-args``."""
+        command = [executable(c[1:]) if c.startswith("@") else c for c in command]
+        args = ["--ros-args", *ros_args] if ros_args else []
+        process = BenchProcess(name, [*command, *args], env or self.env, self.log_dir)
+        self.processes.append(process)
+        return process
+
+    def start_target(self, target: str, depth: int = 100, reliability: str = "reliable",
+                     base_tree: str | None = None) -> BenchProcess:
+        """A filter node or relay in namespace ``/<target>`` (see :data:`TARGETS`).
+
+        ``<kind>_base`` (e.g. ``ukf_base``) runs that filter node from the ``face_filter`` package
+        under ``base_tree`` instead (e.g. ``git archive HEAD face_filter | tar -x -C DIR``), for an
+        A/B of a change in one run.
+        """
+        env = None
+        if target.endswith("_base"):
+            kind = target.removesuffix("_base")
+            if kind not in FILTER_KINDS or not base_tree:
+                raise ValueError(f"{target}: needs a filter kind and base_tree")
+            command = [sys.executable, "-c", f"from face_filter.nodes.filter_node import main_{kind}; main_{kind}()"]
+            extra: list[str] = []
+            env = {**self.env, "PYTHONPATH": str(Path(base_tree).resolve())}
+        else:
+            command, extra = TARGETS[target]
+        return self.start(target, command, ["-r", f"__ns:=/{target}", "-p", f"qos_depth:={depth}",
+                                            "-p", f"qos_reliability:={reliability}", *extra], env=env)
+
+    def check_alive(self) -> None:
+        for process in self.processes:
+            if not process.alive():
+                raise RuntimeError(f"{process.name} (pid {process.pid}) exited with "
+                                   f"{process.proc.returncode}:\n{process.tail()}")
+
+    def stop_all(self) -> dict[str, int | None]:
+        codes = {}
+        for process in reversed(self.processes):
+            codes[process.name] = process.stop()
+        return codes
+
+
+@contextmanager
+def bench_session(keep: bool = False) -> Iterator[Session]:
+    """An isolated ROS environment (applied to this process too) and a :class:`Session` in it.
+
+    Every child is stopped on exit; the environment of this process is restored. ``keep`` leaves
+    the work folder (logs) in place and names it on stderr.
+    """
+    previous_handler = signal.getsignal(signal.SIGTERM)
+    if previous_handler in (signal.SIG_DFL, None):
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)  # so the finally below still runs
+    saved_env = dict(os.environ)
+    work = Path(tempfile.mkdtemp(prefix="face_filter_node_bench_"))
+    session = None
+    try:
+        with reserved_domain_id() as domain_id:
+            env = isolated_environment(domain_id, work / "ros_log")
+            os.environ.clear()
+            os.environ.update(env)
+            session = Session(env, work)
+            try:
+                yield session
+            finally:
+                codes = session.stop_all()
+                log(f"stopped {', '.join(f'{k} ({v})' for k, v in codes.items()) or 'nothing'}")
+    finally:
+        os.environ.clear()
+        os.environ.update(saved_env)
+        if previous_handler in (signal.SIG_DFL, None):
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if keep:
+            log(f"logs kept in {work}")
+        else:
+            import shutil
+            shutil.rmtree(work, ignore_errors=True)
+
+
+def _exit_on_sigterm(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
+@contextmanager
+def ros_context(session: Session, prompt_heartbeats: bool = True) -> Iterator[Any]:
+    """A fresh rclpy Context in the session's domain for the probe.
+
+    ``prompt_heartbeats`` gives the probe's writers the publisher node's Fast DDS profile (1 ms
+    heartbeat while data is unacknowledged), as the probe plays the publisher's part; the nodes
+    under test keep their defaults (the children's environment is fixed at session start).
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    if prompt_heartbeats:
+        from face_filter.nodes.publisher import use_prompt_fastdds_acknowledgements
+        use_prompt_fastdds_acknowledgements()
+    context = Context()
+    rclpy.init(context=context, domain_id=session.domain_id)
+    try:
+        yield context
+    finally:
+        context.try_shutdown()
+
+
+# -- the probe --------------------------------------------------------------------------------------
+
+def landmark_frames(count: int = 300, seed: int = 0) -> list[bytearray]:
+    """``count`` serialized 54-landmark PointCloud2 measurements (a face ~0.6 m away, moving
+    slowly, 1 mm noise; float32), stamps to be patched in at send time."""
+    from rclpy.serialization import serialize_message
+
+    from face_filter.io.pointcloud import landmarks_to_cloud
+
+    rng = np.random.default_rng(seed)
+    base = rng.normal(0.0, 0.05, (N_LANDMARKS, 3)) + [0.0, 0.0, 0.6]
+    frames = []
+    for k in range(count):
+        points = base + 0.01 * np.sin(2 * np.pi * k / count) + rng.normal(0.0, 0.001, (N_LANDMARKS, 3))
+        data = bytearray(serialize_message(landmarks_to_cloud(points, 0, "camera_optical_frame")))
+        if data[:2] != b"\x00\x01":
+            raise RuntimeError(f"expected little-endian CDR, got encapsulation {bytes(data[:4])!r}")
+        frames.append(data)
+    return frames
+
+
+def set_stamp(data: bytearray, stamp_ns: int) -> None:
+    """Write header.stamp into a little-endian CDR PointCloud2."""
+    struct.pack_into("<iI", data, _CDR_STAMP_OFFSET, *divmod(stamp_ns, _NS_PER_S))
+
+
+def read_stamp_ns(data: bytes) -> int:
+    """header.stamp of a little-endian CDR message with a std_msgs/Header first."""
+    sec, nanosec = struct.unpack_from("<iI", data, _CDR_STAMP_OFFSET)
+    return sec * _NS_PER_S + nanosec
+
+
+@dataclass
+class TargetRecord:
+    """What was sent to one target and what came back (stamps and receive times, ns)."""
+
+    sent_ns: list[int] = field(default_factory=list)
+    replies: list[tuple[int, int]] = field(default_factory=list)
+
+    def clear(self) -> None:
+        self.sent_ns.clear()
+        self.replies.clear()
+
+
+class Probe:
+    """Publisher and receiver of landmark clouds for a set of targets (module docstring)."""
+
+    def __init__(self, context: Any, targets: Sequence[str], depth: int = 100,
+                 reliability: str = "reliable") -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from sensor_msgs.msg import PointCloud2
+
+        from face_filter.nodes.common import landmark_qos
+
+        self.targets = list(targets)
+        self.node = Node("node_bench_probe", context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        qos = landmark_qos(reliability, depth)
+        self.frames = {t: landmark_frames() for t in self.targets}
+        self.frame_index = dict.fromkeys(self.targets, 0)
+        self.records = {t: TargetRecord() for t in self.targets}
+        self.pubs = {t: self.node.create_publisher(PointCloud2, f"/{t}/landmarks/measured", qos)
+                     for t in self.targets}
+        self.subs = {t: self.node.create_subscription(PointCloud2, f"/{t}/landmarks/filtered",
+                                                      partial(self._on_reply, self.records[t]), qos,
+                                                      raw=True)
+                     for t in self.targets}
+
+    def destroy(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+
+    @staticmethod
+    def _on_reply(record: TargetRecord, data: bytes) -> None:
+        received_ns = time.time_ns()
+        record.replies.append((read_stamp_ns(data), received_ns))
+
+    def wait_matched(self, session: Session, timeout_s: float = MATCH_TIMEOUT_S) -> float:
+        """Spin until every publisher and subscription is matched; seconds it took."""
+        start_s = time.monotonic()
+        while not all(self.pubs[t].get_subscription_count() >= 1 and self.subs[t].get_publisher_count() >= 1
+                      for t in self.targets):
+            session.check_alive()
+            if time.monotonic() - start_s > timeout_s:
+                raise RuntimeError(f"targets not matched after {timeout_s} s")
+            self.executor.spin_once(timeout_sec=0.02)
+        return time.monotonic() - start_s
+
+    def send(self, target: str) -> None:
+        """Publish the target's next frame, stamped now."""
+        frames = self.frames[target]
+        data = frames[self.frame_index[target] % len(frames)]
+        self.frame_index[target] += 1
+        stamp_ns = time.time_ns()
+        set_stamp(data, stamp_ns)
+        self.pubs[target].publish(bytes(data))
+        self.records[target].sent_ns.append(stamp_ns)
+
+    def play(self, events: Sequence[tuple[float, str]]) -> dict[str, float]:
+        """Send ``(offset_s, target)`` events on schedule, handling replies in between.
+
+        Returns the wall time, the probe's CPU fraction and how late sends were (p99, ms): the
+        probe is the instrument, so a saturated probe (CPU ≈ 1, late sends) is reported.
+        """
+        gc.collect()
+        gc.disable()  # the instrument's own pauses are not the node's latency
+        try:
+            cpu0, start = time.process_time(), time.perf_counter() + 0.01
+            lateness = np.empty(len(events))
+            i = 0
+            while i < len(events):
+                due = start + events[i][0]
+                now = time.perf_counter()
+                if now >= due:
+                    self.send(events[i][1])
+                    lateness[i] = now - due
+                    i += 1
+                else:
+                    self.executor.spin_once(timeout_sec=due - now)
+            wall = time.perf_counter() - start
+            cpu = time.process_time() - cpu0
+        finally:
+            gc.enable()
+        return {"wall_s": wall, "probe_cpu_fraction": cpu / wall if wall > 0 else float("nan"),
+                "send_lateness_p99_ms": float(np.percentile(lateness, 99) * 1e3) if len(events) else 0.0}
+
+    def drain(self, quiet_s: float = 1.0, timeout_s: float = 10.0) -> None:
+        """Spin until every sent message is answered, or nothing arrived for ``quiet_s``."""
+        deadline = time.monotonic() + timeout_s
+        last_count, last_change = -1, time.monotonic()
+        while time.monotonic() < deadline:
+            count = sum(len(r.replies) for r in self.records.values())
+            if all(len(r.replies) >= len(r.sent_ns) for r in self.records.values()):
+                return
+            if count != last_count:
+                last_count, last_change = count, time.monotonic()
+            elif time.monotonic() - last_change > quiet_s:
+                return
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def clear(self) -> None:
+        for record in self.records.values():
+            record.clear()
+
+
+def latency_stats(record: TargetRecord) -> dict[str, Any]:
+    """Sent, received, lost (never answered), duplicates; latency median, p90, p99, max (ms)."""
+    sent = set(record.sent_ns)
+    latencies, seen, duplicates = [], set(), 0
+    for stamp_ns, received_ns in record.replies:
+        if stamp_ns in seen:
+            duplicates += 1
+            continue
+        if stamp_ns in sent:
+            seen.add(stamp_ns)
+            latencies.append(received_ns - stamp_ns)
+    ms = np.asarray(latencies, dtype=float) / 1e6
+    stats: dict[str, Any] = {"sent": len(sent), "received": len(seen), "lost": len(sent - seen),
+                             "duplicates": duplicates}
+    if ms.size:
+        stats.update(median_ms=float(np.median(ms)), p90_ms=float(np.percentile(ms, 90)),
+                     p99_ms=float(np.percentile(ms, 99)), max_ms=float(ms.max()),
+                     mean_ms=float(ms.mean()))
+    return stats
+
+
+def rounded(value: Any, digits: int = 4) -> Any:
+    """Floats rounded for the JSON output, recursively."""
+    if isinstance(value, float):
+        return round(value, digits)
+    if isinstance(value, dict):
+        return {k: rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [rounded(v, digits) for v in value]
+    return value
+
+
+def main_for(run: Callable[..., dict[str, Any]], build_parser: Callable[[], Any]) -> None:
+    """``main`` of a benchmark script: parse, run, print one JSON object on stdout."""
+    import json
+
+    args = vars(build_parser().parse_args())
+    result = run(**args)
+    print(json.dumps(rounded(result), indent=2))
