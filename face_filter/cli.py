@@ -35,7 +35,7 @@ def _add_dataset_generate(sub) -> None:
 
 def _add_experiment(sub) -> None:
     p = sub.add_parser("experiment", help="the paper's offline EKF vs UKF experiments")
-    p.add_argument("--case", required=True, choices=("deterministic", "stochastic", "pose3d", "pose2d"))
+    p.add_argument("--case", required=True, choices=("deterministic", "stochastic", "pose3d", "pose2d", "robustness"))
     p.add_argument("--dataset", default="", help="UPNA-layout root (default: the embedded synthetic database)")
     p.add_argument("--users", type=parse_range, default=parse_range("1-8"))
     p.add_argument("--videos", type=parse_range, default=None, help="default: all of each user")
@@ -158,6 +158,9 @@ def run_experiment_command(args) -> int:
 
     if args.case in ("pose3d", "pose2d"):
         return run_pose_experiment_command(args)
+    if args.case == "robustness":
+        from face_filter.experiments.robustness import run_robustness_command
+        return run_robustness_command(args)
 
     from face_filter.data.sequence import open_database
     from face_filter.experiments.paper import format_summary_table, run_experiment, write_outputs

@@ -120,7 +120,7 @@ def test_adaptive_r_learns_the_true_noise():
     f = RobustFilter(make_filter("ekf", FilterConfig(model="static", process_noise_std=1e-5), 8),
                      RobustOptions(adaptive_forgetting=0.02))
     run(f, z)
-    r_hat = f._adaptive_r_scale(f.position_variances, 1e-6) * 1e-6
+    r_hat = f._adaptive_r_scale(None, 1e-6) * 1e-6
     assert np.sqrt(np.median(r_hat)) == pytest.approx(3e-3, rel=0.15)
 
 
@@ -201,3 +201,15 @@ def test_rts_equals_filterpy(model):
     np.testing.assert_allclose(smoothed, ref, rtol=1e-10)
     ref_var = np.array([[np.diag(P)[j * d:j * d + 3] for j in range(3)] for P in Ps_s])
     np.testing.assert_allclose(var, ref_var, rtol=1e-8)
+
+
+def test_gate_lets_a_landmark_returning_from_occlusion_through():
+    f = primed_gate()
+    f.update(np.array([[0.6] * 3, [np.nan] * 3]))          # landmark 1 hidden
+    f.predict(DT_S)
+    prior = f.positions[1, 0]
+    f.update(np.array([[0.6] * 3, [0.63] * 3]))            # back, 3 cm from its prediction
+    assert not f.last_gated[1] and f.positions[1, 0] > prior
+    f.predict(DT_S)
+    f.update(np.array([[0.6] * 3, [0.70] * 3]))            # a spike the next frame is gated
+    assert f.last_gated[1]

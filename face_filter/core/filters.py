@@ -149,6 +149,12 @@ class LandmarkFilter:
         r = self.model.measurement_variance()
         return r if getattr(self, "_r_scale", None) is None else r * self._r_scale
 
+    def reinitialize_landmarks(self, z: np.ndarray, which: np.ndarray) -> None:
+        """x = [z, 0], P = P0 for the visible landmarks in ``which`` (..., N): their tracks restart
+        (the gate's reacquisition, ``core.robust``)."""
+        z = self._checked(z)
+        self._initialize_landmarks(z, np.asarray(which, dtype=bool) & visible_landmarks(z))
+
     @property
     def positions(self) -> np.ndarray:
         """Estimated landmark positions (..., N, 3), m; NaN for a landmark never seen."""
@@ -251,10 +257,10 @@ class BatchedFilter(LandmarkFilter):
     def _on_state_overwritten(self) -> None:
         """Hook: a subclass caching anything derived from (x, P) drops it here."""
 
-    def inflate_position_variance(self, extra_m2: np.ndarray) -> None:
-        """P⁻_00 += Δq (m², (..., N) or broadcastable, ≥ 0) on every axis: an added position process
-        noise for this step (the adaptive Q of ``core.robust``), applied between predict and update."""
-        self.Pa[..., 0, 0] += np.asarray(extra_m2, dtype=float)[..., None]
+    def scale_covariance(self, factor: np.ndarray) -> None:
+        """P⁻ ← φ P⁻ for each landmark, φ (..., N) ≥ 1: the fading-memory inflation that the
+        adaptive Q of ``core.robust`` applies between predict and update."""
+        self.Pa = self.Pa * np.asarray(factor, dtype=float)[..., None, None, None]
         self._on_state_overwritten()
 
     def _commit(self, tracked: np.ndarray, xa_new: np.ndarray, Pa_new: np.ndarray) -> None:

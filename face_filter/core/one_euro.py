@@ -51,9 +51,10 @@ def smoothing_factor(cutoff_hz: np.ndarray, dt_s: np.ndarray) -> np.ndarray:
 
 def face_size_m(z: np.ndarray) -> np.ndarray:
     """MediaPipe's object scale: the mean of the visible cloud's x and y extents, (...) m."""
-    with np.errstate(invalid="ignore"):
-        extent = np.nanmax(z[..., :2], axis=-2) - np.nanmin(z[..., :2], axis=-2)
-    return np.mean(extent, axis=-1)
+    xy = z[..., :2]
+    finite = np.isfinite(xy)
+    extent = np.where(finite, xy, -np.inf).max(axis=-2) - np.where(finite, xy, np.inf).min(axis=-2)
+    return np.mean(np.where(np.isfinite(extent), extent, np.nan), axis=-1)
 
 
 class OneEuroLandmarks:

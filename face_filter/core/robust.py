@@ -15,19 +15,35 @@ Gating, ``gate_probability`` p ∈ (0, 1) — a χ² **probability**, not sigmas
     instead in **sigmas** (it tests d² ≥ n_σ², whatever the measurement's dimension), so its
     "3 sigmas" on a 3D measurement is χ²₃ probability 0.971 (2.9 % of good data rejected, not the
     0.3 % a 1D 3σ suggests) and "2 sigmas" is 0.739 (26 %); its users keep mixing the two up.
-    ``sigmas_to_probability`` converts. After ``reacquire_frames``
-    consecutive rejections the landmark is accepted again, so a real jump cannot lose it forever.
+    ``sigmas_to_probability`` converts. A landmark hidden in the
+    previous frame is not gated (its prediction drifted through the occlusion, and P⁻ of a
+    constant-velocity model extrapolated for 5–30 frames understates that drift: gating it, or
+    restarting it, both measured worse than the plain update); a landmark rejected
+    ``reacquire_frames`` times in a row (a real jump) restarts from the measurement
+    (x = [z, 0], P = P0), so no landmark is lost for good. Outliers hit landmarks independently,
+    a manoeuvre that the motion model cannot follow moves them all: when more than
+    ``gate_max_fraction`` of a face's tracked landmarks fail the gate in one frame, that frame is
+    not gated (without this rule a fast head turn was rejected landmark by landmark, and the
+    gated filter's error grew to 100+ mm, measured on 60-frame synthetic videos).
 Huber update, ``huber_k`` k > 0 (in sigmas)
     iteratively reweighted least squares on the landmark's posterior residual
     e_j = √(Σ_a (z − x̂(w))²_a / (3 r)) (RMS per axis, in σ_m): w_j = min(1, k/e_j), R_j = r/w_j,
     x̂(w) = x⁻ + P⁻/(P⁻ + r/w)·y, ``robust_iterations`` times from w = 1 (Huber's M-estimator of
     the measurement with the prior kept quadratic).
 Adaptive R and Q, ``adaptive_forgetting`` λ ∈ (0, 1] (per frame)
-    innovation-based (Mohamed & Schwarz 1999) with exponential forgetting instead of a window
-    (Sage–Husa): Ĉ_j ← (1−λ)Ĉ_j + λ |y_j|²/3 (m², per axis), R̂_j = max(Ĉ_j − P̄⁻_j, r_min),
-    q̂_j ← (1−λ) q̂_j + λ |Δx_j|²/3 with Δx = K y the correction (m²). R̂/r scales the update's R,
-    and max(q̂ − q, 0) is added to P⁻_00 after each predict (``inflate_position_variance``).
-    Gated landmarks do not feed the statistics. Needs a fast (batched) inner filter.
+    innovation-based (Mohamed & Schwarz 1999; Mehra's whiteness idea), with exponential forgetting
+    (Sage–Husa) instead of a window, per landmark, from accepted updates only:
+        ĉ₀ ← (1−λ) ĉ₀ + λ ⟨y_k²⟩,   ĉ₁ ← (1−λ) ĉ₁ + λ ⟨y_k y_{k−1}⟩   (m², ⟨⟩ = mean over axes)
+    A consistent filter has white innovations, ĉ₁ ≈ 0 and ĉ₀ ≈ P⁻ + r. Innovation power that is
+    correlated from frame to frame (ĉ₁ > 0: the filter lags a manoeuvre) is put on Q, the white
+    rest on R, with P̄⁻ the model's own prior position variance:
+        φ = clip(1 + ĉ₁⁺/P̄⁻, 1, ``adaptive_max_inflation``)    after each predict P⁻ ← φ P⁻
+        R̂ = max(ĉ₀ − ĉ₁⁺ − P̄⁻, ``adaptive_r_min_scale``·r)    R̂/r scales the update's R
+    so that the filter's S = φP̄⁻ + R̂ equals the measured ĉ₀. (Two first versions failed and are
+    recorded in docs/ROBUSTNESS.md: an additive Q̂ = K Ĉ Kᵀ on the position ran away on
+    ``constant_velocity``, and a residual-based R̂ with an innovation fading factor let Q absorb
+    everything — R̂ stayed at 1.1 mm with 3 mm noise — since R and Q are not separable from the
+    innovation power alone.) Needs a fast (batched) inner filter.
 """
 from __future__ import annotations
 
@@ -69,19 +85,23 @@ class RobustOptions:
     """Robustness options (module docstring); 0 switches a feature off."""
 
     gate_probability: float = 0.0
-    reacquire_frames: int = 10
+    reacquire_frames: int = 3
+    gate_max_fraction: float = 0.5
     huber_k: float = 0.0
     robust_iterations: int = 3
     adaptive_forgetting: float = 0.0
     adaptive_r_min_scale: float = 0.1
+    adaptive_max_inflation: float = 100.0
 
     def __post_init__(self) -> None:
         if self.gate_probability:
             chi2_3_ppf(self.gate_probability)
-        if self.reacquire_frames < 1 or self.robust_iterations < 1:
-            raise ValueError("reacquire_frames and robust_iterations must be >= 1")
-        if self.huber_k < 0 or not 0.0 <= self.adaptive_forgetting <= 1.0 or self.adaptive_r_min_scale <= 0:
-            raise ValueError("need huber_k >= 0, adaptive_forgetting in [0, 1], adaptive_r_min_scale > 0")
+        if self.reacquire_frames < 1 or self.robust_iterations < 1 or not 0 < self.gate_max_fraction <= 1:
+            raise ValueError("need reacquire_frames >= 1, robust_iterations >= 1, gate_max_fraction in (0, 1]")
+        if self.huber_k < 0 or not 0.0 <= self.adaptive_forgetting <= 1.0 or self.adaptive_r_min_scale <= 0 \
+                or self.adaptive_max_inflation < 1:
+            raise ValueError("need huber_k >= 0, adaptive_forgetting in [0, 1], adaptive_r_min_scale > 0, "
+                             "adaptive_max_inflation >= 1")
 
     @property
     def enabled(self) -> bool:
@@ -117,22 +137,25 @@ class RobustFilter:
         self.inner.reset()
         shape = self.inner.batch_shape + (self.inner.n_landmarks,)
         self.rejected_run = np.zeros(shape, dtype=int)
+        self.was_hidden = np.zeros(shape, dtype=bool)
         self.gated_total = 0
         self.last_gated = np.zeros(shape, dtype=bool)
         self.last_distance2 = np.full(shape, np.nan)
-        self._innovation_var = np.full(shape, np.nan)
-        self._process_var = np.zeros(shape)
+        self._c0 = np.full(shape, np.nan)
+        self._c1 = np.zeros(shape)
+        self._last_y = np.full(shape + (3,), np.nan)
+        self._model_prior_var = np.full(shape, np.nan)
 
     def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
         self.reset()
         self.inner.initialize(z, mask)
 
     def predict(self, dt_s: float) -> None:
-        """The inner predict, then P⁻_00 += max(q̂ − q(Δt), 0) when adaptive."""
+        """The inner predict, then P⁻ ← φ P⁻ when adaptive (module docstring)."""
         self.inner.predict(dt_s)
         if self.options.adaptive_forgetting:
-            q = self.inner.model.axis_process_covariance(dt_s)[0, 0]
-            self.inner.inflate_position_variance(np.maximum(self._process_var - q, 0.0))
+            self._model_prior_var = np.mean(self.inner.position_variances, axis=-1)
+            self.inner.scale_covariance(self._fading_factor())
 
     def update(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Gate, weight and adapt (module docstring), then the inner update. Returns its NIS."""
@@ -142,24 +165,33 @@ class RobustFilter:
         y = z - prior
         r_scale = self._adaptive_r_scale(p_prior, r)
         d2 = np.sum(y ** 2 / (p_prior + r * r_scale[..., None]), axis=-1)
-        accept = self._gate(d2)
+        accept, restart = self._gate(d2)
         if self.options.huber_k:
             r_scale = r_scale / self._huber_weights(y, p_prior, r * r_scale)
         keep = accept if mask is None else accept & np.asarray(mask, dtype=bool)
         nis = self.inner.update(z, keep, r_scale if self.options.enabled else None)
-        self._adapt(y, self.inner.positions - prior, np.isfinite(d2) & keep, p_prior)
+        if restart.any():
+            self.inner.reinitialize_landmarks(z, restart if mask is None else restart & np.asarray(mask, dtype=bool))
+        self._adapt(y, np.isfinite(d2) & keep)
         return nis
 
     # -- the features -------------------------------------------------------------------------------
-    def _gate(self, d2: np.ndarray) -> np.ndarray:
-        """Accept d² ≤ χ²₃⁻¹(p), or any landmark rejected ``reacquire_frames`` times in a row;
-        NaN d² (occluded or new) passes to the inner filter's own bookkeeping."""
+    def _gate(self, d2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(accept, restart): accept d² ≤ χ²₃⁻¹(p); restart a landmark failing the gate after
+        ``reacquire_frames`` consecutive rejections; a landmark hidden last frame is not gated.
+        NaN d² (occluded or new) is accepted, for the inner filter's own bookkeeping."""
         with np.errstate(invalid="ignore"):
-            reject = (d2 > self._gate_d2) & (self.rejected_run < self.options.reacquire_frames)
+            outside = (d2 > self._gate_d2) & ~self.was_hidden
+        tracked = np.isfinite(d2)
+        fraction = outside.sum(axis=-1) / np.maximum(tracked.sum(axis=-1), 1)
+        outside &= (fraction <= self.options.gate_max_fraction)[..., None]
+        restart = outside & (self.rejected_run >= self.options.reacquire_frames)
+        reject = outside & ~restart
         self.rejected_run = np.where(reject, self.rejected_run + 1, np.where(np.isfinite(d2), 0, self.rejected_run))
+        self.was_hidden = ~np.isfinite(d2) & self.inner.initialized
         self.last_gated, self.last_distance2 = reject, d2
         self.gated_total += int(reject.sum())
-        return ~reject
+        return ~outside, restart
 
     def _huber_weights(self, y: np.ndarray, p_prior: np.ndarray, r: np.ndarray) -> np.ndarray:
         """IRLS weights w_j = min(1, k/e_j) (module docstring), (..., N); 1 where y is NaN."""
@@ -173,21 +205,29 @@ class RobustFilter:
         return np.where(np.isfinite(w), w, 1.0)
 
     def _adaptive_r_scale(self, p_prior: np.ndarray, r: float) -> np.ndarray:
-        """R̂/r = max(Ĉ − P̄⁻, r_min)/r per landmark, 1 until Ĉ has a value or when off."""
+        """R̂/r per landmark (module docstring); 1 when off or before ĉ₀ has a value."""
         if not self.options.adaptive_forgetting:
             return np.ones(self.rejected_run.shape)
-        r_hat = self._innovation_var - np.mean(p_prior, axis=-1)
+        with np.errstate(invalid="ignore"):
+            r_hat = self._c0 - np.maximum(self._c1, 0.0) - self._model_prior_var
         scale = np.maximum(r_hat / r, self.options.adaptive_r_min_scale)
         return np.where(np.isfinite(scale), scale, 1.0)
 
-    def _adapt(self, y: np.ndarray, correction: np.ndarray, used: np.ndarray, p_prior: np.ndarray) -> None:
-        """Ĉ and q̂ by exponential forgetting over the accepted landmarks (module docstring)."""
+    def _fading_factor(self) -> np.ndarray:
+        """φ = clip(1 + ĉ₁⁺/P̄⁻, 1, max) per landmark."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            phi = 1.0 + np.maximum(self._c1, 0.0) / self._model_prior_var
+        return np.clip(np.where(np.isfinite(phi), phi, 1.0), 1.0, self.options.adaptive_max_inflation)
+
+    def _adapt(self, y: np.ndarray, used: np.ndarray) -> None:
+        """ĉ₀, ĉ₁ by exponential forgetting over the accepted landmarks (module docstring)."""
         lam = self.options.adaptive_forgetting
         if not lam:
             return
-        c_new = np.mean(y ** 2, axis=-1)
-        q_new = np.mean(correction ** 2, axis=-1)
-        first = used & ~np.isfinite(self._innovation_var)
-        self._innovation_var = np.where(first, c_new, np.where(used, (1 - lam) * self._innovation_var + lam * c_new,
-                                                               self._innovation_var))
-        self._process_var = np.where(used, (1 - lam) * self._process_var + lam * q_new, self._process_var)
+        c0_new = np.mean(y ** 2, axis=-1)
+        c1_new = np.mean(y * self._last_y, axis=-1)
+        self._c0 = np.where(used & ~np.isfinite(self._c0), c0_new,
+                            np.where(used, (1 - lam) * self._c0 + lam * c0_new, self._c0))
+        pair = used & np.isfinite(c1_new)
+        self._c1 = np.where(pair, (1 - lam) * self._c1 + lam * c1_new, self._c1)
+        self._last_y = np.where(used[..., None], y, np.nan)
