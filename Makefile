@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.face_filter-installed
 OUT ?= out/demo
 
-.PHONY: venv demo test experiment bench clean
+.PHONY: venv demo test experiment bench reliability clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,11 @@ experiment: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py --json out/bench.json
+
+# Issue 8 at full size (fuzz 10 000, 20 kills, 1 kHz x 60 s load, 1e6-step numerics, nodes in
+# network namespaces: needs root and iproute2): out/reliability/*.json, quoted in docs/RELIABILITY.md.
+reliability: $(STAMP)
+	$(BIN)/python bench/reliability.py all --out out/reliability
 
 clean:
 	rm -rf build install log out .pytest_cache
