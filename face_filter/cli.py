@@ -128,6 +128,24 @@ def _add_bag(sub) -> None:
     recover.add_argument("--out", type=Path, help="write the recovered bag to this new folder instead")
 
 
+def _add_annotate(sub) -> None:
+    from face_filter.experiments.robustness import SCENARIOS
+    p = sub.add_parser("annotate", help="offline labels: an RTS smoother over whole sequences, UPNA layout out")
+    p.add_argument("--dataset", default="", help="UPNA-layout root (default: the embedded synthetic database)")
+    p.add_argument("--users", type=parse_range, default=None, help="default: all")
+    p.add_argument("--videos", type=parse_range, default=None, help="default: all of each user")
+    p.add_argument("--scenario", choices=("none",) + tuple(SCENARIOS), default="gaussian",
+                   help="corruption of the dataset's landmarks before smoothing (none: as they are)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--out", required=True, type=Path)
+
+
+def run_annotate_command(args) -> int:
+    from face_filter.experiments.annotate import run_annotate_command as run
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="face-filter", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -137,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_analyze(sub)
     _add_replay(sub)
     _add_bag(sub)
+    _add_annotate(sub)
     return parser
 
 
@@ -292,7 +311,8 @@ def run_bag_command(args) -> int:
 
 
 COMMANDS = {"experiment": run_experiment_command, "dataset": run_dataset_generate, "demo": run_demo_command,
-            "analyze": run_analyze_command, "replay": run_replay_command, "bag": run_bag_command}
+            "analyze": run_analyze_command, "replay": run_replay_command, "bag": run_bag_command,
+            "annotate": run_annotate_command}
 
 
 def main(argv: list[str] | None = None) -> int:
