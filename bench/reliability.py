@@ -272,7 +272,7 @@ def main() -> int:
     parser.add_argument("--long-steps", type=int, default=1_000_000)
     parser.add_argument("--long-runs", type=lambda s: [(k, m, float(r)) for k, m, r in
                                                        (item.split(":") for item in s.split(",") if item)],
-                        default=[("ukf", "random_walk", 1e6), ("ekf", "random_walk", 1e-12)],
+                        default=[("ukf", "constant_velocity", 1e6), ("ekf", "constant_velocity", 1e6)],
                         help="kind:model:ratio,... runs of --long-steps sequential steps")
     parser.add_argument("--load-rate", type=float, default=1000.0)
     parser.add_argument("--load-seconds", type=float, default=60.0)

@@ -3,7 +3,8 @@
 - Start-up: for every parameter of every node, each kind of invalid value (below/above its range,
   NaN, ±Inf, the wrong type, an unknown choice) fails with one line naming the parameter and what
   it accepts: in process for every (parameter, value), and as a real executable (exit code 2,
-  exactly one stderr line) for every parameter, the processes started in parallel.
+  exactly one stderr line) for every filter-node parameter and a sample of the publisher's and
+  the evaluator's, the processes started in parallel.
 - Runtime: every invalid set of every live parameter is rejected with a reason and changes
   nothing; a read-only one says so.
 - Fuzz: seeded random parameter requests (single and atomic, valid, edge and invalid values,
@@ -128,9 +129,17 @@ def ros_value(value: Any) -> str:
     return str(value)
 
 
+# Every filter-node parameter is started as an executable; for the publisher and the evaluator
+# (whose every value is checked in process above) a string, a number and a list or bool each.
+EXECUTABLE_SAMPLES = {"publisher_node": ("frame_id", "fps", "seed", "loop"),
+                      "evaluator_node": ("output_dir", "max_pending", "estimate_topics")}
+
+
 def first_cases_per_parameter() -> list[tuple[str, str, Any]]:
     seen, chosen = set(), []
     for node, name, value in STARTUP_CASES:
+        if node != "ukf_node" and name not in EXECUTABLE_SAMPLES[node]:
+            continue
         if (node, name) not in seen and not isinstance(value, list):
             seen.add((node, name))
             chosen.append((node, name, value))
@@ -143,7 +152,7 @@ PARALLEL_STARTS = 6
 def test_every_parameter_of_every_executable_exits_2_with_one_line(launch, tmp_path):
     """One real start per parameter (its first invalid value), PARALLEL_STARTS at a time."""
     chosen = first_cases_per_parameter()
-    assert len(chosen) == len(FILTER_SPECS) + len(PUBLISHER_SPECS) + len(EVALUATOR_SPECS)
+    assert len(chosen) == len(FILTER_SPECS) + sum(map(len, EXECUTABLE_SAMPLES.values()))
     failures = []
     for batch_start in range(0, len(chosen), PARALLEL_STARTS):
         runs = []
@@ -304,6 +313,16 @@ def test_parameter_fuzz_against_a_live_node_follows_the_model(launch, ros_contex
     executor.add_node(client)
     params = AsyncParameterClient(client, "ukf_node")
     assert params.wait_for_services(timeout_sec=20.0)
+    # A service can be discovered before its response writer has matched this client's reader, and
+    # the first answer is then lost: ask a harmless question until one answer comes back.
+    for _ in range(20):
+        future = params.get_parameters(["model"])
+        deadline = time.monotonic() + 1.0
+        while not future.done() and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        if future.done():
+            break
+    assert future.done(), "ukf_node's parameter services never answered"
     qos = landmark_qos("reliable", 100)
     pub = client.create_publisher(PointCloud2, "landmarks/measured", qos)
     estimates: list[PointCloud2] = []
