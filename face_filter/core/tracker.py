@@ -86,11 +86,11 @@ class LandmarkTracker:
             return self._start(z, stamp_ns, INITIALIZED)
         elapsed_ns = stamp_ns - self.last_stamp_ns
         if elapsed_ns <= 0:
-            if -elapsed_ns > self.reset_jump_s * NS_PER_S:
+            if -elapsed_ns > seconds_to_ns(self.reset_jump_s):
                 return self._start(z, stamp_ns, RESET)
             self.counts.add(DROPPED_STALE)
             return TrackOutcome(DROPPED_STALE)
-        if self.max_gap_s > 0 and elapsed_ns > self.max_gap_s * NS_PER_S:
+        if self.max_gap_s > 0 and elapsed_ns > seconds_to_ns(self.max_gap_s):
             return self._start(z, stamp_ns, GAP_RESET)
         dt_s = self.dt_s if self.dt_s > 0 else elapsed_ns / NS_PER_S
         self.filter.predict(dt_s)
@@ -104,6 +104,12 @@ class LandmarkTracker:
         self.last_stamp_ns = stamp_ns
         self.counts.add(status)
         return TrackOutcome(status)
+
+
+def seconds_to_ns(seconds: float) -> int:
+    """round(s · 10⁹): thresholds are compared in integer nanoseconds, like the stamps, so that
+    1.001 s means 1 001 000 000 ns and not 1.001 · 10⁹ = 1000999999.9999999."""
+    return round(seconds * NS_PER_S)
 
 
 def frame_stamps_ns(n_frames: int, fps: float, start_ns: int = 0) -> np.ndarray:
