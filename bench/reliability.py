@@ -68,7 +68,7 @@ def part_properties(work: Path, args) -> dict:
                           env={**os.environ, "FACE_FILTER_PROPERTY_EXAMPLES": str(examples)},
                           capture_output=True, text=True, cwd=REPO)
     tail = proc.stdout.strip().splitlines()[-1] if proc.stdout.strip() else proc.stderr[-500:]
-    return {"examples_per_property": examples, "properties": 4, "passed": proc.returncode == 0, "pytest": tail,
+    return {"examples_per_property": examples, "properties": 4, "ok": proc.returncode == 0, "pytest": tail,
             "statistics": [line.strip() for line in proc.stdout.splitlines() if "%" in line][:20],
             "wall_s": time.monotonic() - start}
 

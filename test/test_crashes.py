@@ -7,7 +7,7 @@ from __future__ import annotations
 import signal
 
 import pytest
-from ros_env import ros_env  # noqa: F401 (fixture)
+from ros_env import ros_context, ros_env  # noqa: F401 (fixtures)
 from reliability_scenarios import (CLOUD_TOPICS, MSE, evaluator_sigkill, evaluator_signal, filter_restart,
                                    publisher_restart)
 
@@ -52,3 +52,23 @@ def test_restarted_publisher_resets_the_filter_through_the_time_rules(ros_env, t
     assert a["reinitialised"] and b["reinitialised"] and c["reinitialised"], report.phases
     d = report.diagnostics
     assert (d["initialized"], d["gap_reset"], d["reset"], d["rejected"]) == ("1", "1", "1", "0"), d
+
+
+def test_a_score_computed_while_the_context_shuts_down_is_recorded_not_raised(ros_context, tmp_path):
+    """SIGINT/SIGTERM shut the context down while a callback runs: publishing evaluation/mse then
+    raised RCLError, the node exited with 1 and the bag had one score fewer than summary.json
+    (2 of 10 stops in ``bench/reliability.py kill``)."""
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+    from reliability_scenarios import metadata_counts, valid_frames
+
+    from face_filter.nodes.evaluator import EvaluatorNode
+
+    node = EvaluatorNode(context=ros_context, parameter_overrides=[Parameter("output_dir", value=str(tmp_path / "e"))])
+    frame = serialize_message(valid_frames(1)[0])
+    node._on_message("/landmarks/ground_truth", frame)
+    ros_context.shutdown()
+    node._on_message("/landmarks/filtered", frame)  # scored after the shutdown: must not raise
+    node.close()
+    assert node.summary()["topics"]["/landmarks/filtered"]["frames"] == 1
+    assert metadata_counts(tmp_path / "e" / "bag")[MSE] == 1

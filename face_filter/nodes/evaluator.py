@@ -156,8 +156,12 @@ class EvaluatorNode(Node):
         self.mse[match.topic].append(mse)
         self.csv.write(f"{match.topic},{match.stamp_ns},{match.frame},{mse!r}\n")
         data = serialize_message(self._mse_message(match, mse))
-        self.mse_pub.publish(data)  # published as these bytes, so the bag holds what went out
         self.bag.write(self.mse_pub.topic_name, data, self.get_clock().now().nanoseconds)
+        try:
+            self.mse_pub.publish(data)  # published as the recorded bytes
+        except RuntimeError:  # rclpy's RCLError: SIGINT/SIGTERM shut the context down mid-callback;
+            if self.context.ok():  # the score is recorded (bag, CSV, summary), so counts still agree
+                raise
 
     def _mse_message(self, match: Match, mse: float) -> DiagnosticArray:
         """The evaluation/mse message of one match."""
