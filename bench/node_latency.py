@@ -13,7 +13,8 @@ drift and the machine's noise fall on all of them alike; the filter figures are 
 differences from the relay measured in the same run (``added_*``), with a bootstrap interval over
 ticks for the p99 difference. Node CPU per message comes from ``/proc/PID/stat`` (10 ms ticks).
 
-Target (issue 7): the filter node adds ≤ 0.3 ms to p99 at 30 Hz.
+Target (issue 7): the filter node adds ≤ 0.3 ms to p99 at 30 Hz; ``meets_target`` asks the upper end
+of the 90 % interval to be within it (a p99 difference alone can come out negative by chance).
 
     .venv/bin/python bench/node_latency.py [--quick] [--rates 30 300] [--duration-s 60 20]
 """
@@ -151,7 +152,9 @@ def run(quick: bool = False, rates: Sequence[float] = DEFAULT_RATES, duration_s:
     at_30 = [r for r in result["rates"] if r["rate_hz"] == 30.0]
     if at_30:
         result["target_p99_added_ms_at_30hz"] = TARGET_P99_ADDED_MS_AT_30HZ
-        result["meets_target"] = {t: added.get("added_p99_ms", float("inf")) <= TARGET_P99_ADDED_MS_AT_30HZ
+        # met only if the upper end of the 90 % interval is within the target: on a shared machine
+        # a p99 difference can come out negative by chance (the relay hit by a stall)
+        result["meets_target"] = {t: added.get("added_p99_ci90_ms", [0.0, float("inf")])[1] <= TARGET_P99_ADDED_MS_AT_30HZ
                                   for r in at_30 for t, added in r["vs_relay"].items()}
     if quick:
         result["note"] = "quick: p99 from a few hundred messages per target; a smoke test, not figures to quote"
