@@ -387,10 +387,13 @@ class FilterRestartReport:
     filtered_after_restart: int
     missed_frames: int  # measurements with no estimate (the filter was down)
     before_equals_clean_run: bool  # estimates before the kill: the uninterrupted offline filter's
-    after_equals_restarted_oracle: bool  # after: an offline filter started at the restart's first frame
-    reconverged_after_frames: int | None  # first frame index after the restart from which every
-    # per-frame MSE is within 1 % of the uninterrupted filter's
-    max_difference_um: list[float]  # per post-restart frame, max |x_restarted − x_clean|, µm (first 12)
+    after_equals_restarted_oracle: bool  # after: an offline filter started at the restarted node's
+    # first frame (found as the latest start that reproduces every estimate after the restart)
+    restart_first_frame: int | None
+    unrecorded_after_restart: int  # estimates the new node published before the evaluator matched it
+    reconverged_after_frames: int | None  # frames after the restarted node's first one from which
+    # every per-frame MSE is within 1 % of the uninterrupted filter's
+    max_difference_um: list[float]  # per frame from the restart, max |x_restarted − x_clean|, µm (first 12)
 
 
 def _bag_clouds(bag: Path, topic: str) -> list[PointCloud2]:
@@ -455,24 +458,33 @@ def filter_restart(env: dict[str, str], log_dir: Path, rate_scale: float = 2.0, 
     have = [s in estimates for s in stamps]
     first_gap = have.index(False) if False in have else len(have)
     restart_index = next((i for i in range(first_gap, len(have)) if have[i]), len(have))
-    restarted = dict(zip(stamps[restart_index:], offline_estimates(measurements[restart_index:])))
     before = [s for s in stamps[:first_gap]]
     after = [s for s in stamps[restart_index:] if s in estimates]
+    # The new node's first estimates can go out before the evaluator has matched it: its first
+    # frame is the latest start whose offline filter reproduces every recorded estimate.
+    start, restarted = None, {}
+    for candidate in range(restart_index, first_gap - 1, -1):
+        trial = dict(zip(stamps[candidate:], offline_estimates(measurements[candidate:])))
+        if all(same_message(estimates[s], trial[s]) for s in after):
+            start, restarted = candidate, trial
+            break
     fields = ("x", "y", "z")
 
     def mse(msg: PointCloud2, stamp_ns: int) -> float:
         return float(mse_mm2(cloud_to_points(msg, fields), truth[stamp_ns]))
 
-    within = [abs(mse(estimates[s], s) - mse(clean[s], s)) <= 0.01 * mse(clean[s], s) for s in after]
+    since = stamps[start:] if start is not None else []
+    within = [abs(mse(restarted[s], s) - mse(clean[s], s)) <= 0.01 * mse(clean[s], s) for s in since]
     reconverged = next((i for i in range(len(within)) if all(within[i:])), None)
-    differences = [float(np.nanmax(np.abs(cloud_to_points(estimates[s], fields) - cloud_to_points(clean[s], fields))))
-                   * 1e6 for s in after[:12]]
+    differences = [float(np.nanmax(np.abs(cloud_to_points(restarted[s], fields) - cloud_to_points(clean[s], fields))))
+                   * 1e6 for s in since[:12]]
     return FilterRestartReport(
         frames=len(truth), evaluator_exit_code=code, evaluator_alive_throughout=alive,
         filtered_before_kill=len(before), filtered_after_restart=len(after),
         missed_frames=sum(not h for h in have),
         before_equals_clean_run=all(same_message(estimates[s], clean[s]) for s in before),
-        after_equals_restarted_oracle=all(same_message(estimates[s], restarted[s]) for s in after),
+        after_equals_restarted_oracle=start is not None, restart_first_frame=start,
+        unrecorded_after_restart=restart_index - start if start is not None else 0,
         reconverged_after_frames=reconverged, max_difference_um=differences)
 
 
