@@ -79,3 +79,20 @@ def test_node_reports_square_root_fallbacks_in_diagnostics(harness):
     h.wait_estimates(2)
     assert h.wait_diagnostics(received=2)["sqrt_fallbacks"] == str(54 * 3)
     assert np.all(np.isfinite(h.output(1)))
+
+
+@pytest.mark.parametrize("model", MODEL_NAMES)
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_update_of_a_huge_prior_stays_positive_definite(kind, model):
+    """Priors like the stress run's after long occlusions at Q/R = 1e6 (there P_00/r = 3e15; here
+    3e18, so that rounding is certain): the UKF's P⁻ − K S Kᵀ cancelled to P_00 = 0 (a multiple
+    of ulp(P⁻_00) ≫ r) and det P < 0; the Joseph form keeps P_00 ≈ r and P positive definite."""
+    filt = make_filter(kind, FilterConfig(model=model), 54)
+    filt.initialize(np.zeros((54, 3)))
+    filt.Pa[:] = [[3.0e12, 1.0e10], [1.0e10, 1.0e9]] if model == "constant_velocity" else 3.0e12
+    filt.update(np.random.default_rng(0).normal(0.0, 1e-3, (54, 3)))
+    P = filt.Pa
+    r = FilterConfig().measurement_noise_std ** 2
+    assert np.all(P[..., 0, 0] > 0.5 * r) and np.all(P[..., 0, 0] < 1.5 * r)
+    if model == "constant_velocity":
+        assert np.all(P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] * P[..., 1, 0] > 0)

@@ -327,7 +327,9 @@ class BatchedUKF(BatchedFilter):
                    then the sigma points are redrawn from (s⁻, P⁻), as filterpy 2.0 does, so the
                    update sees Q
     update         Z = h(χ);  ẑ = Σ W^(m) Z;  S = Σ W^(c)(Z − ẑ)(Z − ẑ)ᵀ + R;
-                   P_xz = Σ W^(c)(χ − s⁻)(Z − ẑ)ᵀ;  K = P_xz S⁻¹;  s = s⁻ + K(z − ẑ);  P = P⁻ − K S Kᵀ
+                   P_xz = Σ W^(c)(χ − s⁻)(Z − ẑ)ᵀ;  K = P_xz S⁻¹;  s = s⁻ + K(z − ẑ);  P = P⁻ − K S Kᵀ,
+                   computed in Joseph form (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ (h is linear), which
+                   differs by O(sqrt_floor) and stays positive semidefinite (see ``_correct``)
 
     Two exact rewrites make it fast and accurate:
     - per coordinate: a landmark's 2d + 1 sigma points each move one coordinate, so each
@@ -399,17 +401,21 @@ class BatchedUKF(BatchedFilter):
         D = self._deviations if self._deviations is not None else self.sigma_deviations(self.Pa)
         offset, centred = self._unscented(D)
         offset_z, centred_z = offset[..., :1], centred[..., :1]          # h: the position
-        S = self._weighted_outer(centred_z, centred_z)[..., 0, 0] + self._measurement_variance()
+        r = self._measurement_variance()
+        S = self._weighted_outer(centred_z, centred_z)[..., 0, 0] + r
         P_sz = self._weighted_outer(centred, centred_z)[..., 0]
         K = P_sz / S[..., None]
         y = z - (self.xa[..., 0] + offset_z[..., 0])
         xa_new = self.xa + K * y[..., None]
-        Pa_new = self.Pa - S[..., None, None] * K[..., :, None] * K[..., None, :]
-        # (S·K_i)·K_j and (S·K_j)·K_i round differently: symmetrise, else the asymmetry grows with
-        # Q/R (7e-6 relative at Q/R = 1e6, test_numerics); then the floored update's P_00 = −ε
-        # at R = 0 (see ScalarAxisUKF) is clipped at 0.
+        # P = P⁻ − K S Kᵀ in Joseph form with the UKF's own gain (h is linear, H = [1, 0]):
+        # (I − K H) P⁻ (I − K H)ᵀ + r K Kᵀ. Equal up to the floor's O(ε) terms, but a sum of
+        # positive semidefinite terms: P⁻ − K S Kᵀ cancels catastrophically once P⁻_00/r ≳ 1e15
+        # (after long occlusions at Q/R = 1e6, test_numerics) and left P indefinite. Then
+        # symmetrised: the products round differently in [i, j] and [j, i].
+        I_KH = np.eye(self.model.axis_dim) - K[..., :, None] * np.eye(self.model.axis_dim)[0]
+        Pa_new = small_matmul(small_matmul(I_KH, self.Pa), np.swapaxes(I_KH, -1, -2)) \
+            + np.asarray(r)[..., None, None] * K[..., :, None] * K[..., None, :]
         Pa_new = 0.5 * (Pa_new + np.swapaxes(Pa_new, -1, -2))
-        Pa_new[..., 0, 0] = np.maximum(Pa_new[..., 0, 0], 0.0)
         self._commit(tracked, xa_new, Pa_new)
         self._deviations = None
         return _landmark_nis(y, S, tracked)
@@ -443,10 +449,10 @@ class ScalarAxisUKF(BatchedUKF):
     folded per-landmark weights (W_0, W_1, W_1); f and h are the identity on the deviations:
     predict  δ = Σ W^(m) D;  x⁻ = x + δ;  p⁻ = Σ W^(c) (D − δ)² + q;  redraw L from p⁻
     update   δ = Σ W^(m) D;  S = Σ W^(c) (D − δ)² + r;  P_xz = S − r;  K = P_xz/S;
-             x = x⁻ + K (z − x⁻ − δ);  p = max(p⁻ − S K², 0)
-    The floor makes p⁻ − S K² = p⁻ − (p⁻ + ε)²/(p⁻ + ε + r), which is −ε for r = 0 (the
-    deterministic case) and negative whenever r < ε(1 + ε/p⁻); it is clipped at 0, the exact
-    posterior variance for r = 0. For r ≥ ε nothing changes.
+             x = x⁻ + K (z − x⁻ − δ);  p = p⁻ − S K², computed as max(K r − ε, 0)
+    With the floor, Σ W^(c)(D − δ)² = p⁻ + ε, so p⁻ − S K² = (p⁻ + ε) r/S − ε = K r − ε exactly;
+    K r − ε has no cancellation (p⁻ − S K² loses everything once p⁻/r ≳ 1e16, after long
+    occlusions) and is −ε for r = 0 (the deterministic case), clipped at 0, the exact posterior.
     """
 
     def _scalar_sqrt(self, p: np.ndarray) -> np.ndarray:
@@ -474,11 +480,12 @@ class ScalarAxisUKF(BatchedUKF):
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
         L = self._deviations if self._deviations is not None else self._scalar_sqrt(self.Pa[..., 0, 0])
         offset, spread = self._scalar_unscented(L)
-        S = spread + self._measurement_variance()
+        r = self._measurement_variance()
+        S = spread + r
         K = spread / S
-        x, p = self.xa[..., 0], self.Pa[..., 0, 0]
+        x = self.xa[..., 0]
         y = z - (x + offset)
-        self._commit_scalar(tracked, x + K * y, np.maximum(p - S * K ** 2, 0.0))
+        self._commit_scalar(tracked, x + K * y, np.maximum(K * r - self.config.sqrt_floor, 0.0))
         self._deviations = None
         return _landmark_nis(y, S, tracked)
 
