@@ -13,7 +13,8 @@ a summary; docs/RELIABILITY.md quotes them.
               read by rosbags or repaired by `face-filter bag recover`; 5 SIGINT and 5 SIGTERM stops
 - restart:    ukf_node killed and restarted mid-stream (3 runs), publisher restarts (3 runs)
 - numerics:   P of every fast filter over Q/R = 1e-12 … 1e6 (see --numerics-steps)
-- load:       publisher → ukf_node → evaluator at 1 kHz for 60 s, reliable QoS (depth 100 and 1000)
+- load:       publisher → ukf_node → evaluator at 1 kHz for 60 s, reliable QoS (depth 100 and 1000),
+              and at 500 Hz (depth 100)
 - netns:      the pipeline with each node in its own network namespace, DDS over UDP (root)
 """
 from __future__ import annotations
@@ -163,7 +164,10 @@ def part_numerics(work: Path, args) -> dict:
 
 
 def _big_dataset(work: Path, frames: int) -> Path:
-    root = work / "dataset"
+    """A synthetic database of one user, one video of ``frames`` frames (made once per size)."""
+    root = work / f"dataset_{frames}"
+    if root.is_dir():
+        return root
     subprocess.run([str(Path(sys.prefix) / "bin" / "face-filter"), "dataset", "generate", "--out", str(root),
                     "--users", "1", "--videos", "1", "--frames", str(frames), "--seed", "0"], check=True,
                    capture_output=True)
@@ -183,30 +187,30 @@ def _rss_drift(samples: list[tuple[float, float]], after_s: float = 10.0) -> dic
 def part_load(work: Path, args) -> dict:
     from reliability_pipeline import run_pipeline
 
-    frames = int(args.load_rate * args.load_seconds)
-    dataset = _big_dataset(work, frames)
     runs = []
-    for depth in args.load_depths:
+    for rate, depth in args.load_configs:
+        frames = int(rate * args.load_seconds)
+        dataset = _big_dataset(work, frames)
         with reserved_domain_id() as domain:
             env = isolated_environment(domain, work / "ros_log")
-            r = run_pipeline(work / f"depth_{depth}", env, dataset=str(dataset), fps=args.load_rate, rate_scale=1.0,
-                             qos_depth=depth, latency_topics=("/landmarks/measured", "/landmarks/filtered"),
+            r = run_pipeline(work / f"rate_{rate:g}_depth_{depth}", env, dataset=str(dataset), fps=rate,
+                             rate_scale=1.0, qos_depth=depth,
+                             latency_topics=("/landmarks/measured", "/landmarks/filtered"),
                              timeout_s=args.load_seconds * 5 + 60)
         topics = r.summary["topics"]
         received = {"/landmarks/ground_truth": r.summary["ground_truth"]["received"],
                     **{t: v["received"] for t, v in topics.items()}}
         runs.append({
-            "qos_depth": depth, "frames_published": r.publisher_frames, "play_s": r.play_s,
+            "rate_hz": rate, "qos_depth": depth, "frames": frames, "frames_published": r.publisher_frames, "play_s": r.play_s,
             "received": received, "lost": {t: frames - n for t, n in received.items()},
             "lost_total": sum(frames - n for n in received.values()),
             "latency_ms": {t: percentiles(v) for t, v in r.latency_ms.items()},
             "rss": {name: _rss_drift(s) for name, s in r.rss_mib.items()}, "exit_codes": r.exit_codes,
             "mean_mse_mm2": {t: v["mean_mse_mm2"] for t, v in topics.items()}})
-        print(f"  depth {depth}: lost {runs[-1]['lost']}, p99 filtered "
+        print(f"  {rate:g} Hz, depth {depth}: lost {runs[-1]['lost']}, p99 filtered "
               f"{runs[-1]['latency_ms'].get('/landmarks/filtered', {}).get('p99', float('nan')):.1f} ms")
-        shutil.rmtree(work / f"depth_{depth}" / "eval" / "bag", ignore_errors=True)
-    return {"rate_hz": args.load_rate, "seconds": args.load_seconds, "frames": frames, "runs": runs,
-            "ok": any(run["lost_total"] == 0 for run in runs)}
+        shutil.rmtree(work / f"rate_{rate:g}_depth_{depth}" / "eval" / "bag", ignore_errors=True)
+    return {"seconds": args.load_seconds, "runs": runs, "ok": runs[0]["lost_total"] == 0}
 
 
 def part_netns(work: Path, args) -> dict:
@@ -274,9 +278,10 @@ def main() -> int:
                                                        (item.split(":") for item in s.split(",") if item)],
                         default=[("ukf", "constant_velocity", 1e6), ("ekf", "constant_velocity", 1e6)],
                         help="kind:model:ratio,... runs of --long-steps sequential steps")
-    parser.add_argument("--load-rate", type=float, default=1000.0)
     parser.add_argument("--load-seconds", type=float, default=60.0)
-    parser.add_argument("--load-depths", type=lambda s: [int(x) for x in s.split(",")], default=[100, 1000])
+    parser.add_argument("--load-configs", type=lambda s: [(float(r), int(d)) for r, d in
+                                                          (item.split(":") for item in s.split(","))],
+                        default=[(1000.0, 100), (1000.0, 1000), (500.0, 100)], help="RATE_HZ:QOS_DEPTH,...")
     args = parser.parse_args()
     parts = PARTS if "all" in args.parts else tuple(args.parts)
     args.out.mkdir(parents=True, exist_ok=True)
