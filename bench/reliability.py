@@ -129,9 +129,9 @@ def part_restart(work: Path, args) -> dict:
     frames = [f["reconverged_after_frames"] for f in filters]
     return {"filter_restarts": filters, "reconverged_after_frames": frames,
             "publisher_restarts": publishers,
-            "ok": all(f["after_equals_restarted_oracle"] and f["before_equals_clean_run"] and f["evaluator_alive_throughout"]
-                      for f in filters) and all(p["diagnostics"]["gap_reset"] == "1" and p["diagnostics"]["reset"] == "1"
-                                                for p in publishers)}
+            "ok": all(f["after_equals_restarted_oracle"] and f["before_equals_clean_run"]
+                      and f["evaluator_alive_throughout"] for f in filters)
+            and all(p["diagnostics"]["gap_reset"] == "1" and p["diagnostics"]["reset"] == "1" for p in publishers)}
 
 
 def part_numerics(work: Path, args) -> dict:
@@ -151,7 +151,8 @@ def part_numerics(work: Path, args) -> dict:
                          "min_variance_m2": min(r.min_variance_m2 for r in results),
                          "sqrt_fallbacks": sum(r.sqrt_fallbacks for r in results),
                          "us_per_step": (time.monotonic() - t0) / (len(results) * args.numerics_steps) * 1e6})
-            print(f"  {kind} {model}: {rows[-1]['landmark_steps']:,} landmark steps, first bad {rows[-1]['first_bad']}, "
+            print(f"  {kind} {model}: {rows[-1]['landmark_steps']:,} landmark steps, "
+                  f"first bad {rows[-1]['first_bad']}, "
                   f"asymmetry {rows[-1]['max_asymmetry']:.1e}, λmin/λmax {rows[-1]['min_relative_eigenvalue']:.1e}")
     long_runs = []
     for kind, model, ratio in args.long_runs:
@@ -201,7 +202,8 @@ def part_load(work: Path, args) -> dict:
         received = {"/landmarks/ground_truth": r.summary["ground_truth"]["received"],
                     **{t: v["received"] for t, v in topics.items()}}
         runs.append({
-            "rate_hz": rate, "qos_depth": depth, "frames": frames, "frames_published": r.publisher_frames, "play_s": r.play_s,
+            "rate_hz": rate, "qos_depth": depth, "frames": frames, "frames_published": r.publisher_frames,
+            "play_s": r.play_s,
             "received": received, "lost": {t: frames - n for t, n in received.items()},
             "lost_total": sum(frames - n for n in received.values()),
             "latency_ms": {t: percentiles(v) for t, v in r.latency_ms.items()},
@@ -245,10 +247,12 @@ def part_netns(work: Path, args) -> dict:
                 "veth_bytes": {h: {"rx": after[h][0] - before[h][0], "tx": after[h][1] - before[h][1]} for h in after},
                 "exit_codes": run.exit_codes, "wall_s": run.wall_s}
             print(f"  {mode}: {run.publisher_frames} frames, MSE identical to one host: "
-                  f"{results[mode]['mse_identical_to_single_host']}, eval rx {results[mode]['veth_bytes']['eval']['rx']:,} B")
+                  f"{results[mode]['mse_identical_to_single_host']}, "
+                  f"eval rx {results[mode]['veth_bytes']['eval']['rx']:,} B")
     results["leftover_namespaces"] = list_leftover_namespaces(f"ff{os.getpid() % 100000}")
-    results["ok"] = all(results[m]["mse_identical_to_single_host"] for m in ("subnet_multicast", "static_peers_unicast")) \
-        and not results["leftover_namespaces"]
+    modes = ("subnet_multicast", "static_peers_unicast")
+    results["ok"] = (all(results[m]["mse_identical_to_single_host"] for m in modes)
+                     and not results["leftover_namespaces"])
     return results
 
 

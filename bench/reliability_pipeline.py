@@ -23,8 +23,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -251,12 +250,6 @@ class NetnsHosts:
                                   check=True, capture_output=True, text=True).stdout.split()
             counts[host] = (int(text[0]), int(text[1]))
         return counts
-
-
-@contextmanager
-def netns_hosts() -> Iterator[NetnsHosts]:
-    with NetnsHosts() as hosts:
-        yield hosts
 
 
 def list_leftover_namespaces(tag_prefix: str = "ff") -> list[str]:

@@ -496,10 +496,12 @@ class PublisherRestartReport:
 
 def publisher_restart(env: dict[str, str], log_dir: Path, max_gap_s: float = 0.3) -> PublisherRestartReport:
     """ukf_node (``max_gap_s``) fed by publisher A (real time, SIGKILLed), then B (20× real time
-    for 240 frames: its stamps run 7.6 s ahead of the clock; SIGINT), then C (real time). A → B is a forward gap of the
-    restart time (> ``max_gap_s``): re-initialised by the gap rule; B → C jumps back by what B ran
-    ahead (> reset_jump_s = 1 s): reset by the jump rule. Returns the diagnostics and, per run,
-    whether the estimate of its first frame is that frame's measurement (a re-initialisation)."""
+    for 240 frames: its stamps run 7.6 s ahead of the clock; SIGINT), then C (real time). A → B is
+    a forward gap of the restart time (> ``max_gap_s``): re-initialised by the gap rule; B → C jumps
+    back by what B ran ahead (> reset_jump_s = 1 s): reset by the jump rule. Returns the diagnostics
+    and, per run, whether the estimate of its first frame is that frame's measurement
+    (a re-initialisation).
+    """
     ukf = NodeProcess("ukf_node", ros_args(diagnostics_period_s=0.2, max_gap_s=max_gap_s), env, log_dir)
     client = Client(int(env["ROS_DOMAIN_ID"]))
     phases: list[dict[str, object]] = []

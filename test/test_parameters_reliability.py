@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -31,7 +30,7 @@ from sensor_msgs.msg import PointCloud2
 from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
-from face_filter.io.filter_messages import CONFIG_FIELDS, TRACKER_FIELDS, config_from_parameters
+from face_filter.io.filter_messages import TRACKER_FIELDS, config_from_parameters
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
 from face_filter.nodes.common import ParamSpec, StartupError, landmark_qos
 from face_filter.nodes.evaluator import EVALUATOR_SPECS, EvaluatorNode
@@ -365,7 +364,8 @@ def test_parameter_fuzz_against_a_live_node_follows_the_model(launch, ros_contex
             count = len(estimates)
             spin_until(executor, lambda: len(estimates) > count, what=f"estimate after request {k}")
             got_points = cloud_to_points(estimates[-1], ("x", "y", "z", "var_x")).astype(np.float32)
-            want_points = np.hstack([oracle.filter.positions, oracle.filter.position_variances[:, :1]]).astype(np.float32)
+            want_points = np.hstack([oracle.filter.positions,
+                                     oracle.filter.position_variances[:, :1]]).astype(np.float32)
             np.testing.assert_array_equal(got_points, want_points)
         assert proc.proc.poll() is None, proc.stderr()
     assert accepted > 30 and rejected > 30  # both paths exercised

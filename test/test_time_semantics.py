@@ -5,6 +5,8 @@ sequences, then the same rules through a live filter node, the replay parameter 
 shipped config file."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -21,7 +23,7 @@ from face_filter.experiments.replay import ParamsEntry, read_params_file, replay
 from face_filter.nodes.filter_node import filter_param_specs
 
 N = 54
-REPO_CONFIG = __import__("pathlib").Path(__file__).resolve().parents[1] / "config" / "face_filter.yaml"
+REPO_CONFIG = Path(__file__).resolve().parents[1] / "config" / "face_filter.yaml"
 
 
 def tracker(kind: str = "ukf", model: str = "random_walk", **rules: float) -> LandmarkTracker:
