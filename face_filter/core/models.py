@@ -23,6 +23,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from face_filter.core.config_checks import require_choice, require_finite, require_sigma_alpha
+
 MODEL_NAMES = ("static", "random_walk", "constant_velocity")
 MEASUREMENT_DIM = 3  # one landmark measures (x, y, z)
 
@@ -52,15 +54,10 @@ class FilterConfig:
     sqrt_floor: float = 1.0e-15
 
     def __post_init__(self) -> None:
-        if self.model not in MODEL_NAMES:
-            raise ValueError(f"model must be one of {MODEL_NAMES}, got {self.model!r}")
-        for name in ("measurement_noise_std", "process_noise_std", "velocity_noise_std",
-                     "acceleration_noise_std", "initial_covariance", "sqrt_floor", "beta"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
-            raise ValueError(f"alpha must be in (0, 1], got {self.alpha!r}")
+        require_choice("model", self.model, MODEL_NAMES)
+        require_finite(self, ("measurement_noise_std", "process_noise_std", "velocity_noise_std",
+                              "acceleration_noise_std", "initial_covariance", "sqrt_floor", "beta"))
+        require_sigma_alpha(self.alpha)
         if not np.isfinite(self.kappa):
             raise ValueError(f"kappa must be finite, got {self.kappa!r}")
         if self.measurement_noise_std == 0.0 and self.process_noise_std == 0.0:

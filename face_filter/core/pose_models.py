@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from face_filter.core.config_checks import require_choice, require_finite, require_sigma_alpha
 from face_filter.core.rotations import (cross, exp_quat, hat, left_jacobian, log_quat, matrix_from_quat,
                                         quat_conjugate, quat_multiply, quat_normalize)
 
@@ -64,15 +65,11 @@ class PoseFilterConfig:
     kappa: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.model not in POSE_MODEL_NAMES:
-            raise ValueError(f"model must be one of {POSE_MODEL_NAMES}, got {self.model!r}")
-        for name in ("measurement_noise_std", "pixel_noise_std", "acceleration_noise_std",
-                     "angular_acceleration_noise_std", "velocity_noise_std", "angular_velocity_noise_std"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        if not (np.isfinite(self.alpha) and 0.0 < self.alpha <= 1.0):
-            raise ValueError(f"alpha must be in (0, 1], got {self.alpha!r}")
+        require_choice("model", self.model, POSE_MODEL_NAMES)
+        require_finite(self, ("measurement_noise_std", "pixel_noise_std", "acceleration_noise_std",
+                              "angular_acceleration_noise_std", "velocity_noise_std",
+                              "angular_velocity_noise_std"), positive=True)
+        require_sigma_alpha(self.alpha)
         if not (np.isfinite(self.beta) and np.isfinite(self.kappa) and ERROR_STATE_DIM + self.kappa > 0):
             raise ValueError(f"beta and kappa must be finite with 12 + kappa > 0, got {self.beta!r}, {self.kappa!r}")
 
