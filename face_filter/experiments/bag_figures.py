@@ -6,13 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from face_filter.core.metrics import MM_PER_M  # noqa: E402
+from face_filter.core.metrics import MM_PER_M
+from face_filter.experiments.plotting import plt, save_figure
 
 if TYPE_CHECKING:
     from face_filter.experiments.bag_analysis import StreamingScorer
@@ -47,11 +44,7 @@ def plot_mse_over_time(scorer: StreamingScorer, fig_dir: Path) -> Path:
     ax.grid(alpha=0.3)
     if scorer.scores:
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = fig_dir / "mse_over_time.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, fig_dir / "mse_over_time.png", dpi=90)
 
 
 def plot_landmark_tracks(scorer: StreamingScorer, fig_dir: Path) -> Path:
@@ -76,9 +69,5 @@ def plot_landmark_tracks(scorer: StreamingScorer, fig_dir: Path) -> Path:
     for col in range(3):
         axes[-1, col].set_xlabel("time (s)")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle("real vs estimated landmark positions")
-    fig.tight_layout()
-    path = fig_dir / "landmark_tracks.png"
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    title = "real vs estimated landmark positions"
+    return save_figure(fig, fig_dir / "landmark_tracks.png", dpi=80, title=title)

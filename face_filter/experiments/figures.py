@@ -4,13 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from face_filter.core.metrics import MM_PER_M  # noqa: E402
+from face_filter.core.metrics import MM_PER_M
+from face_filter.experiments.plotting import plt, save_figure
 
 STYLE = {"ekf": dict(color="tab:blue", lw=1.2), "ukf": dict(color="tab:orange", lw=1.0, ls="--"),
          "raw": dict(color="0.6", lw=0.8)}
@@ -46,12 +43,9 @@ def plot_mse_panels(result, out_dir: Path, frame_mode: str = "all", snapshot_fra
         for ax in axes.ravel()[len(panel_users):]:
             ax.axis("off")
         axes[0, 0].legend()
-        fig.suptitle(f"{result.setup.case} case: per-frame MSE, mean over realizations")
-        fig.tight_layout()
-        path = out_dir / f"mse_users_{panel_users[0]}-{panel_users[-1]}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        paths.append(path)
+        title = f"{result.setup.case} case: per-frame MSE, mean over realizations"
+        name = f"mse_users_{panel_users[0]}-{panel_users[-1]}.png"
+        paths.append(save_figure(fig, out_dir / name, dpi=90, title=title))
     return paths
 
 
@@ -75,10 +69,6 @@ def plot_landmark_tracks(result, out_dir: Path, users: tuple[int, ...] = (1, 2))
         axes[0, 0].legend(fontsize=8)
         for ax in axes[-1]:
             ax.set_xlabel("frame")
-        fig.suptitle(f"{result.setup.case} case, user {user}, video {tracks['video']}: real vs estimated")
-        fig.tight_layout()
-        path = out_dir / f"landmarks_user_{user}.png"
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        paths.append(path)
+        title = f"{result.setup.case} case, user {user}, video {tracks['video']}: real vs estimated"
+        paths.append(save_figure(fig, out_dir / f"landmarks_user_{user}.png", dpi=80, title=title))
     return paths

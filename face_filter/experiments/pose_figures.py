@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from face_filter.experiments.plotting import plt, save_figure
 
 STYLE = {"ekf": dict(color="tab:blue", lw=1.2), "ukf": dict(color="tab:orange", lw=1.0, ls="--"),
          "kabsch": dict(color="0.55", lw=0.8), "pnp": dict(color="0.55", lw=0.8)}
@@ -35,12 +33,8 @@ def plot_error_timelines(result, out_dir: Path) -> Path:
         axes[1, col].set_xlabel("frame (30 fps index)")
     axes[0, 0].legend()
     fps, noise = result.setup.points[0]
-    fig.suptitle(f"{result.setup.case}: per-frame errors at {fps:g} fps, σ = {noise:g}, mean over realizations")
-    fig.tight_layout()
-    path = out_dir / "pose_error_timeline.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    title = f"{result.setup.case}: per-frame errors at {fps:g} fps, σ = {noise:g}, mean over realizations"
+    return save_figure(fig, out_dir / "pose_error_timeline.png", dpi=90, title=title)
 
 
 def _series(summary: dict, name: str, key: str, noise_std: float | None = None, fps: float | None = None):
@@ -85,9 +79,5 @@ def plot_sweep(summary: dict, out_dir: Path) -> Path:
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
-    fig.suptitle(f"{summary['case']}: sweep over frame rate and noise ({summary['realizations']} realizations)")
-    fig.tight_layout()
-    path = out_dir / "pose_sweep.png"
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    title = f"{summary['case']}: sweep over frame rate and noise ({summary['realizations']} realizations)"
+    return save_figure(fig, out_dir / "pose_sweep.png", dpi=90, title=title)

@@ -235,9 +235,7 @@ def write_robustness_outputs(result: dict, out_dir: Path, settings: dict) -> lis
 
 
 def _figures(result: dict, rows: list[dict], figures: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from face_filter.experiments.plotting import plt, save_figure
 
     figures.mkdir(exist_ok=True)
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
@@ -251,9 +249,7 @@ def _figures(result: dict, rows: list[dict], figures: Path) -> None:
     ax.set_yscale("log")
     ax.set_ylabel("MSE (mm²)")
     ax.legend(ncol=4, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(figures / "mse_by_scenario.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, figures / "mse_by_scenario.png", dpi=110)
     ex = result["examples"]
     for scenario in scenarios:
         fig, ax = plt.subplots(figsize=(10, 3.5))
@@ -267,9 +263,7 @@ def _figures(result: dict, rows: list[dict], figures: Path) -> None:
         ax.set_ylabel("landmark 1 x (mm)")
         ax.set_title(f"{scenario}: user 1 video 1, realization 0")
         ax.legend(ncol=6, fontsize=8)
-        fig.tight_layout()
-        fig.savefig(figures / f"track_{scenario}.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, figures / f"track_{scenario}.png", dpi=110)
 
 
 def run_robustness_command(args) -> int:
