@@ -64,7 +64,8 @@ class StampMatcher:
 
 def mse_statistics(values: Sequence[float]) -> dict[str, float | int | None]:
     """frames, mean/median/p95/max of per-frame MSE (mm², finite values) and RMSE = √mean (mm)."""
-    finite = np.asarray([v for v in values if math.isfinite(v)], dtype=float)
+    values = np.asarray(values, dtype=float)
+    finite = values[np.isfinite(values)]
     if finite.size == 0:
         return {"frames": len(values), "mean_mse_mm2": None, "median_mse_mm2": None,
                 "p95_mse_mm2": None, "max_mse_mm2": None, "rmse_mm": None}

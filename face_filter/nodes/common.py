@@ -19,10 +19,12 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
 MAX_QOS_DEPTH = 100_000
 STARTUP_ERROR_EXIT_CODE = 2
+DRAIN_LIMIT = 64
 
 
 class StartupError(Exception):
@@ -111,6 +113,24 @@ def declare_all(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
         spec.check(value)
         values[spec.name] = value
     return values
+
+
+def drain_queued(subscription: Subscription, handle: Callable[[Any], None], limit: int = DRAIN_LIMIT) -> int:
+    """Hand up to ``limit`` messages already queued on ``subscription`` to ``handle``, oldest first;
+    returns how many were taken.
+
+    Called at the end of a subscription callback. The executor takes one message per wait-set
+    round trip (≈ 0.15–0.2 ms in rclpy here), which saturates a node at about 1–2 kHz of
+    messages; taking what is already queued costs a few µs a message. ``limit`` bounds how long
+    one callback keeps the other subscriptions and timers waiting.
+    """
+    for taken in range(limit):
+        with subscription.handle:
+            message_and_info = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+        if message_and_info is None:
+            return taken
+        handle(message_and_info[0])
+    return limit
 
 
 def _one_line(err: BaseException) -> str:

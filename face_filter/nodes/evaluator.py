@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+from array import array
 import sys
 from collections.abc import Sequence
 from functools import partial
@@ -28,13 +29,15 @@ from typing import IO, Any
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.matching import Match, StampMatcher, mse_statistics
 from face_filter.core.metrics import mse_mm2
 from face_filter.io.bag import Rosbag2Writer, offered_qos_yaml
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
-from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
+from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
+                                     run_node)
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 MSE_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
@@ -67,7 +70,8 @@ class EvaluatorNode(Node):
         self.truth_topic = self.resolve_topic_name(TRUTH_TOPIC)
         self.scored_topics = self._scored_topics()
         self.matcher = StampMatcher(self.scored_topics, self.params["max_pending"])
-        self.mse: dict[str, list[float]] = {topic: [] for topic in self.scored_topics}
+        # Every score is kept for the exact medians of summary.json: 8 bytes each (array of C doubles).
+        self.mse: dict[str, array] = {topic: array("d") for topic in self.scored_topics}
         self.received: dict[str, int] = {t: 0 for t in (self.truth_topic, *self.scored_topics)}
         self.rejected: dict[str, int] = dict.fromkeys(self.received, 0)
         self._closed = False
@@ -78,9 +82,11 @@ class EvaluatorNode(Node):
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.mse_pub = self.create_publisher(DiagnosticArray, MSE_TOPIC, qos)
         self.bag.add_topic(self.mse_pub.topic_name, MSE_TYPE, offered_qos_profiles=self._qos_yaml())
+        self.subscriptions_by_topic: dict[str, Subscription] = {}
         for topic in (self.truth_topic, *self.scored_topics):
             self.bag.add_topic(topic, CLOUD_TYPE, offered_qos_profiles=self._qos_yaml())
-            self.create_subscription(PointCloud2, topic, partial(self._on_message, topic), qos, raw=True)
+            self.subscriptions_by_topic[topic] = self.create_subscription(
+                PointCloud2, topic, partial(self._on_message, topic), qos, raw=True)
         self.create_timer(FLUSH_PERIOD_S, self.csv.flush)
         self.get_logger().info(f"scoring {', '.join(self.scored_topics)} against {self.truth_topic}; "
                                f"writing {self.out_dir}")
@@ -122,6 +128,14 @@ class EvaluatorNode(Node):
 
     # -- messages ---------------------------------------------------------------------------------
     def _on_message(self, topic: str, data: bytes) -> None:
+        """Handle this message, then the ones already queued behind it on the same topic
+        (:func:`~face_filter.nodes.common.drain_queued`: at 1 kHz × 3 topics the executor's
+        per-message cost alone would saturate the node)."""
+        handle = partial(self._handle_message, topic)
+        handle(data)
+        drain_queued(self.subscriptions_by_topic[topic], handle)
+
+    def _handle_message(self, topic: str, data: bytes) -> None:
         """Record the CDR bytes, decode, match and score."""
         self.received[topic] += 1
         self.bag.write(topic, data, self.get_clock().now().nanoseconds)
