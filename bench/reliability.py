@@ -135,7 +135,7 @@ def part_restart(work: Path, args) -> dict:
 
 
 def part_numerics(work: Path, args) -> dict:
-    from covariance_stress import RATIOS, stress
+    from covariance_stress import RATIOS, stress, stress_over_ratios
 
     rows = []
     start = time.monotonic()
@@ -155,13 +155,22 @@ def part_numerics(work: Path, args) -> dict:
                   f"first bad {rows[-1]['first_bad']}, "
                   f"asymmetry {rows[-1]['max_asymmetry']:.1e}, λmin/λmax {rows[-1]['min_relative_eigenvalue']:.1e}")
     long_runs = []
-    for kind, model, ratio in args.long_runs:
-        t0 = time.monotonic()
-        r = stress(kind, model, ratio, args.long_steps, seed=99)
-        long_runs.append({**dataclasses.asdict(r), "wall_s": time.monotonic() - t0})
-        print(f"  long {kind} {model} Q/R={ratio:g}: {r.steps:,} sequential steps, first bad {r.first_bad_step}")
+    for kind in ("ekf", "ukf"):
+        for model in ("static", "random_walk", "constant_velocity"):
+            t0 = time.monotonic()
+            results = stress_over_ratios(kind, model, args.long_steps, seed=99)
+            long_runs.append({"kind": kind, "model": model, "steps": args.long_steps,
+                              "ratios": [r.ratio for r in results],
+                              "landmark_steps": sum(r.landmark_steps for r in results),
+                              "first_bad": [(r.ratio, r.first_bad_step) for r in results if r.first_bad_step is not None],
+                              "max_asymmetry": max(r.max_asymmetry for r in results),
+                              "min_relative_eigenvalue": min(r.min_relative_eigenvalue for r in results),
+                              "min_variance_m2": min(r.min_variance_m2 for r in results),
+                              "sqrt_fallbacks": results[0].sqrt_fallbacks, "wall_s": time.monotonic() - t0})
+            print(f"  long {kind} {model}: {args.long_steps:,} sequential steps x {len(results)} Q/R ratios, "
+                  f"first bad {long_runs[-1]['first_bad']}", flush=True)
     return {"rows": rows, "long_runs": long_runs, "wall_s": time.monotonic() - start,
-            "ok": not any(row["first_bad"] for row in rows) and all(r["first_bad_step"] is None for r in long_runs)}
+            "ok": not any(row["first_bad"] for row in rows + long_runs)}
 
 
 def _big_dataset(work: Path, frames: int) -> Path:
@@ -208,9 +217,12 @@ def part_load(work: Path, args) -> dict:
             "lost_total": sum(frames - n for n in received.values()),
             "latency_ms": {t: percentiles(v) for t, v in r.latency_ms.items()},
             "rss": {name: _rss_drift(s) for name, s in r.rss_mib.items()}, "exit_codes": r.exit_codes,
+            "cpu_cores_while_playing": {name: round(s / r.play_s, 3) for name, s in r.cpu_s.items()},
+            "load_average_at_end": [round(x, 2) for x in os.getloadavg()],
             "mean_mse_mm2": {t: v["mean_mse_mm2"] for t, v in topics.items()}})
         print(f"  {rate:g} Hz, depth {depth}: lost {runs[-1]['lost']}, p99 filtered "
-              f"{runs[-1]['latency_ms'].get('/landmarks/filtered', {}).get('p99', float('nan')):.1f} ms")
+              f"{runs[-1]['latency_ms'].get('/landmarks/filtered', {}).get('p99', float('nan')):.1f} ms, "
+              f"CPU cores {runs[-1]['cpu_cores_while_playing']}")
         shutil.rmtree(work / f"rate_{rate:g}_depth_{depth}" / "eval" / "bag", ignore_errors=True)
     return {"seconds": args.load_seconds, "runs": runs, "ok": runs[0]["lost_total"] == 0}
 
@@ -277,11 +289,8 @@ def main() -> int:
     parser.add_argument("--restarts", type=int, default=3)
     parser.add_argument("--numerics-steps", type=int, default=18519,
                         help="sequential steps per (filter, model, Q/R); x 54 landmarks >= 1e6 landmark steps")
-    parser.add_argument("--long-steps", type=int, default=1_000_000)
-    parser.add_argument("--long-runs", type=lambda s: [(k, m, float(r)) for k, m, r in
-                                                       (item.split(":") for item in s.split(",") if item)],
-                        default=[("ukf", "constant_velocity", 1e6), ("ekf", "constant_velocity", 1e6)],
-                        help="kind:model:ratio,... runs of --long-steps sequential steps")
+    parser.add_argument("--long-steps", type=int, default=1_000_000,
+                        help="sequential steps of each (filter, model) with every Q/R ratio in its batch")
     parser.add_argument("--load-seconds", type=float, default=60.0)
     parser.add_argument("--load-configs", type=lambda s: [(float(r), int(d)) for r, d in
                                                           (item.split(":") for item in s.split(","))],

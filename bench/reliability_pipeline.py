@@ -52,6 +52,16 @@ class PipelineResult:
     mse_rows: list[tuple[str, int, int, float]]
     rss_mib: dict[str, list[tuple[float, float]]]  # node -> [(t since publisher start, RSS MiB)]
     latency_ms: dict[str, list[float]]  # topic -> evaluator receive time − header stamp, ms
+    cpu_s: dict[str, float]  # node -> user + system CPU seconds while the publisher played
+
+
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU time of a process, s (/proc/PID/stat fields 14 and 15)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _rss_mib(pid: int) -> float | None:
@@ -129,6 +139,8 @@ def run_pipeline(out: Path, env: dict[str, str], *, setups: dict[str, NodeSetup]
         "ukf_node": _start("ukf_node", _params(**qos, **(filter_params or {})), env, setups["ukf_node"], logs),
     }
     rss: dict[str, list[tuple[float, float]]] = {name: [] for name in NODES}
+    cpu_at_play: dict[str, float] = {}
+    cpu_at_end: dict[str, float] = {}
     stop_sampling = threading.Event()
     play_start = [time.monotonic()]
 
@@ -153,10 +165,14 @@ def run_pipeline(out: Path, env: dict[str, str], *, setups: dict[str, NodeSetup]
                                f"{[(logs / f'{n}.log').read_text()[-500:] for n in procs]}")
         echo(f"pipeline: evaluator and ukf_node up after {time.monotonic() - start_s:.1f} s")
         play_start[0] = time.monotonic()
+        cpu_at_play.update({name: _cpu_s(proc.pid) or 0.0 for name, proc in procs.items()})
         procs["publisher_node"] = _start("publisher_node", _params(
             dataset=dataset, fps=float(fps), rate_scale=float(rate_scale), wait_for_subscribers=1,
             wait_for_measured_subscribers=2, **qos), env, setups["publisher_node"], logs)
-        codes["publisher_node"] = procs["publisher_node"].wait(timeout_s)
+        publisher = procs["publisher_node"]
+        cpu_at_end.update({name: _cpu_s(proc.pid) or 0.0 for name, proc in procs.items() if name != "publisher_node"})
+        codes["publisher_node"] = _wait_recording_cpu(publisher, timeout_s, cpu_at_end)
+        cpu_at_end.update({name: _cpu_s(proc.pid) or 0.0 for name, proc in procs.items() if name != "publisher_node"})
         play_s = time.monotonic() - play_start[0]
         echo(f"pipeline: publisher done after {play_s:.1f} s (exit {codes['publisher_node']})")
         csv_path = out / "eval" / "mse.csv"
@@ -176,8 +192,21 @@ def run_pipeline(out: Path, env: dict[str, str], *, setups: dict[str, NodeSetup]
                    if "published " in line and "frames; done" in line), None)
     summary = json.loads((out / "eval" / "summary.json").read_text())
     latency = read_latencies(out / "eval" / "bag", latency_topics) if latency_topics else {}
+    cpu = {name: cpu_at_end.get(name, 0.0) - cpu_at_play.get(name, 0.0) for name in cpu_at_end}
     return PipelineResult(out, time.monotonic() - start_s, play_s, codes, frames, summary, read_mse(out / "eval"),
-                          rss, latency)
+                          rss, latency, cpu)
+
+
+def _wait_recording_cpu(proc: subprocess.Popen, timeout_s: float, cpu_s: dict[str, float]) -> int:
+    """Wait for ``proc`` to exit, keeping its last CPU time in ``cpu_s["publisher_node"]`` (a
+    reaped process has no /proc entry)."""
+    deadline = time.monotonic() + timeout_s
+    while proc.poll() is None:
+        if time.monotonic() > deadline:
+            raise subprocess.TimeoutExpired(proc.args, timeout_s)
+        cpu_s["publisher_node"] = _cpu_s(proc.pid) or cpu_s.get("publisher_node", 0.0)
+        time.sleep(0.2)
+    return proc.returncode
 
 
 # --- network namespaces ---------------------------------------------------------------------------

@@ -55,22 +55,28 @@ class StressResult:
     sqrt_fallbacks: int
 
 
-def axis_check(Pa: np.ndarray) -> tuple[bool, float, float]:
-    """(finite, symmetric and PD everywhere; max relative asymmetry; min λ_min/λ_max) of the
-    stacked axis covariances ``Pa`` (..., m, m), m = 1 or 2."""
-    if not np.all(np.isfinite(Pa)):
-        return False, np.inf, -np.inf
-    if Pa.shape[-1] == 1:
-        p = Pa[..., 0, 0]
-        return bool(np.all(p > 0)), 0.0, 1.0 if np.all(p > 0) else -1.0
-    a, b, c, d = Pa[..., 0, 0], Pa[..., 0, 1], Pa[..., 1, 0], Pa[..., 1, 1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        asymmetry = float(np.max(np.abs(b - c) / np.sqrt(np.abs(a * d))))
+def axis_metrics(Pa: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per block of the stacked axis covariances ``Pa`` (..., m, m), m = 1 or 2: (finite,
+    symmetric to 1e-12 relative and positive definite; relative asymmetry |P01 − P10| / √(P00 P11);
+    λ_min/λ_max), each of shape (...)."""
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        finite = np.all(np.isfinite(Pa), axis=(-1, -2))
+        if Pa.shape[-1] == 1:
+            p = Pa[..., 0, 0]
+            return finite & (p > 0), np.zeros(p.shape), np.where(p > 0, 1.0, -1.0)
+        a, b, c, d = Pa[..., 0, 0], Pa[..., 0, 1], Pa[..., 1, 0], Pa[..., 1, 1]
+        asymmetry = np.abs(b - c) / np.sqrt(np.abs(a * d))
         mean, off = 0.5 * (a + d), 0.5 * (b + c)
         root = np.sqrt((0.5 * (a - d)) ** 2 + off ** 2)
-        relative = float(np.min((mean - root) / (mean + root)))
-    pd = bool(np.all(a > 0) and np.all(a * d - b * c > 0) and relative > 0)
-    return pd and asymmetry <= 1e-12, asymmetry, relative
+        relative = (mean - root) / (mean + root)
+    pd = finite & (a > 0) & (a * d - b * c > 0) & (relative > 0) & (asymmetry <= 1e-12)
+    return pd, np.where(finite, asymmetry, np.inf), np.where(finite, relative, -np.inf)
+
+
+def axis_check(Pa: np.ndarray) -> tuple[bool, float, float]:
+    """``axis_metrics`` over every block: (all good; max relative asymmetry; min λ_min/λ_max)."""
+    ok, asymmetry, relative = axis_metrics(Pa)
+    return bool(np.all(ok)), float(np.max(asymmetry)), float(np.min(relative))
 
 
 def stress(kind: str, model: str, ratio: float, steps: int, seed: int = 0, r_m2: float = R_M2) -> StressResult:
@@ -99,3 +105,43 @@ def stress(kind: str, model: str, ratio: float, steps: int, seed: int = 0, r_m2:
             first_bad = k
     return StressResult(kind, model, ratio, steps, checked, first_bad, max_asym, min_rel, min_var,
                         int(filt.sqrt_fallbacks))
+
+
+def stress_over_ratios(kind: str, model: str, steps: int, seed: int = 0, n_per_ratio: int = 6,
+                       ratios: tuple[float, ...] = RATIOS) -> list[StressResult]:
+    """``steps`` sequential steps of ONE filter whose batch holds every Q/R ratio at once.
+
+    A FilterConfig has one Q, so here Q is fixed (the ``stress_config`` of the largest ratio,
+    Q = max(ratios) · R_M2) and each ratio gets its own R = Q / ratio through the update's
+    per-landmark R scale ``r_scale`` (R spans R_M2 … 10¹⁸ R_M2), with measurement noise of that
+    R. Same hostile timing and occlusions as ``stress``; one result per ratio.
+    """
+    rng = np.random.default_rng(seed)
+    ratios_array = np.asarray(ratios, dtype=float)
+    shape = (len(ratios), n_per_ratio)
+    filt = make_filter(kind, stress_config(model, float(ratios_array.max())), n_per_ratio, batch_shape=(len(ratios),))
+    r_scale = np.broadcast_to((ratios_array.max() / ratios_array)[:, None], shape)
+    noise_std = np.sqrt(R_M2 * r_scale)[..., None]
+    truth = rng.normal(0.0, 0.05, shape + (3,)) + [0.0, 0.0, 0.6]
+    filt.initialize(truth)
+    gaps = rng.random(steps) < 0.05
+    dts = np.where(gaps, rng.choice([1e-4, 0.5, 3.0], steps), FRAME_S)
+    first_bad: list[int | None] = [None] * len(ratios)
+    max_asym, min_rel, min_var = np.zeros(len(ratios)), np.ones(len(ratios)), np.full(len(ratios), np.inf)
+    for k in range(steps):
+        filt.predict(float(dts[k]))
+        z = truth + noise_std * rng.standard_normal(shape + (3,))
+        if 200 <= k % 250 < 230:
+            z[:] = np.nan
+        else:
+            z[rng.random(shape) < 0.1] = np.nan
+        filt.update(z, r_scale=r_scale)
+        ok, asymmetry, relative = axis_metrics(filt.Pa)
+        max_asym = np.maximum(max_asym, asymmetry.max(axis=(1, 2)))
+        min_rel = np.minimum(min_rel, relative.min(axis=(1, 2)))
+        min_var = np.minimum(min_var, filt.Pa[..., 0, 0].min(axis=(1, 2)))
+        for i in np.flatnonzero(~ok.all(axis=(1, 2))):
+            first_bad[i] = k if first_bad[i] is None else first_bad[i]
+    return [StressResult(kind, model, float(ratio), steps, steps * n_per_ratio, first_bad[i], float(max_asym[i]),
+                         float(min_rel[i]), float(min_var[i]), int(filt.sqrt_fallbacks))
+            for i, ratio in enumerate(ratios)]

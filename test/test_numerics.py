@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from covariance_stress import RATIOS, stress
+from covariance_stress import RATIOS, axis_metrics, stress, stress_over_ratios
 from ros_env import ros_context, ros_env  # noqa: F401 (fixtures)
 from test_node_filter import Harness, landmarks, stamp
 
@@ -27,6 +27,24 @@ def test_covariance_stays_symmetric_positive_definite_over_extreme_noise_ratios(
         assert result.first_bad_step is None, result
         assert result.sqrt_fallbacks == 0, result
         assert result.max_asymmetry <= (0.0 if kind == "ukf" or model != "constant_velocity" else 1e-14), result
+
+
+@pytest.mark.parametrize("model", MODEL_NAMES)
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_one_long_run_holds_every_noise_ratio_through_the_measurement_scale(kind, model):
+    """The batched form of the 10⁶-step run (bench/reliability.py numerics), 1000 steps here."""
+    results = stress_over_ratios(kind, model, 1000, seed=3)
+    assert [r.ratio for r in results] == list(RATIOS)
+    assert all(r.first_bad_step is None for r in results), [r for r in results if r.first_bad_step is not None]
+    assert results[0].sqrt_fallbacks == 0
+
+
+def test_axis_metrics_flags_each_kind_of_bad_block():
+    good = np.array([[2.0, 0.5], [0.5, 1.0]])
+    blocks = np.stack([good, [[1.0, 2.0], [2.0, 1.0]], [[1.0, 0.1], [0.2, 1.0]], [[np.nan, 0], [0, 1.0]]])
+    ok, asymmetry, relative = axis_metrics(blocks)
+    assert ok.tolist() == [True, False, False, False]     # good, indefinite, asymmetric, not finite
+    assert asymmetry[2] == pytest.approx(0.1) and relative[1] < 0
 
 
 @pytest.mark.parametrize("model", MODEL_NAMES)
