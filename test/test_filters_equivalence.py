@@ -87,3 +87,56 @@ def test_batched_filter_equals_one_sequence_at_a_time():
         single = make_filter("ukf", config, N_LANDMARKS)
         run(single, sequences[:, b])
         np.testing.assert_allclose(batched.x[b], single.x, rtol=0, atol=1e-15)
+
+
+def occluded_after(z: np.ndarray, step: int) -> np.ndarray:
+    """``z`` with every landmark visible until ``step`` and one landmark occluded there."""
+    z = np.where(np.isnan(z), 0.6, z)
+    z[step, ..., 3, :] = np.nan
+    return z
+
+
+@pytest.mark.parametrize("model", MODEL_NAMES)
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_shared_covariance_gives_the_same_numbers(model, kind):
+    """One Pa for every landmark while they all update (the offline experiment's fast path), and
+    its own Pa for each once one is occluded, equal the per-landmark filter: bit for bit, except
+    the 2×2 UKF, whose weighted sums are BLAS dot products that round by array position."""
+    config = FilterConfig(model=model)
+    rtol = 1e-9 if (kind, model) == ("ukf", "constant_velocity") else 0.0
+    same = lambda a, b: np.testing.assert_allclose(a, b, rtol=rtol, atol=0.0)  # noqa: E731
+    z = occluded_after(np.stack([random_sequence(seed=s) for s in range(2)], axis=1), step=N_STEPS // 2)
+    shared = make_filter(kind, config, N_LANDMARKS, batch_shape=(2,), shared_covariance=True)
+    full = make_filter(kind, config, N_LANDMARKS, batch_shape=(2,))
+    shared.initialize(z[0])
+    full.initialize(z[0])
+    assert shared.Pa.size == config_axis_block_size(shared) < full.Pa.size
+    for k, zk in enumerate(z[1:], start=1):
+        shared.predict(DT_S)
+        full.predict(DT_S)
+        same(shared.update(zk), full.update(zk))
+        same(shared.positions, full.positions)
+        same(shared.position_variances, full.position_variances)
+        same(shared.P, full.P)
+        assert (shared.Pa.shape == full.Pa.shape) == (k >= N_STEPS // 2)   # expanded at the occlusion
+
+
+def config_axis_block_size(filt) -> int:
+    """Entries of one m × m axis covariance block."""
+    return filt.model.axis_dim ** 2
+
+
+def test_shared_covariance_expands_for_a_per_landmark_r_and_counts_fallbacks_per_coordinate():
+    config = FilterConfig(model="random_walk", sqrt_floor=0.0)
+    shared = make_filter("ukf", config, N_LANDMARKS, shared_covariance=True)
+    full = make_filter("ukf", config, N_LANDMARKS)
+    z = occluded_after(random_sequence(seed=4), step=N_STEPS - 1)[:3]
+    for filt in (shared, full):
+        filt.initialize(z[0])
+        filt.Pa[...] = -1.0        # an invalid P: every coordinate's square root falls back
+        filt.predict(DT_S)
+    assert shared.sqrt_fallbacks == full.sqrt_fallbacks == N_LANDMARKS * 3
+    r_scale = np.linspace(1.0, 2.0, N_LANDMARKS)
+    np.testing.assert_array_equal(shared.update(z[1], r_scale=r_scale), full.update(z[1], r_scale=r_scale))
+    assert shared.Pa.shape == full.Pa.shape
+    np.testing.assert_array_equal(shared.Pa, full.Pa)

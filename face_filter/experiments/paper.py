@@ -75,7 +75,9 @@ def run_filter_sequence(kind: str, config: FilterConfig, measurements_m: np.ndar
         flat = z.reshape((-1,) + z.shape[-3:])
         out = [run_filter_sequence(kind, config, s, stamps_ns, dt_s, reset_jump_s, implementation) for s in flat]
         return _rounded(np.stack(out).reshape(z.shape), float32_messages)
-    tracker = LandmarkTracker(make_filter(kind, config, n_landmarks, implementation, batch_shape), dt_s, reset_jump_s)
+    shared = {"shared_covariance": True} if implementation == "fast" else {}  # same numbers, O(1) covariance work
+    tracker = LandmarkTracker(make_filter(kind, config, n_landmarks, implementation, batch_shape, **shared),
+                              dt_s, reset_jump_s)
     estimates = np.empty_like(z)
     for k in range(n_frames):
         tracker.process(z[..., k, :, :], stamps_ns[k])
