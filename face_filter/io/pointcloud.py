@@ -41,7 +41,7 @@ def landmarks_to_cloud(
     landmarks) are allowed and make ``is_dense`` false; ±Inf in x, y, z raises ``ValueError``,
     since every reader rejects it. The data buffer is built by one numpy copy, no per-point loop.
     """
-    names, buffer = _pack_float32(points_m, dict(extra_fields or {}))
+    names, buffer = pack_float32_points(points_m, dict(extra_fields or {}))
     xyz = buffer[:, :3]
     is_dense = bool(np.isfinite(xyz).all())
     if not is_dense and np.isinf(xyz).any():
@@ -61,7 +61,7 @@ def landmarks_to_cloud(
     return msg
 
 
-def _pack_float32(points_m: np.ndarray,
+def pack_float32_points(points_m: np.ndarray,
                   extra: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray]:
     """Field names and the (N, 3 + len(extra)) little-endian float32 buffer of x, y, z, extras."""
     points_m = np.asarray(points_m)
@@ -126,6 +126,10 @@ def _gather(data: np.ndarray, dtype: np.dtype, shape: tuple[int, int],
     """(height·width, len(offsets)) float64 copy of the scalar at each offset inside every point,
     read through one strided view per field (row_step, point_step) — no per-point loop."""
     count = shape[0] * shape[1]
+    if offsets and list(offsets) == list(range(offsets[0], offsets[0] + 4 * len(offsets), 4)):  # side by side
+        view = np.ndarray(shape + (len(offsets),), dtype=dtype, buffer=data, offset=offsets[0],
+                          strides=strides_bytes + (4,))
+        return view.reshape(count, len(offsets)).astype(float)
     points = np.empty((count, len(offsets)))
     for column, offset in enumerate(offsets):
         view = np.ndarray(shape, dtype=dtype, buffer=data, offset=offset, strides=strides_bytes)

@@ -2,8 +2,9 @@
 
 Subscribes (raw, CDR bytes) to ``landmarks/ground_truth``, ``measured_topic`` (scored too: the raw
 baseline) and each of ``estimate_topics``. Every message is written into ``OUT/bag/`` (rosbag2,
-MCAP) exactly as received, then decoded and matched to the ground-truth message with the same
-header stamp, in bounded buffers (``max_pending`` stamps each; evictions are counted).
+MCAP) exactly as received, then decoded from those bytes (:mod:`face_filter.io.pointcloud_cdr`)
+and matched to the ground-truth message with the same header stamp, in bounded buffers
+(``max_pending`` stamps each; evictions are counted).
 
 Each match gives one per-frame MSE (mm², :func:`face_filter.core.metrics.mse_mm2`):
 - published on ``evaluation/mse`` as ``diagnostic_msgs/DiagnosticArray``: one message per
@@ -28,7 +29,7 @@ from typing import IO, Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import serialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
 
@@ -36,6 +37,7 @@ from face_filter.core.matching import Match, StampMatcher, mse_statistics
 from face_filter.core.metrics import mse_mm2
 from face_filter.io.bag import Rosbag2Writer, offered_qos_yaml
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
+from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
                                      run_node)
 
@@ -139,8 +141,8 @@ class EvaluatorNode(Node):
         """Record the CDR bytes, decode, match and score."""
         self.received[topic] += 1
         self.bag.write(topic, data, self.get_clock().now().nanoseconds)
-        msg = deserialize_message(data, PointCloud2)
         try:
+            msg = parse_pointcloud2(data)
             points_m = cloud_to_points(msg)
             stamp_ns = cloud_stamp_ns(msg)
         except MalformedCloudError as err:

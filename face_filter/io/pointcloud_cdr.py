@@ -1,0 +1,190 @@
+"""sensor_msgs/PointCloud2 straight from and to CDR bytes, for nodes that subscribe and publish raw.
+
+rclpy converts every received message into Python objects and every published one back; for a
+landmark cloud that costs ≈ 20 µs each way when hot and several times that when cold, more than
+the filter step itself (BENCHMARKS.md). :func:`parse_pointcloud2` reads the serialized bytes into
+a light :class:`CdrPointCloud2` that :func:`face_filter.io.pointcloud.cloud_to_points` decodes
+like any message (its ``data`` is a view of the received bytes, not a copy), and
+:func:`pointcloud2_cdr` writes the contract layout of
+:func:`face_filter.io.pointcloud.landmarks_to_cloud` directly as bytes that
+``rclpy.publisher.Publisher.publish`` sends as they are.
+
+Wire format (OMG XCDR1 as rmw_fastrtps writes it): a 4-byte encapsulation header (0x00 0x01 =
+little-endian CDR, 0x00 0x00 = big-endian; 2 option bytes), then the fields in declaration order,
+each primitive aligned to its own size counted from the end of the header; a string is a uint32
+length that includes the terminating NUL, then the bytes and the NUL; a sequence is a uint32
+element count, then the elements.
+"""
+from __future__ import annotations
+
+import functools
+import struct
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from face_filter.io.pointcloud import MalformedCloudError, pack_float32_points
+
+ENCAPSULATION_LE = b"\x00\x01\x00\x00"
+ENCAPSULATION_BE = b"\x00\x00\x00\x00"
+_HEADER_BYTES = 4
+_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
+
+
+class CdrTime(NamedTuple):
+    sec: int
+    nanosec: int
+
+
+class CdrHeader(NamedTuple):
+    stamp: CdrTime
+    frame_id: str
+
+
+class CdrPointField(NamedTuple):
+    name: str
+    offset: int
+    datatype: int
+    count: int
+
+
+class CdrPointCloud2(NamedTuple):
+    """The fields of a PointCloud2, as parsed from CDR; ``data`` is a memoryview of the input."""
+
+    header: CdrHeader
+    height: int
+    width: int
+    fields: tuple[CdrPointField, ...]
+    is_bigendian: bool
+    point_step: int
+    row_step: int
+    data: memoryview
+    is_dense: bool
+
+
+class _Reader:
+    """Sequential CDR reader over ``buffer`` (alignment counted from the end of the header)."""
+
+    def __init__(self, buffer: memoryview, byte_order: str) -> None:
+        self.buffer = buffer
+        self.position = _HEADER_BYTES
+        self.order = byte_order
+
+    def _take(self, size: int, align: int) -> int:
+        start = self.position + (-(self.position - _HEADER_BYTES) % align)
+        end = start + size
+        if end > len(self.buffer):
+            raise MalformedCloudError(f"CDR message ends at byte {len(self.buffer)}, a field needs bytes "
+                                      f"{start}..{end}")
+        self.position = end
+        return start
+
+    def uint32(self) -> int:
+        return struct.unpack_from(self.order + "I", self.buffer, self._take(4, 4))[0]
+
+    def int32(self) -> int:
+        return struct.unpack_from(self.order + "i", self.buffer, self._take(4, 4))[0]
+
+    def uint8(self) -> int:
+        return self.buffer[self._take(1, 1)]
+
+    def octets(self, size: int) -> memoryview:
+        start = self._take(size, 1)
+        return self.buffer[start:start + size]
+
+    def point_field(self) -> CdrPointField:
+        """name (string), offset (uint32), datatype (uint8), count (uint32)."""
+        name = self.string()
+        offset, datatype, count = struct.unpack_from(self.order + "IB3xI", self.buffer, self._take(12, 4))
+        return CdrPointField(name, offset, datatype, count)
+
+    def string(self) -> str:
+        size = self.uint32()
+        raw = self.octets(size)
+        if size == 0 or raw[-1] != 0:
+            raise MalformedCloudError("CDR string without its terminating NUL")
+        try:
+            return bytes(raw[:-1]).decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise MalformedCloudError(f"CDR string is not UTF-8: {err}") from None
+
+
+def parse_pointcloud2(cdr: bytes | bytearray | memoryview) -> CdrPointCloud2:
+    """Read a serialized sensor_msgs/PointCloud2; MalformedCloudError if the bytes do not hold one."""
+    buffer = memoryview(cdr).cast("B")
+    encapsulation = bytes(buffer[:2])
+    if encapsulation not in (ENCAPSULATION_LE[:2], ENCAPSULATION_BE[:2]):
+        raise MalformedCloudError(f"not a plain CDR message (encapsulation {encapsulation.hex() or 'missing'})")
+    reader = _Reader(buffer, "<" if encapsulation == ENCAPSULATION_LE[:2] else ">")
+    stamp = CdrTime(reader.int32(), reader.uint32())
+    header = CdrHeader(stamp, reader.string())
+    height, width = reader.uint32(), reader.uint32()
+    fields = _known_fields(reader) or _read_fields(reader, len(buffer))
+    is_bigendian = bool(reader.uint8())
+    point_step, row_step = reader.uint32(), reader.uint32()
+    data = reader.octets(reader.uint32())
+    is_dense = bool(reader.uint8())
+    return CdrPointCloud2(header, height, width, fields, is_bigendian, point_step, row_step, data, is_dense)
+
+
+def _read_fields(reader: _Reader, message_bytes: int) -> tuple[CdrPointField, ...]:
+    """The ``fields`` sequence, field by field."""
+    n_fields = reader.uint32()
+    if n_fields * 13 > message_bytes:  # each field takes at least 13 bytes: bounds a hostile count
+        raise MalformedCloudError(f"CDR message of {message_bytes} bytes cannot hold {n_fields} fields")
+    return tuple(reader.point_field() for _ in range(n_fields))
+
+
+def _known_fields(reader: _Reader) -> tuple[CdrPointField, ...] | None:
+    """The fields of the landmark layouts this package writes (x, y, z; then var_x, var_y, var_z),
+    recognised by comparing bytes (the field-by-field read is most of a parse); None otherwise."""
+    if reader.order != "<":
+        return None
+    for names in KNOWN_LAYOUTS:
+        block = _fields_block(names)
+        start = reader.position
+        if reader.buffer[start:start + len(block)] == block:
+            reader.position = start + len(block)
+            return _cdr_fields(names)
+    return None
+
+
+KNOWN_LAYOUTS = (("x", "y", "z"), ("x", "y", "z", "var_x", "var_y", "var_z"))
+
+
+@functools.lru_cache(maxsize=64)
+def _cdr_fields(names: Sequence[str]) -> tuple[CdrPointField, ...]:
+    """Consecutive FLOAT32 fields ``names`` at offsets 0, 4, 8, ..."""
+    return tuple(CdrPointField(name, 4 * index, _FLOAT32, 1) for index, name in enumerate(names))
+
+
+def pointcloud2_cdr(points_m: np.ndarray, stamp_sec: int, stamp_nanosec: int, frame_id: str,
+                    extra_fields: Mapping[str, np.ndarray] | None = None) -> bytes:
+    """The little-endian CDR bytes of ``landmarks_to_cloud(points_m, stamp, frame_id, extra_fields)``:
+    height 1, width N, FLOAT32 x, y, z at 0, 4, 8, then the extra fields; ``is_dense`` iff x, y, z
+    are all finite; ValueError for ±Inf, as there."""
+    names, buffer = pack_float32_points(points_m, dict(extra_fields or {}))
+    is_dense = bool(np.isfinite(buffer[:, :3]).all())
+    if not is_dense and np.isinf(buffer[:, :3]).any():
+        raise ValueError("points contain ±Inf or overflow float32; NaN marks an unknown landmark")
+    count, point_step = buffer.shape[0], buffer.itemsize * buffer.shape[1]
+    frame = frame_id.encode("utf-8") + b"\x00"
+    head = struct.pack("<iII", stamp_sec, stamp_nanosec, len(frame)) + frame
+    head += b"\x00" * (-len(head) % 4)
+    data = buffer.tobytes()
+    return b"".join((ENCAPSULATION_LE, head, struct.pack("<II", 1, count), _fields_block(names),
+                     struct.pack("<B3xIII", 0, point_step, point_step * count, len(data)), data,
+                     b"\x01" if is_dense else b"\x00"))
+
+
+@functools.lru_cache(maxsize=64)
+def _fields_block(names: Sequence[str]) -> bytes:
+    """The CDR ``fields`` sequence for consecutive FLOAT32 fields ``names`` (starts 4-aligned)."""
+    block = struct.pack("<I", len(names))
+    for index, name in enumerate(names):
+        encoded = name.encode("utf-8") + b"\x00"
+        block += struct.pack("<I", len(encoded)) + encoded
+        block += b"\x00" * (-len(block) % 4)
+        block += struct.pack("<IB3xI", 4 * index, _FLOAT32, 1)
+    return block

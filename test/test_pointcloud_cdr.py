@@ -1,0 +1,91 @@
+"""io.pointcloud_cdr against rclpy's own serializer and the independent rosbags CDR codec."""
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.typesys import Stores, get_typestore
+from sensor_msgs.msg import PointCloud2
+
+from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
+from face_filter.io.pointcloud_cdr import parse_pointcloud2, pointcloud2_cdr
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+FRAMES = ["", "a", "ab", "abc", "camera_optical_frame", "face_7"]
+CLOUD = "sensor_msgs/msg/PointCloud2"
+
+
+def with_zero_padding(cdr: bytes) -> bytes:
+    """The same message re-serialized by rosbags, whose alignment padding is zero (rclpy leaves
+    its padding bytes uninitialised)."""
+    return TYPESTORE.serialize_cdr(TYPESTORE.deserialize_cdr(cdr, CLOUD), CLOUD)
+
+
+def points(n: int, seed: int = 0) -> np.ndarray:
+    p = np.random.default_rng(seed).normal(0.0, 0.1, (n, 3)) + [0, 0, 0.6]
+    if n > 2:
+        p[1] = np.nan
+    return p
+
+
+@pytest.mark.parametrize("frame_id", FRAMES)
+@pytest.mark.parametrize("n", [0, 1, 54])
+@pytest.mark.parametrize("extra", [(), ("var_x", "var_y", "var_z"), ("u",)])
+def test_encoder_writes_what_rclpy_serializes(frame_id, n, extra):
+    p = points(n)
+    fields = {name: p[:, i % 3] ** 2 for i, name in enumerate(extra)}
+    ours = pointcloud2_cdr(p, 12, 345_678_901, frame_id, fields)
+    theirs = serialize_message(landmarks_to_cloud(p, 12 * 10**9 + 345_678_901, frame_id, fields))
+    assert ours == with_zero_padding(ours) == with_zero_padding(theirs)
+    typed = deserialize_message(ours, PointCloud2)
+    assert (typed.header.frame_id, typed.width, typed.is_dense) == (frame_id, n, not np.isnan(p).any())
+    np.testing.assert_array_equal(cloud_to_points(typed, ("x", "y", "z", *extra)),
+                                  cloud_to_points(parse_pointcloud2(ours), ("x", "y", "z", *extra)))
+
+
+@pytest.mark.parametrize("frame_id", FRAMES)
+def test_parser_reads_rosbags_serialization_field_by_field(frame_id):
+    """A cloud built and serialized by rosbags (padding inside points, two rows, big-endian data)."""
+    PointField = TYPESTORE.types["sensor_msgs/msg/PointField"]
+    Header = TYPESTORE.types["std_msgs/msg/Header"]
+    Time = TYPESTORE.types["builtin_interfaces/msg/Time"]
+    Cloud = TYPESTORE.types["sensor_msgs/msg/PointCloud2"]
+    values = np.arange(2 * 3 * 4, dtype=">f4").reshape(2, 3, 4)   # 2 rows x 3 points x (x, y, z, pad)
+    data = np.zeros((2, 3 * 16 + 4), dtype=np.uint8)              # 4 bytes of row padding
+    data[:, :48] = values.view(np.uint8).reshape(2, 48)
+    fields = [PointField(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate("xyz")]
+    msg = Cloud(header=Header(stamp=Time(sec=-3, nanosec=7), frame_id=frame_id), height=2, width=3,
+                fields=fields, is_bigendian=True, point_step=16, row_step=52, data=data.reshape(-1), is_dense=True)
+    parsed = parse_pointcloud2(TYPESTORE.serialize_cdr(msg, CLOUD))
+    assert (parsed.header.frame_id, parsed.height, parsed.width, parsed.point_step, parsed.row_step) == \
+        (frame_id, 2, 3, 16, 52)
+    assert [(f.name, f.offset, f.datatype, f.count) for f in parsed.fields] == [(n, 4 * i, 7, 1) for i, n in enumerate("xyz")]
+    assert cloud_stamp_ns(parsed) == -3 * 10**9 + 7 and parsed.is_bigendian and parsed.is_dense
+    np.testing.assert_array_equal(cloud_to_points(parsed), values[..., :3].reshape(6, 3))
+
+
+def test_parser_reads_big_endian_cdr():
+    little = serialize_message(landmarks_to_cloud(points(4), 5, "cam"))
+    big = TYPESTORE.serialize_cdr(TYPESTORE.deserialize_cdr(little, CLOUD), CLOUD, little_endian=False)
+    assert big[:2] == b"\x00\x00"
+    parsed = parse_pointcloud2(big)
+    assert (parsed.header.frame_id, parsed.width, cloud_stamp_ns(parsed)) == ("cam", 4, 5)
+    np.testing.assert_array_equal(cloud_to_points(parsed), cloud_to_points(deserialize_message(little, PointCloud2)))
+
+
+def test_every_truncation_and_a_bad_encapsulation_raise_the_documented_error():
+    cdr = pointcloud2_cdr(points(3), 1, 2, "camera_optical_frame", {"var_x": np.ones(3)})
+    for end in range(len(cdr) - 1):      # the last byte (is_dense) gone, and everything shorter
+        with pytest.raises(MalformedCloudError):
+            parse_pointcloud2(cdr[:end])
+    with pytest.raises(MalformedCloudError, match="encapsulation"):
+        parse_pointcloud2(b"\x00\x07" + cdr[2:])
+    huge_count = bytearray(cdr)
+    huge_count[4 + 12 + 24 + 8:4 + 12 + 24 + 12] = (2**31).to_bytes(4, "little")  # the fields count
+    with pytest.raises(MalformedCloudError):
+        parse_pointcloud2(bytes(huge_count))
+
+
+def test_encoder_refuses_inf_like_landmarks_to_cloud():
+    p = points(3)
+    p[0, 0] = np.inf
+    with pytest.raises(ValueError, match="Inf"):
+        pointcloud2_cdr(p, 0, 0, "cam")
