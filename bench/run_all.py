@@ -17,6 +17,7 @@ import datetime  # noqa: E402
 import importlib  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
@@ -24,6 +25,7 @@ from pathlib import Path  # noqa: E402
 
 BENCH_DIR = Path(__file__).resolve().parent
 PARTS = ("filter_step", "reproduction", "node_latency", "node_throughput", "node_rss")
+BACKGROUND = ("node_rss",)
 
 
 def run_part(name: str, quick: bool) -> dict:
@@ -36,6 +38,37 @@ def run_part(name: str, quick: bool) -> dict:
         result = {"error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
     result["bench_wall_s"] = round(time.perf_counter() - started, 1)
     print(f"bench: {name} done in {result['bench_wall_s']} s", file=sys.stderr)
+    return result
+
+
+def run_parts(parts: list[str], quick: bool) -> dict[str, dict]:
+    """Every part in turn, except the 10-minute RSS soak (``BACKGROUND``), which runs from the
+    start alongside the others, as its own process (each part owns its ROS environment): a
+    30 Hz pipeline in the background is the busy robot CPU the other figures are meant for, and
+    it keeps `make bench` under 15 minutes."""
+    background = {name: _start_in_background(name, quick) for name in parts if name in BACKGROUND}
+    results = {name: run_part(name, quick) for name in parts if name not in BACKGROUND}
+    for name, (proc, started) in background.items():
+        results[name] = _background_result(proc, started)
+        print(f"bench: {name} (background) done in {results[name]['bench_wall_s']} s", file=sys.stderr)
+    return results
+
+
+def _start_in_background(name: str, quick: bool) -> tuple[subprocess.Popen, float]:
+    """bench/<name>.py as a process that prints its JSON result on stdout."""
+    command = [sys.executable, str(BENCH_DIR / f"{name}.py"), *(["--quick"] if quick else [])]
+    return subprocess.Popen(command, stdout=subprocess.PIPE, text=True), time.perf_counter()
+
+
+def _background_result(proc: subprocess.Popen, started: float) -> dict:
+    """The JSON a background part printed, or its failure."""
+    stdout, _ = proc.communicate()
+    try:
+        result = json.loads(stdout) if proc.returncode == 0 else {"error": f"exit code {proc.returncode}"}
+    except json.JSONDecodeError as exc:
+        result = {"error": f"unreadable output: {exc}", "stdout": stdout[-2000:]}
+    result["bench_wall_s"] = round(time.perf_counter() - started, 1)
+    result["ran_in_background"] = True
     return result
 
 
@@ -58,8 +91,8 @@ def main() -> int:
     args = parser.parse_args()
     sys.path.insert(0, str(BENCH_DIR))
     report = {"machine": machine(), "quick": args.quick}
-    for name in args.parts:
-        report[name] = run_part(name, args.quick)
+    results = run_parts(args.parts, args.quick)
+    report.update({name: results[name] for name in args.parts})
     text = json.dumps(report, indent=2)
     print(text)
     if args.json:
