@@ -56,6 +56,16 @@ def _add_experiment(sub) -> None:
                    help="users filtered in parallel processes (default: one per core); results do not depend on it")
     p.add_argument("--out", required=True, type=Path)
     _add_pose_arguments(p)
+    _add_robustness_arguments(p)
+
+
+def _add_robustness_arguments(p) -> None:
+    from face_filter.experiments.robustness import GATE_PROBABILITY, METHODS
+
+    p.add_argument("--gate-probability", type=float, default=GATE_PROBABILITY,
+                   help="robustness: χ²₃ probability of the gated methods' gate (not sigmas; "
+                        "the first measurement: 0.997)")
+    p.add_argument("--methods", default="", help=f"robustness: comma-separated subset of {','.join(METHODS)}")
 
 
 def parse_floats(text: str) -> tuple[float, ...]:

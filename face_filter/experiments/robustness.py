@@ -49,7 +49,7 @@ SCENARIOS = {
                               occlusion_start_probability=0.01, drop_probability=0.02),
 }
 KALMAN = FilterConfig(model="constant_velocity", acceleration_noise_std=0.25)  # tuned: ROBUSTNESS.md
-GATE = RobustOptions(gate_probability=0.997)
+GATE_PROBABILITY = 0.9999  # re-measured: ROBUSTNESS.md (0.997 rejected real manoeuvres)
 ONE_EURO = OneEuroConfig(min_cutoff_hz=0.5, beta=60.0, d_cutoff_hz=1.0, scale_by_face_size=True)  # tuned: ROBUSTNESS.md
 METHODS = ("raw", "one_euro", "ekf_rw", "ekf", "ukf", "hybrid", "gated_ekf", "gated_ukf", "robust", "adaptive",
            "rts", "rts_ungated")
@@ -57,31 +57,32 @@ MAX_LAG = 10
 HIST_BINS_MM = np.arange(0.0, 200.0 + 1e-9, 0.01)
 
 
-def make_method(name: str, n_landmarks: int, batch_shape: tuple[int, ...]):
+def make_method(name: str, n_landmarks: int, batch_shape: tuple[int, ...], gate_probability: float = GATE_PROBABILITY):
     """The causal filter behind each method name (raw and the RTS methods are handled apart)."""
     fast = lambda kind, config=KALMAN: make_filter(kind, config, n_landmarks, "fast", batch_shape)  # noqa: E731
+    gate = RobustOptions(gate_probability=gate_probability)
     builders = {
         "one_euro": lambda: OneEuroLandmarks(ONE_EURO, n_landmarks, batch_shape),
         "ekf_rw": lambda: fast("ekf", FilterConfig()),
         "ekf": lambda: fast("ekf"), "ukf": lambda: fast("ukf"),
         "hybrid": lambda: HybridFilter(KALMAN, n_landmarks, batch_shape),
-        "gated_ekf": lambda: RobustFilter(fast("ekf"), GATE),
-        "gated_ukf": lambda: RobustFilter(fast("ukf"), GATE),
+        "gated_ekf": lambda: RobustFilter(fast("ekf"), gate),
+        "gated_ukf": lambda: RobustFilter(fast("ukf"), gate),
         "robust": lambda: RobustFilter(fast("ekf"), RobustOptions(huber_k=1.5)),
         "adaptive": lambda: RobustFilter(fast("ekf"), RobustOptions(adaptive_forgetting=0.02)),
-        "rts": lambda: RobustFilter(fast("ekf"), GATE),
+        "rts": lambda: RobustFilter(fast("ekf"), gate),
         "rts_ungated": lambda: fast("ekf"),
     }
     return builders[name]()
 
 
-def run_method(name: str, z: np.ndarray, stamps_ns: np.ndarray):
+def run_method(name: str, z: np.ndarray, stamps_ns: np.ndarray, gate_probability: float = GATE_PROBABILITY):
     """Estimates (R, T, N, 3) m, variances (same, m², NaN if none), NIS/3 (R, T, N) for z (R, T, N, 3)."""
     batch, n_landmarks = z.shape[:1], z.shape[2]
     nan = np.full(z.shape, np.nan)
     if name == "raw":
         return z, nan, nan[..., 0]
-    filt = make_method(name, n_landmarks, batch)
+    filt = make_method(name, n_landmarks, batch, gate_probability)
     if name.startswith("rts"):
         est, var = rts_smooth(filt, z, np.diff(stamps_ns) / NS_PER_S)
         return est, var, nan[..., 0]
@@ -147,7 +148,7 @@ def peak_lag_frames(c: np.ndarray) -> float:
 
 def _run_user(job: tuple) -> dict:
     """All scenarios × methods for one user (a process-pool task)."""
-    root, face_model_path, user, videos, realizations, seed, fps, scenarios, methods = job
+    root, face_model_path, user, videos, realizations, seed, fps, scenarios, methods, gate_probability = job
     db = UpnaDatabase(root, face_model_path=face_model_path)
     stats = {(s, m): empty_stats() for s in scenarios for m in methods}
     examples = {}
@@ -158,7 +159,7 @@ def _run_user(job: tuple) -> dict:
             z = corrupt_measurements(truth, SCENARIOS[scenario], seed, user, video, range(realizations))
             for method in methods:
                 started = time.perf_counter()
-                est, var, nis = run_method(method, z, stamps)
+                est, var, nis = run_method(method, z, stamps, gate_probability)
                 accumulate(stats[(scenario, method)], est, var, nis, truth, z, time.perf_counter() - started)
                 if video == (videos or db.videos(user))[0]:
                     examples[(scenario, method)] = est[0, :, 0]
@@ -169,10 +170,11 @@ def _run_user(job: tuple) -> dict:
 
 
 def run_robustness(db: UpnaDatabase, users, videos, realizations: int, seed: int, fps: float = 30.0,
-                   scenarios=tuple(SCENARIOS), methods=METHODS, workers: int = 1, progress=None) -> dict:
+                   scenarios=tuple(SCENARIOS), methods=METHODS, workers: int = 1, progress=None,
+                   gate_probability: float = GATE_PROBABILITY) -> dict:
     """Accumulated statistics per (scenario, method) and example tracks of the first user's first video."""
-    jobs = [(db.root, db.face_model_path, u, videos, realizations, seed, fps, tuple(scenarios), tuple(methods))
-            for u in users]
+    jobs = [(db.root, db.face_model_path, u, videos, realizations, seed, fps, tuple(scenarios), tuple(methods),
+             gate_probability) for u in users]
     total = {(s, m): empty_stats() for s in scenarios for m in methods}
     examples = {}
     if workers > 1 and len(jobs) > 1:
@@ -272,10 +274,15 @@ def run_robustness_command(args) -> int:
 
     db = open_database(args.dataset)
     started = time.perf_counter()
-    result = run_robustness(db, args.users, args.videos, args.realizations, args.seed, args.fps, workers=args.workers)
+    methods = tuple(args.methods.split(",")) if args.methods else METHODS
+    unknown = sorted(set(methods) - set(METHODS))
+    if unknown:
+        raise SystemExit(f"face-filter: error: unknown --methods {unknown}; choose from {','.join(METHODS)}")
+    result = run_robustness(db, args.users, args.videos, args.realizations, args.seed, args.fps, methods=methods,
+                            workers=args.workers, gate_probability=args.gate_probability)
     settings = {"users": list(args.users), "videos": args.videos, "realizations": args.realizations,
                 "seed": args.seed, "fps": args.fps, "wall_s": time.perf_counter() - started,
-                "kalman": KALMAN.__dict__, "gate_probability": GATE.gate_probability, "one_euro": ONE_EURO.__dict__,
+                "kalman": KALMAN.__dict__, "gate_probability": args.gate_probability, "one_euro": ONE_EURO.__dict__,
                 "scenarios": {k: v.__dict__ for k, v in SCENARIOS.items()}}
     rows = write_robustness_outputs(result, args.out, settings)
     print(format_table(rows))
