@@ -81,3 +81,28 @@ def test_make_tracker_applies_every_tracker_parameter():
     assert tracker.filter.positions.shape == (7, 3)
     assert {attribute: getattr(tracker, attribute) for attribute in TRACKER_FIELDS.values()} == \
         {attribute: values[name] for name, attribute in TRACKER_FIELDS.items()}
+
+
+def test_the_cdr_path_gives_the_typed_path_s_estimates_and_errors():
+    from rclpy.serialization import serialize_message
+
+    from face_filter.io.filter_messages import filter_measurement_cdr
+    from face_filter.io.pointcloud_cdr import parse_pointcloud2
+
+    typed, raw = _tracker(), _tracker()
+    for k, stamp_ns in enumerate([10**9, 10**9 + 33_333_333, 10**9 + 33_333_333, 10**9 + 66_666_667]):
+        msg = _measurement(k, stamp_ns)
+        typed_outcome, typed_estimate = filter_measurement(typed, msg, N)
+        raw_outcome, raw_estimate = filter_measurement_cdr(raw, serialize_message(msg), N)
+        assert raw_outcome.status == typed_outcome.status
+        if typed_estimate is None:
+            assert raw_estimate is None
+            continue
+        parsed = parse_pointcloud2(raw_estimate)
+        assert (parsed.header.stamp.sec, parsed.header.stamp.nanosec, parsed.header.frame_id) == \
+            (typed_estimate.header.stamp.sec, typed_estimate.header.stamp.nanosec, "cam")
+        np.testing.assert_array_equal(cloud_to_points(parsed, FIELDS), cloud_to_points(typed_estimate, FIELDS))
+    before = raw.filter.x.copy()
+    with pytest.raises(MalformedCloudError):
+        filter_measurement_cdr(raw, serialize_message(_measurement(9, 2 * 10**9))[:-5], N)
+    np.testing.assert_array_equal(raw.filter.x, before)

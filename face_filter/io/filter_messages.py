@@ -19,6 +19,7 @@ from face_filter.core.filters import LandmarkFilter, make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
+from face_filter.io.pointcloud_cdr import parse_pointcloud2, pointcloud2_cdr
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
 # Filter node parameter -> FilterConfig field, for the parameters that shape the filter.
@@ -58,9 +59,19 @@ def make_tracker(filter_type: str, config: FilterConfig, values: Mapping[str, An
 def estimate_cloud(landmark_filter: LandmarkFilter, header: Any) -> PointCloud2:
     """The filter's positions (m) and position variances (m²) as PointCloud2 with ``header``'s
     stamp and frame_id."""
+    return landmarks_to_cloud(landmark_filter.positions, header.stamp, header.frame_id, _variance_fields(landmark_filter))
+
+
+def estimate_cdr(landmark_filter: LandmarkFilter, header: Any) -> bytes:
+    """:func:`estimate_cloud` as CDR bytes, written directly (no rclpy message)."""
+    return pointcloud2_cdr(landmark_filter.positions, header.stamp.sec, header.stamp.nanosec, header.frame_id,
+                           _variance_fields(landmark_filter))
+
+
+def _variance_fields(landmark_filter: LandmarkFilter) -> dict[str, Any]:
+    """``var_x``, ``var_y``, ``var_z``: the diagonal of each landmark's position covariance, m²."""
     variances = landmark_filter.position_variances
-    extra = {name: variances[:, axis] for axis, name in enumerate(VARIANCE_FIELDS)}
-    return landmarks_to_cloud(landmark_filter.positions, header.stamp, header.frame_id, extra)
+    return {name: variances[:, axis] for axis, name in enumerate(VARIANCE_FIELDS)}
 
 
 def _require_unpadded(msg: Any) -> None:
@@ -73,18 +84,31 @@ def _require_unpadded(msg: Any) -> None:
                                   f"(padded rows are not accepted on landmarks/measured)")
 
 
+def _track(tracker: LandmarkTracker, msg: Any, n_landmarks: int) -> TrackOutcome:
+    """Decode and check one measurement cloud, then ``tracker.process`` it. A malformed message
+    raises :class:`~face_filter.io.pointcloud.MalformedCloudError` before the tracker is touched,
+    so the state is unchanged."""
+    z_m = cloud_to_points(msg, expected_count=n_landmarks)
+    _require_unpadded(msg)
+    return tracker.process(z_m, cloud_stamp_ns(msg))
+
+
 def filter_measurement(tracker: LandmarkTracker, msg: Any,
                        n_landmarks: int) -> tuple[TrackOutcome, PointCloud2 | None]:
     """Decode one measurement cloud, ``tracker.process`` it, encode the answer.
 
-    Returns the outcome and the estimate (None when the message was dropped as stale). A malformed
-    message raises :class:`~face_filter.io.pointcloud.MalformedCloudError` before the tracker is
-    touched, so the state is unchanged.
+    Returns the outcome and the estimate (None when the message was dropped as stale); a
+    malformed message raises MalformedCloudError and leaves the state unchanged.
     """
-    z_m = cloud_to_points(msg, expected_count=n_landmarks)
-    _require_unpadded(msg)
-    stamp_ns = cloud_stamp_ns(msg)
-    outcome = tracker.process(z_m, stamp_ns)
-    if not outcome.has_estimate:
-        return outcome, None
-    return outcome, estimate_cloud(tracker.filter, msg.header)
+    outcome = _track(tracker, msg, n_landmarks)
+    return outcome, estimate_cloud(tracker.filter, msg.header) if outcome.has_estimate else None
+
+
+def filter_measurement_cdr(tracker: LandmarkTracker, cdr: bytes,
+                           n_landmarks: int) -> tuple[TrackOutcome, bytes | None]:
+    """:func:`filter_measurement` on serialized bytes, as the filter node runs it: the CDR of one
+    measurement cloud in, the CDR of the estimate out, no rclpy message in between
+    (:mod:`face_filter.io.pointcloud_cdr`). Same checks, same errors, same numbers."""
+    msg = parse_pointcloud2(cdr)
+    outcome = _track(tracker, msg, n_landmarks)
+    return outcome, estimate_cdr(tracker.filter, msg.header) if outcome.has_estimate else None
