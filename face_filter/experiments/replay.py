@@ -26,14 +26,12 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackerCounts
 from face_filter.experiments.bag_analysis import CLOUD_TYPE, absolute_topic
 from face_filter.io.bag import BagError, Rosbag2Writer, bag_topic_info, iter_bag_messages, offered_qos_yaml
-from face_filter.io.filter_messages import config_from_parameters, filter_measurement, make_tracker
+from face_filter.io.filter_messages import config_from_parameters, filter_measurement_cdr, make_tracker
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import ParamSpec, StartupError
 from face_filter.nodes.evaluator import EVALUATOR_SPECS
@@ -334,12 +332,11 @@ def _filter_one(tracker: LandmarkTracker, cdr: bytes, n_landmarks: int, result: 
     """CDR of the estimate answering one measurement, or None (dropped as stale, or rejected)."""
     result.measurements += 1
     try:
-        _, estimate = filter_measurement(tracker, deserialize_message(cdr, PointCloud2), n_landmarks)
-    except (MalformedCloudError, RuntimeError) as err:
+        _, estimate = filter_measurement_cdr(tracker, cdr, n_landmarks)
+    except MalformedCloudError as err:
         result.rejected += 1
         result.first_rejection = result.first_rejection or str(err)
         return None
-    if estimate is None:
-        return None
-    result.estimates += 1
-    return serialize_message(estimate)
+    if estimate is not None:
+        result.estimates += 1
+    return estimate

@@ -1,7 +1,10 @@
 """The landmark filter node: ``landmarks/measured`` → ``LandmarkTracker`` → ``landmarks/filtered``.
 
-Each message goes through :func:`face_filter.io.filter_messages.filter_measurement`, which
-``face-filter replay`` also calls, so a replayed bag gives the bytes this node publishes.
+Each message goes through :func:`face_filter.io.filter_messages.filter_measurement_cdr`, which
+``face-filter replay`` also calls, so a replayed bag gives the bytes this node publishes. The node
+subscribes and publishes serialized bytes (no rclpy message conversion, ≈ 20–40 µs a message
+each way) and takes the messages already queued behind each callback
+(:func:`~face_filter.nodes.common.drain_queued`).
 
 ``filter_node`` takes ``filter_type`` (default ``ekf``); ``ekf_node`` and ``ukf_node`` are the same
 node with it preset. All filter semantics (first message, occlusion, stale and jumping stamps) live
@@ -39,9 +42,10 @@ from face_filter.core.filters import FILTER_KINDS, IMPLEMENTATIONS
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 from face_filter.core.tracker import TrackOutcome
 from face_filter.io.filter_messages import (CONFIG_FIELDS, TRACKER_FIELDS, config_from_parameters,
-                                           filter_measurement, make_tracker)
+                                           filter_measurement_cdr, make_tracker)
 from face_filter.io.pointcloud import MalformedCloudError
-from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
+from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
+                                     run_node)
 
 DEFAULTS = FilterConfig()
 N_LANDMARKS = 54
@@ -164,7 +168,8 @@ class FilterNode(Node):
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.estimate_pub = self.create_publisher(PointCloud2, "landmarks/filtered", qos)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(PointCloud2, "landmarks/measured", self._on_measurement, qos)
+        self.measurement_sub = self.create_subscription(PointCloud2, "landmarks/measured", self._on_measurement,
+                                                        qos, raw=True)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(self.params["diagnostics_period_s"], self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_changes)
@@ -200,13 +205,18 @@ class FilterNode(Node):
                 setattr(self.tracker, attribute, float(values[name]))
 
     # -- messages ---------------------------------------------------------------------------------
-    def _on_measurement(self, msg: PointCloud2) -> None:
-        """Decode, track, publish the estimate (header copied from ``msg``)."""
+    def _on_measurement(self, cdr: bytes) -> None:
+        """Handle this message, then those already queued behind it."""
+        self._handle_measurement(cdr)
+        drain_queued(self.measurement_sub, self._handle_measurement)
+
+    def _handle_measurement(self, cdr: bytes) -> None:
+        """Decode, track, publish the estimate (header copied from the measurement's)."""
         start_s = time.perf_counter()
         self.received += 1
         self.window.received += 1
         try:
-            outcome, estimate = filter_measurement(self.tracker, msg, self.params["n_landmarks"])
+            outcome, estimate = filter_measurement_cdr(self.tracker, cdr, self.params["n_landmarks"])
         except MalformedCloudError as err:
             self._reject(str(err))
             return
