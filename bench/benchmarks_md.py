@@ -1,8 +1,11 @@
-"""Render `make bench`'s JSON report as BENCHMARKS.md (tables only; the prose lives in the report's
-`notes` and in docs)."""
+"""Render `make bench`'s JSON report as BENCHMARKS.md: generated tables, then the hand-written
+analysis of bench/analysis.md (where the time goes, from the profiles), which a re-run keeps."""
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
+
+BENCH_DIR_NOTES = Path(__file__).with_name("analysis.md")
 
 TARGETS = (
     ("fast UKF step, N = 54", "≤ 50 µs, ≥ 300× faster than filterpy's full-state UKF"),
@@ -48,27 +51,59 @@ def reproduction_table(part: dict) -> list[str]:
     return lines
 
 
-def generic_table(part: dict, prefix: str = "") -> list[str]:
-    """Every scalar of a nested dict as `key | value` rows."""
-    rows = []
-    for key, value in part.items():
-        if key in ("traceback",):
-            continue
-        name = f"{prefix}{key}"
-        if isinstance(value, dict):
-            rows += generic_table(value, f"{name}.")
-        elif isinstance(value, (int, float, str, bool)) or value is None:
-            rows.append(f"| {name} | {_num(value, 3)} |")
-    if prefix:
-        return rows
-    return ["| figure | value |", "|---|---|"] + rows
+def latency_table(part: dict) -> list[str]:
+    """Per filter and rate: the node's and the relay's median/p99, and what the node adds."""
+    lines = [f"QoS {part['qos']}, {part['message']}; the relay and the filter nodes run side by side, the probe "
+             "sends each message to all of them.", "",
+             "| filter @ rate | median ms | p99 ms | relay median | relay p99 | added median | added p99 [90 % CI] "
+             "| added CPU µs/msg | lost |", "|---|---|---|---|---|---|---|---|---|"]
+    for name, r in part["summary"].items():
+        low, high = r["added_p99_ci90_ms"]
+        lines.append(f"| {name} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | {r['relay_median_ms']:.2f} | "
+                     f"{r['relay_p99_ms']:.2f} | {r['added_median_ms']:+.2f} | {r['added_p99_ms']:+.2f} "
+                     f"[{low:+.2f}, {high:+.2f}] | {r['added_cpu_us_per_msg']:+.0f} | {r['lost']} |")
+    met = ", ".join(f"{k}: {'met' if v else 'missed'}" for k, v in part["meets_target"].items())
+    return lines + ["", f"Target: added p99 ≤ +{part['target_p99_added_ms_at_30hz']} ms at 30 Hz — {met}."]
+
+
+def throughput_table(part: dict) -> list[str]:
+    """Maximum lossless rate per target and the ratio to the relay, per repeat."""
+    c = part["criteria"]
+    names = part["targets"]
+    lines = [f"QoS {part['qos']}; a trial of {c['trial_s']} s passes with 0 lost, p99 ≤ {c['p99_latency_ms_max']} ms, "
+             f"backlog growth ≤ {c['backlog_growth_ms_max']} ms and the probe at ≥ {c['achieved_rate_fraction_min']:.0%} "
+             f"of the asked rate; resolution {c['resolution']:.0%}.", "",
+             "| repeat | " + " | ".join(f"{n} Hz" for n in names) + " | " +
+             " | ".join(f"{n} / relay" for n in names if n != "relay") + " |",
+             "|---|" + "---|" * (2 * len(names) - 1)]
+    rows = [*enumerate(part["repeats"], 1), ("**median**", part)]
+    for label, r in rows:
+        lines.append(f"| {label} | " + " | ".join(f"{r['max_lossless_hz'][n]:,.0f}" for n in names) + " | " +
+                     " | ".join(f"{r['ratio_to_relay'][n]:.2f}" for n in names if n != "relay") + " |")
+    bound = " (the probe saturated first: the relay figure is a lower bound)" if part.get("relay_probe_bound") else ""
+    met = ", ".join(f"{k}: {'met' if v else 'missed'}" for k, v in part["meets_target"].items())
+    return lines + ["", f"Probe CPU at the relay's maximum: {part['probe_cpu_at_relay_max']:.0%}{bound}. "
+                        f"Target: ≥ {part['target_ratio']:.0%} of the relay — {met}."]
+
+
+def rss_table(part: dict) -> list[str]:
+    """Per node: peak, after warm-up, end, drift."""
+    lines = [f"{part['duration_s']:.0f} s at {part['rate_hz']:.0f} Hz (drift from {part['warmup_s']:.0f} s), "
+             f"{part['ground_truth_frames']:,} ground-truth frames scored.", "",
+             "| node | peak MiB | after warm-up | end | drift | slope MiB/min | CPU | < 5 % |", "|---|---|---|---|---|---|---|---|"]
+    for name, n in part["nodes"].items():
+        lines.append(f"| {name} | {n['peak_rss_mib']:.1f} | {n['rss_after_warmup_mib']:.1f} | {n['rss_end_mib']:.1f} | "
+                     f"{n['drift_percent']:+.2f} % | {n['slope_mib_per_min']:+.3f} | {n['cpu_percent']:.1f} % | "
+                     f"{'yes' if part['meets_target'][name] else 'no'} |")
+    background = " It ran in the background, alongside the other parts." if part.get("ran_in_background") else ""
+    return lines + ["", f"bag {part['bag_mib']:.1f} MiB.{background}"]
 
 
 RENDERERS = {"filter_step": ("Filter step (µs, median)", filter_step_table),
              "reproduction": ("Offline reproduction of the paper", reproduction_table),
-             "node_latency": ("Node latency: publisher → filter node → probe, against a relay", generic_table),
-             "node_throughput": ("Maximum lossless rate through a filter node, against a relay", generic_table),
-             "node_rss": ("Node memory (RSS) at 30 Hz", generic_table)}
+             "node_latency": ("Node latency: probe → filter node → probe, against a relay", latency_table),
+             "node_throughput": ("Maximum lossless rate through a filter node, against a relay", throughput_table),
+             "node_rss": ("Node memory (RSS) at 30 Hz", rss_table)}
 
 
 def render(report: dict) -> str:
@@ -89,6 +124,6 @@ def render(report: dict) -> str:
             continue
         lines += renderer(part)
         lines += ["", f"(took {part.get('bench_wall_s')} s)"]
-    for note in report.get("notes", []):
-        lines += ["", note]
+    notes = BENCH_DIR_NOTES.read_text() if BENCH_DIR_NOTES.exists() else ""
+    lines += ["", notes.rstrip()] if notes else []
     return "\n".join(lines) + "\n"
