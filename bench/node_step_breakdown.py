@@ -1,10 +1,10 @@
 """Where a filter node's per-message time goes, step by step, hot and at 30 Hz (cold).
 
-In one process, no ROS graph: the steps of ``FilterNode._on_measurement`` on real serialized
-54-point clouds, each timed with ``perf_counter``: rclpy deserialize (the relay pays it too),
-decode (``cloud_to_points`` + the unpadded check + stamp), ``tracker.process`` (predict +
-update), encode (``estimate_cloud``), serialize of the estimate against serialize of the
-measurement (what publishing the bigger message costs over the relay's), the diagnostics window.
+In one process, no ROS graph: the steps of ``FilterNode._handle_measurement`` on real serialized
+54-point clouds, each timed with ``perf_counter``: parse the CDR (``parse_pointcloud2``), decode
+(``cloud_to_points`` + the unpadded check + stamp), ``tracker.process`` (predict + update),
+write the estimate's CDR (``estimate_cdr``), the diagnostics window; and what the relay does
+instead with the same bytes: rclpy's deserialize and serialize of the message.
 "hot" runs the messages back to back; "cold" leaves a 1/30 s gap before each (busy-waiting, so
 the CPU stays awake: what is lost is the caches' and predictors' state, as in a node at 30 Hz).
 Also the rclpy executor's cost of one empty ``spin_once`` for the relay and for the filter node
@@ -42,6 +42,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     from sensor_msgs.msg import PointCloud2
 
     from face_filter.core.filters import make_filter
+    from face_filter.io.pointcloud_cdr import parse_pointcloud2
     from face_filter.core.models import FilterConfig
     from face_filter.core.tracker import LandmarkTracker
     from face_filter.io import filter_messages as fm
@@ -51,8 +52,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     frames = landmark_frames()
     tracker = LandmarkTracker(make_filter(kind, FilterConfig(), 54))
     window = DiagnosticWindow()
-    steps = ("deserialize", "decode", "track", "encode", "serialize_estimate", "serialize_measurement",
-             "diagnostics_window")
+    steps = ("parse", "decode", "track", "encode", "diagnostics_window", "relay_deserialize", "relay_serialize")
     samples: dict[tuple[str, str], list[float]] = {}
     warm = 50
     for k in range(warm + hot + cold):
@@ -63,7 +63,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
         set_stamp(data, T0_NS + k * 33_333_333)
         raw = bytes(data)
         t = [time.perf_counter()]
-        msg = deserialize_message(raw, PointCloud2)
+        msg = parse_pointcloud2(raw)
         t.append(time.perf_counter())
         z_m = cloud_to_points(msg, expected_count=54)
         fm._require_unpadded(msg)
@@ -71,13 +71,13 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
         t.append(time.perf_counter())
         outcome = tracker.process(z_m, stamp_ns)
         t.append(time.perf_counter())
-        estimate = fm.estimate_cloud(tracker.filter, msg.header)
-        t.append(time.perf_counter())
-        serialize_message(estimate)
-        t.append(time.perf_counter())
-        serialize_message(msg)
+        fm.estimate_cdr(tracker.filter, msg.header)
         t.append(time.perf_counter())
         window.add_processed(1e-4, outcome)
+        t.append(time.perf_counter())
+        relayed = deserialize_message(raw, PointCloud2)
+        t.append(time.perf_counter())
+        serialize_message(relayed)
         t.append(time.perf_counter())
         if k >= warm:
             for i, step in enumerate(steps):
@@ -85,9 +85,9 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     result = {}
     for regime in ("hot", "cold"):
         medians = {step: float(np.median(samples[(regime, step)]) * 1e6) for step in steps}
-        medians["filter_work"] = (medians["decode"] + medians["track"] + medians["encode"]
-                                  + medians["serialize_estimate"] - medians["serialize_measurement"]
-                                  + medians["diagnostics_window"])
+        medians["filter_work"] = sum(medians[step] for step in steps[:5])
+        medians["relay_work"] = medians["relay_deserialize"] + medians["relay_serialize"]
+        medians["added_over_relay"] = medians["filter_work"] - medians["relay_work"]
         result[regime] = medians
     return result
 

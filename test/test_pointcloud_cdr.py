@@ -89,3 +89,29 @@ def test_encoder_refuses_inf_like_landmarks_to_cloud():
     p[0, 0] = np.inf
     with pytest.raises(ValueError, match="Inf"):
         pointcloud2_cdr(p, 0, 0, "cam")
+
+
+@pytest.mark.parametrize("extra", [(), ("var_x", "var_y", "var_z")])
+def test_the_known_layout_shortcut_ignores_padding_bytes_only(extra):
+    from face_filter.io import pointcloud_cdr
+
+    p = points(5)
+    cdr = bytearray(pointcloud2_cdr(p, 1, 2, "cam", {name: p[:, 0] for name in extra}))
+    fields_start = 4 + 12 + 4 + 8                                  # header, stamp + "cam\0", height, width
+    size, segments = pointcloud_cdr._fields_signature(("x", "y", "z", *extra))
+    meaningful = {fields_start + offset + i for offset, part in segments for i in range(len(part))}
+    padding = sorted(set(range(fields_start, fields_start + size)) - meaningful)
+    names = ("x", "y", "z", *extra)
+    assert len(padding) == sum((-(4 + len(n) + 1)) % 4 + 3 for n in names)  # after each name, after datatype
+    for i in padding:
+        cdr[i] = 0xA7                                              # what rclpy may leave there
+    assert parse_pointcloud2(bytes(cdr)).fields == parse_pointcloud2(pointcloud2_cdr(p, 1, 2, "cam", {
+        name: p[:, 0] for name in extra})).fields
+    for i in sorted(meaningful)[::7]:                              # a changed meaningful byte: read field by field
+        changed = bytearray(cdr)
+        changed[i] ^= 0x01
+        try:
+            fields = parse_pointcloud2(bytes(changed)).fields
+        except MalformedCloudError:
+            continue
+        assert fields != pointcloud_cdr._cdr_fields(("x", "y", "z", *extra))

@@ -198,7 +198,25 @@ def _bool_attr(msg: Any, name: str) -> bool:
 
 
 def _field_offsets(msg_fields: Any, wanted: Sequence[str], point_step: int) -> list[int]:
-    """Byte offsets of the ``wanted`` fields, after checking the layout describes them exactly."""
+    """Byte offsets of the ``wanted`` fields, after checking the layout describes them exactly.
+
+    Immutable field descriptions (the named tuples of :mod:`face_filter.io.pointcloud_cdr`) are
+    checked once per layout and the verdict cached: a stream repeats one layout, and the check is
+    a third of a decode."""
+    try:
+        return list(_cached_field_offsets(msg_fields, tuple(wanted), point_step))
+    except TypeError:  # unhashable (rclpy's list of PointField): check every time
+        return _checked_field_offsets(msg_fields, wanted, point_step)
+
+
+@functools.lru_cache(maxsize=256)
+def _cached_field_offsets(msg_fields: tuple, wanted: tuple[str, ...], point_step: int) -> tuple[int, ...]:
+    """``_checked_field_offsets`` of a hashable layout; errors are raised, not cached."""
+    return tuple(_checked_field_offsets(msg_fields, wanted, point_step))
+
+
+def _checked_field_offsets(msg_fields: Any, wanted: Sequence[str], point_step: int) -> list[int]:
+    """The check behind ``_field_offsets``."""
     try:
         declared = list(msg_fields)
     except TypeError:

@@ -138,16 +138,31 @@ def _read_fields(reader: _Reader, message_bytes: int) -> tuple[CdrPointField, ..
 
 def _known_fields(reader: _Reader) -> tuple[CdrPointField, ...] | None:
     """The fields of the landmark layouts this package writes (x, y, z; then var_x, var_y, var_z),
-    recognised by comparing bytes (the field-by-field read is most of a parse); None otherwise."""
+    recognised by comparing their bytes, alignment padding excepted (rclpy leaves it
+    uninitialised); the field-by-field read is most of a parse. None for any other layout."""
     if reader.order != "<":
         return None
+    start = reader.position
     for names in KNOWN_LAYOUTS:
-        block = _fields_block(names)
-        start = reader.position
-        if reader.buffer[start:start + len(block)] == block:
-            reader.position = start + len(block)
+        size, segments = _fields_signature(names)
+        if all(reader.buffer[start + offset:start + offset + len(part)] == part for offset, part in segments):
+            reader.position = start + size
             return _cdr_fields(names)
     return None
+
+
+@functools.lru_cache(maxsize=64)
+def _fields_signature(names: Sequence[str]) -> tuple[int, tuple[tuple[int, bytes], ...]]:
+    """Size of ``_fields_block(names)`` and its (offset, bytes) runs that are not padding."""
+    block = _fields_block(names)
+    segments, position = [(0, block[:4])], 4
+    for name in names:
+        text = 4 + len(name) + 1                                  # length, characters, NUL
+        segments.append((position, block[position:position + text]))
+        position += text + (-text % 4)
+        segments += [(position, block[position:position + 5]), (position + 8, block[position + 8:position + 12])]
+        position += 12                                            # offset, datatype, 3 padding, count
+    return len(block), tuple(segments)
 
 
 KNOWN_LAYOUTS = (("x", "y", "z"), ("x", "y", "z", "var_x", "var_y", "var_z"))

@@ -8,6 +8,7 @@ never reach an ``on_set_parameters`` callback.
 """
 from __future__ import annotations
 
+import gc
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -154,6 +155,10 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
     node = None
     try:
         node = node_factory()
+        # Everything allocated so far (rclpy, numpy, the node) lives as long as the process: move it
+        # out of the cyclic collector's reach, so a full collection scans only what callbacks
+        # allocate (≈ 5 ms otherwise, landing on whichever message triggers it).
+        gc.freeze()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         done = getattr(node, "done", None)
