@@ -38,6 +38,14 @@ def filter_step_table(part: dict) -> list[str]:
               f"BLAS threads = {part.get('blas_threads')}), {peaks['elementwise_gflops']:.2f} GFLOP/s (a·b + c over 1e6 "
               f"doubles), {peaks['small_array_call_us']:.2f} µs per numpy call on a 162-element array.",
               f"Steps per median: fast {part['fast_steps']}, filterpy {part['reference_steps']}, dense {part['dense_steps']}."]
+    if part.get("rigid_head"):
+        lines += ["", "Rigid-head models (issue 4), one head, N = 54, µs per predict + update (mean over a video):", "",
+                  "| case | fast EKF | fast UKF | filterpy UKF (same hooks) | × filterpy | per-frame baseline |",
+                  "|---|---|---|---|---|---|"]
+        for r in part["rigid_head"]:
+            baseline = next(f"{name} {r[name]:,.1f}" for name in ("kabsch", "pnp") if name in r)
+            lines.append(f"| {r['case']} | {r['ekf']:,.1f} | {r['ukf']:,.1f} | {r['ukf_filterpy']:,.1f} | "
+                         f"{r['ukf_speedup_vs_filterpy']:,.0f} | {baseline} |")
     return lines
 
 

@@ -151,7 +151,26 @@ def run(quick: bool = False) -> dict:
     return {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
             "numpy": np.__version__, "blas_threads": os.environ["OPENBLAS_NUM_THREADS"], "fast_steps": fast_steps,
             "reference_steps": {"ekf": 100, "ukf": 20}, "dense_steps": {"N<=54": 50, "N=200": 5},
-            "numpy_peaks": peaks, "rows": rows}
+            "numpy_peaks": peaks, "rows": rows, "rigid_head": rigid_head_steps(quick)}
+
+
+def rigid_head_steps(quick: bool) -> list[dict]:
+    """µs of one predict + update of the rigid-head filters on one head, N = 54 landmarks (the
+    node's case; ``experiments.pose.measure_step_us``): fast EKF and UKF, filterpy's UKF with the
+    same hooks, and the per-frame baseline (Kabsch in 3D, PnP in 2D)."""
+    from face_filter.data.sequence import open_database
+    from face_filter.experiments.pose import POSE_CASES, default_pose_setup, measure_step_us
+
+    db = open_database()
+    rows = []
+    for case in POSE_CASES:
+        timings = measure_step_us(default_pose_setup(case), db, steps=50 if quick else 299,
+                                  reference_steps=5 if quick else 15)
+        rows.append({"case": case, **timings,
+                     "ukf_speedup_vs_filterpy": timings["ukf_filterpy"] / timings["ukf"]})
+        print(f"rigid head {case}: " + ", ".join(f"{k} {v:.1f}" for k, v in rows[-1].items() if k != "case"),
+              file=sys.stderr)
+    return rows
 
 
 if __name__ == "__main__":
