@@ -40,7 +40,8 @@
     # ---- filter nodes: ekf_node, ukf_node, filter_node ------------------------------------------
     # landmarks/measured -> landmarks/filtered (x, y, z, var_x, var_y, var_z; the measurement's
     # header), /diagnostics (diagnostic_msgs/DiagnosticArray), service ~/reset (std_srvs/Trigger).
-    # filter_type (ekf | ukf, read-only) is preset by ekf_node / ukf_node; see filter_node below.
+    # filter_type (ekf | ukf | hybrid | one_euro, read-only) is preset by ekf_node / ukf_node;
+    # see filter_node below. The Kalman parameters (model ... ukf.*) apply to ekf, ukf and hybrid.
     model: random_walk          # static | random_walk | constant_velocity. read-only
     implementation: fast        # fast (batched per landmark) | reference (filterpy full state, slow). read-only
     n_landmarks: 54             # points per message, [1, 100000]. read-only
@@ -59,6 +60,37 @@
       beta: 2.0                 # prior knowledge, [0.0, 10.0]; 2 is optimal for Gaussians
       kappa: 0.0                # secondary scaling, [-2.0, 100.0]
       sqrt_floor: 1.0e-15       # m^2, [0.0, 0.001]; sqrt((n + lambda)(P + floor I)) stays defined as P -> 0
+    # Robustness (core/robust.py), ekf | ukf | hybrid; every one 0 = off (the defaults), all read-only.
+    # Any of gating / Huber / adaptive on wraps the filter (docs/ROBUSTNESS.md › In the node).
+    gating:
+      probability: 0.0          # per-landmark gate as a chi-square PROBABILITY, 3 dof (not sigmas), [0.0, 0.999999];
+                                # reject d^2 = sum y^2/S > chi2_3^-1(p): 0.997 -> d^2 > 13.9, 0.9999 -> 21.1
+                                # (0.9999 measured better than 0.997 on fast heads: docs/ROBUSTNESS.md); 0 = off
+      sigmas: 0.0               # the same gate in robot_localization's sigmas, [0.0, 5.0]: d^2 > n^2, i.e.
+                                # p = P(chi2_3 <= n^2) (3 -> 0.971, 2 -> 0.739); 0 = off; not with probability
+      reacquire_frames: 3       # frames, [1, 1000]; rejected this many in a row -> restart from the measurement
+      max_fraction: 0.5         # [0.001, 1.0]; no gating in a frame where more of the landmarks fail (a manoeuvre)
+    robust:
+      huber_k: 0.0              # Huber IRLS threshold in sigmas (RMS per-axis residual / sigma_m), [0.0, 100.0];
+                                # 0 = off (1.5 in docs/ROBUSTNESS.md)
+      iterations: 3             # IRLS iterations, [1, 100]
+    adaptive:
+      forgetting: 0.0           # innovation-based adaptive R/Q, lambda per frame, [0.0, 1.0] (0.02 ~ 50 frames);
+                                # 0 = off; needs implementation fast
+      r_min_scale: 0.1          # R-hat >= this * sigma_m^2, [1.0e-06, 1000000.0]
+      max_inflation: 100.0      # adaptive Q inflates the prior covariance by at most this, [1.0, 1000000.0]
+    # Hybrid (filter_type hybrid, fast only; live): EKF step when the prior's mean NIS per dof > switch_to_ekf_nis,
+    # back to the UKF step when < switch_to_ukf_nis (the band between is the hysteresis).
+    hybrid:
+      switch_to_ekf_nis: 2.0    # dimensionless, [1.0e-06, 1000000.0]; > switch_to_ukf_nis
+      switch_to_ukf_nis: 1.3    # dimensionless, [1.0e-06, 1000000.0]; < switch_to_ekf_nis
+    # One Euro (filter_type one_euro; live; no covariance: var_* are NaN, no gating).
+    # Tuned in docs/ROBUSTNESS.md: min_cutoff 0.5, beta 60.0, d_cutoff 1.0, scale_by_face_size true.
+    one_euro:
+      min_cutoff: 1.0           # Hz, [1.0e-06, 10000.0]; cutoff at rest (lower = smoother, more lag)
+      beta: 0.0                 # Hz per (m/s), or per (face size/s) with scale_by_face_size, [0.0, 1000000.0]
+      d_cutoff: 1.0             # Hz, [1.0e-06, 10000.0]; low-pass of the speed estimate
+      scale_by_face_size: false # MediaPipe-style: speed in face sizes/s (face size = mean x/y extent of the cloud)
     diagnostics_period_s: 1.0   # period of /diagnostics, s, [0.05, 60.0]. read-only
 
     # ---- evaluator_node ------------------------------------------------------------------------
@@ -76,6 +108,7 @@
     # output_dir: REQUIRED, no default (empty = start-up error); OUTPUT_DIR/bag must not exist yet.
     #   Give it on the command line: -p output_dir:=/tmp/face_filter_eval
 
-filter_node:
-  ros__parameters:
-    filter_type: ekf            # ekf | ukf. read-only (ekf_node / ukf_node refuse anything but their own)
+# filter_node's filter_type: ekf (default) | ukf | hybrid | one_euro, read-only. Give it on the command
+# line (-p filter_type:=one_euro), not under a `filter_node:` key here: a node-name entry beats -p, so
+# `filter_node: {ros__parameters: {filter_type: ekf}}` would make `-p filter_type:=ukf` silently run the EKF.
+# ekf_node / ukf_node refuse any filter_type but their own.

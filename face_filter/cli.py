@@ -8,6 +8,7 @@ from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
+from face_filter.core.filters import FILTER_TYPES
 from face_filter.core.models import MODEL_NAMES
 
 
@@ -118,9 +119,11 @@ def _add_analyze(sub) -> None:
 def _add_replay(sub) -> None:
     p = sub.add_parser("replay", help="run the filter node offline over a bag's measurements")
     p.add_argument("bag", type=Path, help="rosbag2 folder or bare .mcap with the measurement topic")
-    p.add_argument("--filter", required=True, choices=("ekf", "ukf"))
+    p.add_argument("--filter", required=True, choices=FILTER_TYPES,
+                   help="the node's filter_type (hybrid, one_euro: as filter_node runs them)")
     p.add_argument("--params-file", type=Path, help="the node's ROS parameter YAML (as --ros-args --params-file)")
-    p.add_argument("--node-name", help="node whose entries apply in the file (default: ekf_node / ukf_node)")
+    p.add_argument("--node-name", help="node whose entries apply in the file (default: ekf_node / ukf_node; "
+                        "filter_node for hybrid and one_euro)")
     p.add_argument("--measured-topic", default="/landmarks/measured")
     p.add_argument("--output-topic", default="/landmarks/filtered")
     p.add_argument("--out", required=True, type=Path, help="new rosbag2 folder (must not exist)")

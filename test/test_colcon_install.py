@@ -97,8 +97,8 @@ def test_config_yaml_documents_every_parameter():
             if spec.name == "output_dir":  # required, no default: documented in a comment
                 assert value is None and "# output_dir:" in text
                 continue
-            if spec.name == "filter_type" and node_name != "filter_node":  # preset by the executable
-                assert value is None
+            if spec.name == "filter_type":  # preset by the executable, or -p: documented in a comment
+                assert value is None and "# filter_node's filter_type: ekf (default)" in text
                 continue
             assert value == spec.default, f"{node_name}: {spec.name} is not the default"
             assert type(value) is type(spec.default), f"{node_name}: {spec.name} has the wrong type"
@@ -143,8 +143,20 @@ def test_config_yaml_loads_in_every_node(ros_context, tmp_path):
     nodes.append(PublisherNode(context=ros_context, cli_args=[*args, "-p", "loop:=true"]))
     for node in nodes:
         for name, value in node.params.items():
-            if name not in ("output_dir", "loop") and not (name == "filter_type" and node.get_name() != "filter_node"):
+            if name not in ("output_dir", "loop", "filter_type"):
                 assert value == _expected_value(expected, node.get_name(), name), (node.get_name(), name)
+        node.destroy_node()
+
+
+def test_filter_type_on_the_command_line_wins_over_the_config_yaml(ros_context):
+    """No node-name entry in the file pins filter_type (rcl would prefer it to a -p override)."""
+    from face_filter.nodes.filter_node import FilterNode
+
+    args = ["--ros-args", "--params-file", str(REPO_ROOT / "config" / "face_filter.yaml")]
+    for filter_type in ("ukf", "one_euro"):
+        node = FilterNode(None, "filter_node", context=ros_context,
+                          cli_args=[*args, "-p", f"filter_type:={filter_type}"])
+        assert node.params["filter_type"] == filter_type and node.tracker.filter.kind == filter_type
         node.destroy_node()
 
 

@@ -30,7 +30,7 @@ from sensor_msgs.msg import PointCloud2
 from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
-from face_filter.io.filter_messages import TRACKER_FIELDS, config_from_parameters
+from face_filter.io.filter_messages import TRACKER_FIELDS, check_parameters, config_from_parameters
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
 from face_filter.nodes.common import ParamSpec, StartupError, landmark_qos
 from face_filter.nodes.evaluator import EVALUATOR_SPECS, EvaluatorNode
@@ -219,7 +219,8 @@ def test_runtime_combination_rule_names_both_parameters(ukf):
 
 class ParameterModel:
     """What the node's parameters must be after each request: rclpy's type, read-only and range
-    rules (edges within PARAM_REL_TOL accepted), then the node's own FilterConfig check."""
+    rules (edges within PARAM_REL_TOL accepted), then the node's own FilterConfig and combination
+    checks (e.g. the hybrid's hysteresis band, checked whatever the filter_type)."""
 
     def __init__(self, **overrides: Any) -> None:
         self.specs = {s.name: s for s in FILTER_SPECS}
@@ -239,6 +240,7 @@ class ParameterModel:
     def config_ok(self, values: dict[str, Any]) -> bool:
         try:
             config_from_parameters(values, DEFAULTS)
+            check_parameters(values["filter_type"], values)
         except ValueError:
             return False
         return True

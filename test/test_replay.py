@@ -21,6 +21,7 @@ from std_msgs.msg import Float64MultiArray
 from face_filter.cli import main
 from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
+from face_filter.core.one_euro import OneEuroConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.experiments.replay import ParamsEntry, rcl_scalar, read_params_file, replay_bag, replay_settings
 from face_filter.io.bag import MessageSchema, Rosbag2Writer, bag_topic_info, iter_bag_messages, ros2msg_definition
@@ -245,6 +246,83 @@ def test_replay_equals_the_live_ukf_node_byte_for_byte(tmp_path, input_bag, para
         assert (got.header, got.fields, got.point_step, got.width, got.is_dense) == \
                (want.header, want.fields, want.point_step, want.width, want.is_dense)
         assert bytes(got.data) == bytes(want.data)
+
+
+FILTER_NODE_PARAMS = {
+    "hybrid": """\
+/**:
+  ros__parameters:
+    measurement_noise_std: 0.002
+filter_node:
+  ros__parameters:
+    filter_type: hybrid
+    measurement_noise_std: 0.001     # overconfident for the 2 mm noise: the band and the gate act
+    model: constant_velocity
+    acceleration_noise_std: 0.25
+    gating:
+      probability: 0.9999
+      reacquire_frames: 2
+    robust: {huber_k: 1.5}
+    hybrid:
+      switch_to_ekf_nis: 1.5
+      switch_to_ukf_nis: 1.1
+""",
+    "one_euro": """\
+filter_node:
+  ros__parameters:
+    filter_type: one_euro
+    one_euro:
+      min_cutoff: 0.5
+      beta: 60.0
+      d_cutoff: 1.0
+      scale_by_face_size: true
+""",
+}
+
+
+@pytest.mark.parametrize("filter_type", list(FILTER_NODE_PARAMS))
+def test_replay_equals_the_live_filter_node_byte_for_byte(tmp_path, input_bag, filter_type, ros_env, launch):
+    """filter_node with filter_type hybrid (gated, Huber, a band) or one_euro (tuned): replay's
+    estimates are its bytes, including the NaN variances of One Euro."""
+    path = tmp_path / "params.yaml"
+    path.write_text(FILTER_NODE_PARAMS[filter_type])
+    settings = replay_settings(filter_type, read_params_file(path, "filter_node"), "filter_node")
+    tracker = settings.make_tracker()
+    for msg in (deserialize_message(data, PointCloud2) for topic, _, _, data in _input_messages() if topic == MEASURED):
+        if msg.width == N:
+            tracker.process(cloud_to_points(msg), cloud_stamp_ns(msg))
+    if filter_type == "hybrid":    # the options act: gated landmark-updates, restarts, EKF/UKF switches
+        assert (tracker.filter.gated_total, tracker.filter.restarted_total, tracker.filter.inner.switches) == (96, 3, 2)
+    else:
+        assert tracker.filter.config == OneEuroConfig(0.5, 60.0, 1.0, True)
+    replay_bag(input_bag, tmp_path / "out", settings)
+    replayed = [deserialize_message(m.data, PointCloud2) for m in iter_bag_messages(tmp_path / "out", [FILTERED])]
+    node = launch("filter_node", "--ros-args", "--params-file", str(path))
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
+    try:
+        live = _play_through_node(context, [m.data for m in iter_bag_messages(input_bag, [MEASURED])],
+                                  len(replayed))
+    finally:
+        context.try_shutdown()
+    assert node.proc.poll() is None, node.stderr()
+    assert len(live) == len(replayed) == len(_measurement_stamps_ns()) - 2
+    for got, want in zip(live, replayed):
+        assert got.header == want.header and got.fields == want.fields
+        assert bytes(got.data) == bytes(want.data)
+    variances = cloud_to_points(replayed[-1], FIELDS)[:, 3:]
+    assert np.isnan(variances).all() == (filter_type == "one_euro")
+
+
+def test_replay_cli_takes_the_new_filter_types(tmp_path, input_bag, capsys):
+    path = tmp_path / "params.yaml"
+    path.write_text(FILTER_NODE_PARAMS["one_euro"])
+    assert main(["replay", str(input_bag), "--filter", "one_euro", "--params-file", str(path),
+                 "--out", str(tmp_path / "out")]) == 0
+    assert main(["replay", str(input_bag), "--filter", "hybrid", "--params-file", str(path),
+                 "--out", str(tmp_path / "out2")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "filter_type" in error and "'one_euro'" in error          # the file says one_euro
 
 
 def _play_through_node(context: Context, measurements: list[bytes], expected: int) -> list[PointCloud2]:

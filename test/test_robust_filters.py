@@ -144,6 +144,39 @@ def test_hybrid_equals_the_ekf_on_linear_models():
                                run(make_filter("ekf", FilterConfig(), 6, "fast", (3,)), z), rtol=1e-9)
 
 
+@pytest.mark.parametrize("options", [RobustOptions(gate_probability=0.9999), RobustOptions(huber_k=1.5),
+                                     RobustOptions(adaptive_forgetting=0.02)], ids=["gate", "huber", "adaptive"])
+def test_robust_hybrid_equals_the_robust_ekf(options):
+    """RobustFilter around the hybrid (the node's filter_type hybrid with gating.* / robust.* /
+    adaptive.*): its r_scale, restart and covariance-scaling hooks act like the EKF's."""
+    truth, z = noisy_walk(3, n_frames=80, batch=(2,))
+    z[..., 20, 2, :] += 0.02                                 # a 20 mm spike per face
+    z[..., 30:34, 4, :] += 0.05                              # a jump the gate restarts from
+    config = FilterConfig(model="constant_velocity", acceleration_noise_std=0.25)
+    hybrid = RobustFilter(HybridFilter(config, 6, (2,)), options)
+    ekf = RobustFilter(make_filter("ekf", config, 6, "fast", (2,)), options)
+    out_hybrid, out_ekf = run(hybrid, z), run(ekf, z)
+    np.testing.assert_allclose(out_hybrid, out_ekf, rtol=1e-9)          # UKF step = EKF step to ~1e-11
+    assert hybrid.gated_total == ekf.gated_total and hybrid.restarted_total == ekf.restarted_total
+    plain = run(make_filter("ekf", config, 6, "fast", (2,)), z)
+    assert not np.allclose(out_ekf, plain, rtol=0, atol=1e-6)        # the option did something
+    if options.gate_probability:
+        # per face: the spike (1), the jump's first 3 frames then a restart, its end likewise (3 + 3)
+        assert (ekf.gated_total, ekf.restarted_total) == (2 * 7, 2 * 2)
+        assert np.abs(out_hybrid[..., 20, 2, :] - truth[..., 20, 2, :]).max() < 3e-3
+
+
+def test_hybrid_counters_survive_reset():
+    h = HybridFilter(FilterConfig(), 4, (3,))
+    _, z = noisy_walk(4, n_frames=6, n_landmarks=4, batch=(3,))
+    run(h, z)
+    assert (h.steps, h.ukf_steps) == (15, 15)                   # 5 updates x 3 faces, consistent: UKF
+    h.initialize(z[:, 0])
+    assert (h.steps, h.ukf_steps, h.switches) == (15, 15, 0)
+    with pytest.raises(ValueError, match="hysteresis"):
+        h.set_thresholds(1.0, 1.3)
+
+
 def test_one_euro_matches_the_reference_package():
     rng = np.random.default_rng(6)
     _, z = noisy_walk(6, n_frames=80, n_landmarks=3, std_m=2e-3)

@@ -26,6 +26,8 @@ import numpy as np
 from face_filter.core.models import MEASUREMENT_DIM, FilterConfig, LandmarkModel, make_model
 
 FILTER_KINDS = ("ekf", "ukf")
+# Every filter_type of the filter node: these two, core.hybrid's and core.one_euro's.
+FILTER_TYPES = FILTER_KINDS + ("hybrid", "one_euro")
 IMPLEMENTATIONS = ("fast", "reference")
 
 

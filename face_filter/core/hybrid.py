@@ -12,6 +12,13 @@ back to UKF when ν̄ < ``switch_to_ukf_nis`` (< the first). Both filters update
 k's own prior innovation (available before the update), so it is causal. With the linear models
 here the two steps agree to ~1e-9 relative (docs/REPRODUCTION.md), so the hybrid cannot beat
 either; it is built so that a nonlinear model could use it.
+
+It takes the two hooks of the fast filters, so ``core.robust.RobustFilter`` can wrap it (the
+node's gating, Huber and adaptive parameters with ``filter_type: hybrid``): ``update(z, mask,
+r_scale)`` scales each landmark's R in both steps and in ν̄ (S_j = P⁻_j + r·s_j), and
+``scale_covariance`` / ``reinitialize_landmarks`` act on both filters. ``ukf_steps`` / ``steps``
+count the face-frames updated in UKF mode / in all, ``switches`` the mode changes, since
+construction (``reset`` keeps them).
 """
 from __future__ import annotations
 
@@ -21,6 +28,7 @@ from face_filter.core.filters import make_filter, visible_landmarks
 from face_filter.core.models import FilterConfig
 
 EKF_MODE, UKF_MODE = 0, 1
+SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS = 2.0, 1.3   # the default hysteresis band of ν̄
 
 
 class HybridFilter:
@@ -29,13 +37,21 @@ class HybridFilter:
     kind = "hybrid"
 
     def __init__(self, config: FilterConfig, n_landmarks: int, batch_shape: tuple[int, ...] = (),
-                 switch_to_ekf_nis: float = 2.0, switch_to_ukf_nis: float = 1.3) -> None:
-        if not 0 < switch_to_ukf_nis < switch_to_ekf_nis:
-            raise ValueError("need 0 < switch_to_ukf_nis < switch_to_ekf_nis (the hysteresis band)")
+                 switch_to_ekf_nis: float = SWITCH_TO_EKF_NIS,
+                 switch_to_ukf_nis: float = SWITCH_TO_UKF_NIS) -> None:
         self.ekf = make_filter("ekf", config, n_landmarks, "fast", batch_shape)
         self.ukf = make_filter("ukf", config, n_landmarks, "fast", batch_shape)
-        self.high, self.low = float(switch_to_ekf_nis), float(switch_to_ukf_nis)
+        self.set_thresholds(switch_to_ekf_nis, switch_to_ukf_nis)
+        self.steps = 0
+        self.ukf_steps = 0
+        self.switches = 0
         self.reset()
+
+    def set_thresholds(self, switch_to_ekf_nis: float, switch_to_ukf_nis: float) -> None:
+        """The hysteresis band (live: the next update uses it); ValueError unless 0 < low < high."""
+        if not 0 < switch_to_ukf_nis < switch_to_ekf_nis:
+            raise ValueError("need 0 < switch_to_ukf_nis < switch_to_ekf_nis (the hysteresis band)")
+        self.high, self.low = float(switch_to_ekf_nis), float(switch_to_ukf_nis)
 
     config = property(lambda self: self.ekf.config)
     n_landmarks = property(lambda self: self.ekf.n_landmarks)
@@ -53,11 +69,10 @@ class HybridFilter:
         self.ukf.set_config(config)
 
     def reset(self) -> None:
-        """Forget the state; start in the UKF ("smooth") mode."""
+        """Forget the state; start in the UKF ("smooth") mode (the counters are kept)."""
         self.ekf.reset()
         self.ukf.reset()
         self.mode = np.full(self.ekf.batch_shape, UKF_MODE)
-        self.switches = 0
 
     def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
         self.reset()
@@ -68,26 +83,43 @@ class HybridFilter:
         self.ekf.predict(dt_s)
         self.ukf.predict(dt_s)
 
-    def mean_nis_per_dof(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+    def mean_nis_per_dof(self, z: np.ndarray, mask: np.ndarray | None = None,
+                         r_scale: np.ndarray | None = None) -> np.ndarray:
         """ν̄ of the prior (module docstring), (...); NaN when no landmark is tracked."""
         r = self.ekf.model.measurement_variance()
+        if r_scale is not None:
+            r = r * np.asarray(r_scale, dtype=float)[..., None]
         d2 = np.sum((z - self.positions) ** 2 / (self.position_variances + r), axis=-1)
         used = visible_landmarks(z, mask) & self.initialized
         count = used.sum(axis=-1)
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(count > 0, np.where(used, d2, 0.0).sum(axis=-1) / (3.0 * count), np.nan)
 
-    def update(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-        """Switch on ν̄, update both, keep the chosen step's state in both. Returns its NIS."""
+    def update(self, z: np.ndarray, mask: np.ndarray | None = None,
+               r_scale: np.ndarray | None = None) -> np.ndarray:
+        """Switch on ν̄, update both (R scaled by ``r_scale`` (..., N) if given), keep the chosen
+        step's state in both. Returns its NIS."""
         z = np.asarray(z, dtype=float)
-        nu = self.mean_nis_per_dof(z, mask)
+        nu = self.mean_nis_per_dof(z, mask, r_scale)
         new_mode = np.where(nu > self.high, EKF_MODE, np.where(nu < self.low, UKF_MODE, self.mode))
         self.switches += int(np.sum(new_mode != self.mode))
         self.mode = new_mode
-        nis_e, nis_u = self.ekf.update(z, mask), self.ukf.update(z, mask)
+        self.steps += int(self.mode.size)
+        self.ukf_steps += int(np.sum(self.mode == UKF_MODE))
+        nis_e, nis_u = self.ekf.update(z, mask, r_scale), self.ukf.update(z, mask, r_scale)
         use_ukf = (self.mode == UKF_MODE)[..., None]
         self._synchronise(use_ukf)
         return np.where(use_ukf, nis_u, nis_e)
+
+    def reinitialize_landmarks(self, z: np.ndarray, which: np.ndarray) -> None:
+        """x = [z, 0], P = P0 for the visible landmarks in ``which``, in both filters."""
+        self.ekf.reinitialize_landmarks(z, which)
+        self.ukf.reinitialize_landmarks(z, which)
+
+    def scale_covariance(self, factor: np.ndarray) -> None:
+        """P⁻ ← φ P⁻ per landmark in both filters (the adaptive Q of ``core.robust``)."""
+        self.ekf.scale_covariance(factor)
+        self.ukf.scale_covariance(factor)
 
     def _synchronise(self, use_ukf: np.ndarray) -> None:
         """x, P ← the chosen filter's, in both filters."""

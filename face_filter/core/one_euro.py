@@ -61,6 +61,7 @@ class OneEuroLandmarks:
     """The One Euro filter behind the landmark-filter API (module docstring)."""
 
     kind = "one_euro"
+    sqrt_fallbacks = 0      # no matrix square roots: the filter API's counter, always 0
 
     def __init__(self, config: OneEuroConfig, n_landmarks: int, batch_shape: tuple[int, ...] = ()) -> None:
         self.config = config

@@ -115,6 +115,8 @@ class RobustFilter:
         self.inner = inner
         self.options = options
         self._gate_d2 = chi2_3_ppf(options.gate_probability) if options.gate_probability else math.inf
+        self.gated_total = 0
+        self.restarted_total = 0
         self.reset()
 
     # -- the delegated API ------------------------------------------------------------------------
@@ -133,12 +135,12 @@ class RobustFilter:
         self.inner.set_config(config)
 
     def reset(self) -> None:
-        """Forget the state and the robustness statistics."""
+        """Forget the state and the robustness statistics (``gated_total`` / ``restarted_total``,
+        landmark-updates rejected / restarted by the gate since construction, are kept)."""
         self.inner.reset()
         shape = self.inner.batch_shape + (self.inner.n_landmarks,)
         self.rejected_run = np.zeros(shape, dtype=int)
         self.was_hidden = np.zeros(shape, dtype=bool)
-        self.gated_total = 0
         self.last_gated = np.zeros(shape, dtype=bool)
         self.last_distance2 = np.full(shape, np.nan)
         self._c0 = np.full(shape, np.nan)
@@ -191,6 +193,7 @@ class RobustFilter:
         self.was_hidden = ~np.isfinite(d2) & self.inner.initialized
         self.last_gated, self.last_distance2 = reject, d2
         self.gated_total += int(reject.sum())
+        self.restarted_total += int(restart.sum())
         return ~outside, restart
 
     def _huber_weights(self, y: np.ndarray, p_prior: np.ndarray, r: np.ndarray) -> np.ndarray:

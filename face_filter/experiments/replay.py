@@ -3,8 +3,11 @@
 Each measurement message goes through :func:`face_filter.io.filter_messages.filter_measurement`,
 the very function the filter node calls, with a tracker built from the node's own parameter table
 (:func:`face_filter.nodes.filter_node.filter_param_specs`: names, types, defaults, ranges), so the
-estimates are what ``ekf_node``/``ukf_node`` would publish for the same input. The output bag holds
-every input message as raw bytes plus the estimates, each logged at its measurement's log time.
+estimates are what ``ekf_node``/``ukf_node``/``filter_node`` would publish for the same input,
+for every ``filter_type`` (``ekf``, ``ukf``, ``hybrid``, ``one_euro``; the gating, robust and
+adaptive parameters included: :func:`~face_filter.io.filter_messages.make_tracker` builds them
+all). The output bag holds every input message as raw bytes plus the estimates, each logged at its
+measurement's log time.
 
 Parameter files are read as rcl reads them (``--ros-args --params-file``): top-level keys are
 node names, optionally nested under namespace keys, each with a ``ros__parameters`` mapping;
@@ -31,7 +34,7 @@ from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackerCounts
 from face_filter.experiments.bag_analysis import CLOUD_TYPE, absolute_topic
 from face_filter.io.bag import BagError, Rosbag2Writer, bag_topic_info, iter_bag_messages, offered_qos_yaml
-from face_filter.io.filter_messages import config_from_parameters, filter_measurement_cdr, make_tracker
+from face_filter.io.filter_messages import check_parameters, config_from_parameters, filter_measurement_cdr, make_tracker
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import ParamSpec, StartupError
 from face_filter.nodes.evaluator import EVALUATOR_SPECS
@@ -40,6 +43,7 @@ from face_filter.nodes.publisher import PUBLISHER_SPECS
 
 DEFAULT_MEASURED_TOPIC = "/landmarks/measured"
 DEFAULT_FILTERED_TOPIC = "/landmarks/filtered"
+PRESET_EXECUTABLES = ("ekf", "ukf")      # ekf_node, ukf_node
 IMPLICIT_PARAMETERS = frozenset({"use_sim_time"})  # rclpy declares it on every node
 _PARAMETERS_KEY = "ros__parameters"
 _TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
@@ -54,8 +58,9 @@ _INT64_MAX = 2 ** 63 - 1
 # --- parameter files ----------------------------------------------------------------------------
 
 def default_node_name(filter_kind: str) -> str:
-    """The executable's node name: ``ekf_node`` or ``ukf_node``."""
-    return f"{filter_kind}_node"
+    """The executable's node name: ``ekf_node``, ``ukf_node``, else ``filter_node`` (the one node
+    that runs ``hybrid`` and ``one_euro``)."""
+    return f"{filter_kind}_node" if filter_kind in PRESET_EXECUTABLES else "filter_node"
 
 
 @dataclass(frozen=True)
@@ -222,7 +227,9 @@ def replay_settings(filter_kind: str, entries: Sequence[ParamsEntry], node_name:
     if resolved["filter_type"] != filter_kind:
         raise ValueError(f"invalid parameter 'filter_type' = {resolved['filter_type']!r}: "
                          f"replay --filter {filter_kind} runs {filter_kind!r}")
-    return ReplaySettings(filter_kind, config_from_parameters(resolved, DEFAULTS), resolved)
+    config = config_from_parameters(resolved, DEFAULTS)
+    check_parameters(filter_kind, resolved)
+    return ReplaySettings(filter_kind, config, resolved)
 
 
 def _filter_node_values(entries: Sequence[ParamsEntry], filter_names: set[str]) -> dict[str, Any]:

@@ -6,9 +6,12 @@ subscribes and publishes serialized bytes (no rclpy message conversion, ≈ 20�
 each way) and takes the messages already queued behind each callback
 (:func:`~face_filter.nodes.common.drain_queued`).
 
-``filter_node`` takes ``filter_type`` (default ``ekf``); ``ekf_node`` and ``ukf_node`` are the same
-node with it preset. All filter semantics (first message, occlusion, stale and jumping stamps) live
-in :mod:`face_filter.core.tracker`; this node decodes, calls ``tracker.process`` and encodes.
+``filter_node`` takes ``filter_type`` (default ``ekf``; ``ekf``, ``ukf``, ``hybrid``, ``one_euro``);
+``ekf_node`` and ``ukf_node`` are the same node with it preset. The tracker is built by
+:func:`face_filter.io.filter_messages.make_tracker` (gating, Huber and adaptive parameters wrap a
+Kalman filter in ``core.robust.RobustFilter``). All filter semantics (first message, occlusion,
+stale and jumping stamps) live in :mod:`face_filter.core.tracker`; this node decodes, calls
+``tracker.process`` and encodes.
 
 - Output: PointCloud2 with x, y, z and the position variances ``var_x``, ``var_y``, ``var_z``
   (m², FLOAT32), header copied from the measurement it answers. Nothing is published for a
@@ -18,9 +21,12 @@ in :mod:`face_filter.core.tracker`; this node decodes, calls ``tracker.process``
   unchanged.
 - ``~/reset`` (std_srvs/Trigger) forgets the state; the next message initialises.
 - ``/diagnostics`` every ``diagnostics_period_s``: input rate, processing latency, counts, mean
-  NIS, square-root fallbacks; level WARN when a message was rejected in the window.
-- Noise, UKF, ``dt``, ``reset_jump_s`` and ``max_gap_s`` parameters change live; the rest are
-  read-only.
+  NIS, square-root fallbacks, and where the filter keeps them the gate's rejected / restarted
+  landmark-updates and the hybrid's UKF steps, UKF fraction and switches; level WARN when a
+  message was rejected in the window.
+- Noise, UKF, ``dt``, ``reset_jump_s``, ``max_gap_s``, ``hybrid.*`` and ``one_euro.*`` parameters
+  change live; the rest (``gating.*``, ``robust.*``, ``adaptive.*`` too: they decide which filter
+  object is built) are read-only.
 """
 from __future__ import annotations
 
@@ -38,16 +44,22 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
-from face_filter.core.filters import FILTER_KINDS, IMPLEMENTATIONS
+from face_filter.core.filters import FILTER_TYPES, IMPLEMENTATIONS
+from face_filter.core.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS
 from face_filter.core.models import MODEL_NAMES, FilterConfig
+from face_filter.core.one_euro import OneEuroConfig
+from face_filter.core.robust import RobustFilter, RobustOptions
 from face_filter.core.tracker import TrackOutcome
-from face_filter.io.filter_messages import (CONFIG_FIELDS, TRACKER_FIELDS, config_from_parameters,
-                                           filter_measurement_cdr, make_tracker)
+from face_filter.io.filter_messages import (CONFIG_FIELDS, apply_live_parameters, check_parameters,
+                                           config_from_parameters, filter_counters, filter_measurement_cdr,
+                                           make_tracker)
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
                                      run_node)
 
 DEFAULTS = FilterConfig()
+ROBUST_DEFAULTS = RobustOptions()
+ONE_EURO_DEFAULTS = OneEuroConfig()
 N_LANDMARKS = 54
 WARNING_THROTTLE_S = 5.0
 
@@ -56,8 +68,9 @@ def filter_param_specs(preset_type: str | None) -> tuple[ParamSpec, ...]:
     """Every parameter of the filter node (DESIGN › Filter node parameters, plus extensions)."""
     return (
         ParamSpec("filter_type", preset_type or "ekf",
-                  "Filter: 'ekf' or 'ukf' (preset by ekf_node / ukf_node)",
-                  choices=FILTER_KINDS, read_only=True),
+                  "Filter: 'ekf', 'ukf', 'hybrid' (EKF or UKF step per frame from the NIS) or 'one_euro' "
+                  "(One Euro low-pass, no covariance); preset by ekf_node / ukf_node",
+                  choices=FILTER_TYPES, read_only=True),
         ParamSpec("model", DEFAULTS.model, "Per-landmark motion model", choices=MODEL_NAMES, read_only=True),
         ParamSpec("implementation", "fast",
                   "'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow)",
@@ -94,9 +107,66 @@ def filter_param_specs(preset_type: str | None) -> tuple[ParamSpec, ...]:
         ParamSpec("ukf.sqrt_floor", DEFAULTS.sqrt_floor,
                   "UKF takes sqrt((n+lambda)(P + floor I)); keeps it defined when P -> 0, m^2",
                   low=0.0, high=1.0e-3),
+        *robust_param_specs(),
+        ParamSpec("hybrid.switch_to_ekf_nis", SWITCH_TO_EKF_NIS,
+                  "hybrid only: take the EKF step when the prior's mean NIS per degree of freedom exceeds "
+                  "this (1 = consistent), dimensionless", low=1.0e-6, high=1.0e6,
+                  constraints="> hybrid.switch_to_ukf_nis"),
+        ParamSpec("hybrid.switch_to_ukf_nis", SWITCH_TO_UKF_NIS,
+                  "hybrid only: back to the UKF step when the mean NIS per dof falls below this "
+                  "(the band between the two is the hysteresis), dimensionless", low=1.0e-6, high=1.0e6,
+                  constraints="< hybrid.switch_to_ekf_nis"),
+        ParamSpec("one_euro.min_cutoff", ONE_EURO_DEFAULTS.min_cutoff_hz,
+                  "one_euro only: cutoff frequency at rest, Hz (lower = smoother, more lag)",
+                  low=1.0e-6, high=1.0e4),
+        ParamSpec("one_euro.beta", ONE_EURO_DEFAULTS.beta,
+                  "one_euro only: cutoff increase with speed, Hz per (m/s), or per (face size/s) with "
+                  "one_euro.scale_by_face_size (higher = less lag when moving)", low=0.0, high=1.0e6),
+        ParamSpec("one_euro.d_cutoff", ONE_EURO_DEFAULTS.d_cutoff_hz,
+                  "one_euro only: cutoff of the speed estimate's low-pass, Hz", low=1.0e-6, high=1.0e4),
+        ParamSpec("one_euro.scale_by_face_size", ONE_EURO_DEFAULTS.scale_by_face_size,
+                  "one_euro only: MediaPipe-style speed in face sizes/s (face size = mean of the cloud's x "
+                  "and y extents), so one beta fits near and far faces"),
         ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics, s", low=0.05, high=60.0,
                   read_only=True),
         *qos_specs("landmarks/measured and landmarks/filtered"),
+    )
+
+
+def robust_param_specs() -> tuple[ParamSpec, ...]:
+    """Gating, Huber and adaptive R/Q (``core.robust``) for ekf / ukf / hybrid; all read-only."""
+    r = ROBUST_DEFAULTS
+    return (
+        ParamSpec("gating.probability", r.gate_probability,
+                  "Per-landmark Mahalanobis gate as a chi-square PROBABILITY with 3 dof, not sigmas: a landmark "
+                  "with d^2 = sum y^2/S > chi2_3^-1(p) is rejected (p = 0.997: d^2 > 13.9; 0.9999: 21.1); "
+                  "0 = off. robot_localization's *_rejection_threshold is in sigmas (use gating.sigmas)",
+                  low=0.0, high=0.999999, read_only=True, constraints="0 = off; not together with gating.sigmas"),
+        ParamSpec("gating.sigmas", 0.0,
+                  "The same gate in robot_localization's unit: reject when d^2 > n^2, n in sigmas, i.e. "
+                  "p = P(chi2_3 <= n^2) (3 sigmas = p 0.971, not 0.997); 0 = off",
+                  low=0.0, high=5.0, read_only=True, constraints="0 = off; not together with gating.probability"),
+        ParamSpec("gating.reacquire_frames", r.reacquire_frames,
+                  "A landmark rejected this many frames in a row restarts from the measurement, frames",
+                  low=1, high=1000, read_only=True),
+        ParamSpec("gating.max_fraction", r.gate_max_fraction,
+                  "No gating in a frame where more than this fraction of the tracked landmarks fail "
+                  "(a manoeuvre, not outliers), in (0, 1]", low=1.0e-3, high=1.0, read_only=True),
+        ParamSpec("robust.huber_k", r.huber_k,
+                  "Huber IRLS update: landmarks whose RMS per-axis residual exceeds k sigma_m get "
+                  "R/w, w = k/e; k in sigmas; 0 = off (1.5 measured in docs/ROBUSTNESS.md)",
+                  low=0.0, high=100.0, read_only=True),
+        ParamSpec("robust.iterations", r.robust_iterations, "Huber IRLS iterations per update",
+                  low=1, high=100, read_only=True),
+        ParamSpec("adaptive.forgetting", r.adaptive_forgetting,
+                  "Innovation-based adaptive R/Q: forgetting factor lambda per frame (memory ~ 1/lambda "
+                  "frames); 0 = off; needs implementation 'fast'", low=0.0, high=1.0, read_only=True),
+        ParamSpec("adaptive.r_min_scale", r.adaptive_r_min_scale,
+                  "Adaptive R-hat is at least this times sigma_m^2, dimensionless", low=1.0e-6, high=1.0e6,
+                  read_only=True),
+        ParamSpec("adaptive.max_inflation", r.adaptive_max_inflation,
+                  "Adaptive Q: the prior covariance is inflated by at most this factor, dimensionless",
+                  low=1.0, high=1.0e6, read_only=True),
     )
 
 
@@ -151,7 +221,7 @@ def _ms(seconds: float) -> str:
 
 
 class FilterNode(Node):
-    """EKF/UKF landmark filter node (module docstring)."""
+    """The landmark filter node (module docstring)."""
 
     def __init__(self, preset_type: str | None = None, node_name: str = "filter_node", **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
@@ -160,6 +230,7 @@ class FilterNode(Node):
             raise StartupError(f"invalid parameter 'filter_type' = {self.params['filter_type']!r}: "
                                f"{node_name} runs {preset_type!r}; use filter_node to choose")
         self.config = self._config_with(self.params, DEFAULTS)
+        self._check(self.params)
         self.tracker = make_tracker(self.params["filter_type"], self.config, self.params)
         self.received = 0
         self.rejected = 0
@@ -174,9 +245,10 @@ class FilterNode(Node):
         self.create_timer(self.params["diagnostics_period_s"], self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_changes)
         self.add_post_set_parameters_callback(self._apply_changes)
-        self.get_logger().info(
-            f"{self.params['filter_type']} / {self.config.model} / {self.params['implementation']} "
-            f"filter on {self.params['n_landmarks']} landmarks")
+        kind = self.params["filter_type"]
+        details = "" if kind == "one_euro" else f" / {self.config.model} / {self.params['implementation']}"
+        wrapped = " + gating/Huber/adaptive" if isinstance(self.tracker.filter, RobustFilter) else ""
+        self.get_logger().info(f"{kind}{details}{wrapped} filter on {self.params['n_landmarks']} landmarks")
 
     # -- parameters -------------------------------------------------------------------------------
     @staticmethod
@@ -187,22 +259,30 @@ class FilterNode(Node):
         except ValueError as err:
             raise StartupError(f"invalid filter parameters: {_as_parameter_names(str(err))}") from None
 
-    def _validate_changes(self, params: list[Parameter]) -> SetParametersResult:
-        """on_set callback: accept a change only if the resulting FilterConfig is valid."""
+    def _check(self, values: dict) -> None:
+        """StartupError (one line naming the parameter) unless the full parameter set ``values``
+        builds this node's tracker (combinations: hysteresis band, gate units, filter type)."""
         try:
-            self._config_with({p.name: p.value for p in params}, self.config)
+            check_parameters(self.params["filter_type"], values)
+        except ValueError as err:
+            raise StartupError(f"invalid filter parameters: {err}") from None
+
+    def _validate_changes(self, params: list[Parameter]) -> SetParametersResult:
+        """on_set callback: accept a change only if the resulting parameters build a valid filter."""
+        changes = {p.name: p.value for p in params}
+        try:
+            self._config_with(changes, self.config)
+            self._check({**self.params, **changes})
         except StartupError as err:
             return SetParametersResult(successful=False, reason=str(err))
         return SetParametersResult(successful=True)
 
     def _apply_changes(self, params: list[Parameter]) -> None:
         """post_set callback: push accepted changes into the filter and the tracker."""
-        values = {p.name: p.value for p in params}
-        self.config = self._config_with(values, self.config)
-        self.tracker.filter.set_config(self.config)
-        for name, attribute in TRACKER_FIELDS.items():
-            if name in values:
-                setattr(self.tracker, attribute, float(values[name]))
+        changes = {p.name: p.value for p in params}
+        self.config = self._config_with(changes, self.config)
+        self.params.update(changes)
+        apply_live_parameters(self.tracker, self.config, self.params)
 
     # -- messages ---------------------------------------------------------------------------------
     def _on_measurement(self, cdr: bytes) -> None:
@@ -270,6 +350,7 @@ class FilterNode(Node):
             "dropped_stale": str(counts.dropped_stale),
             "rejected": str(self.rejected),
             "sqrt_fallbacks": str(self.tracker.filter.sqrt_fallbacks),
+            **filter_counters(self.tracker.filter),
             "filter_type": self.params["filter_type"],
             "model": self.config.model,
             "implementation": self.params["implementation"],
