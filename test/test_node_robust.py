@@ -203,3 +203,46 @@ def test_live_hybrid_band_change_and_rejections(harness):
                            ([Parameter("one_euro.min_cutoff", value=-1.0)], "out of range")]:
         result = h.node.set_parameters(params)[0]
         assert not result.successful and reason in result.reason.lower(), (params[0].name, result.reason)
+
+
+ODD_CASES = {
+    "one_euro": ({"filter_type": "one_euro", **TUNED_ONE_EURO},
+                 lambda: OneEuroLandmarks(OneEuroConfig(0.5, 60.0, 1.0, True), N)),
+    "robust_hybrid": ({"filter_type": "hybrid", "model": "constant_velocity", "gating__probability": 0.9999,
+                       "robust__huber_k": 1.5, "adaptive__forgetting": 0.02},
+                      lambda: RobustFilter(HybridFilter(FilterConfig(model="constant_velocity"), N),
+                                           RobustOptions(gate_probability=0.9999, huber_k=1.5,
+                                                         adaptive_forgetting=0.02))),
+}
+
+
+def odd_frame(k: int) -> np.ndarray:
+    """Valid but odd frames: all hidden (a dropped frame), one landmark visible (face size 0),
+    one landmark 1000 km away, two landmarks at the same point; else ``measured(k)``."""
+    z = measured(k)
+    if k == 3:
+        z[:] = np.nan
+    elif k == 4:
+        z[1:] = np.nan
+    elif k == 5:
+        z[7] = [1.0e6, -1.0e6, 1.0e6]
+    elif k == 6:
+        z[8] = z[9]
+    return z
+
+
+@pytest.mark.parametrize("case", list(ODD_CASES))
+def test_valid_but_odd_frames_keep_the_node_alive_and_finite(harness, case):
+    params, build = ODD_CASES[case]
+    n_frames = 14
+    h = harness(None, **params)
+    tracker = LandmarkTracker(build())
+    for k in range(n_frames):
+        tracker.process(odd_frame(k), stamp(k))
+        h.send_points(odd_frame(k), stamp(k))
+    last = h.output(n_frames - 1)
+    expected = np.hstack([tracker.filter.positions, tracker.filter.position_variances]).astype(np.float32)
+    np.testing.assert_array_equal(last, expected)
+    assert np.isfinite(last[:, :3]).all()
+    assert np.abs(last[:, :3] - truth(n_frames - 1)).max() < 0.05     # back on the face within 5 cm
+    assert h.wait_diagnostics(received=n_frames)["rejected"] == "0"

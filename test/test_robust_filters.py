@@ -124,6 +124,24 @@ def test_adaptive_r_learns_the_true_noise():
     assert np.sqrt(np.median(r_hat)) == pytest.approx(3e-3, rel=0.15)
 
 
+def test_adaptive_r_ignores_a_landmark_returning_from_occlusion():
+    """A 1 m outlier on the first frame after an occlusion (the gate lets that update through)
+    leaves R-hat alone (it jumped to 2.0e4 r before the fix) and the landmark follows the data again."""
+    truth, z = noisy_walk(6, n_frames=80, n_landmarks=4)
+    z[40, 1] = np.nan
+    z[41, 1] += 1.0
+    f = RobustFilter(make_filter("ekf", FilterConfig(model="static", process_noise_std=1e-4), 4),
+                     RobustOptions(gate_probability=0.9999, adaptive_forgetting=0.02))
+    f.initialize(z[0])
+    for k in range(1, 80):
+        f.predict(DT_S)
+        f.update(z[k])
+        if k == 41:
+            scale = f._adaptive_r_scale(None, 1e-6)
+            assert scale[1] < 10.0 and scale[1] == pytest.approx(scale[0], rel=1.0)
+    assert np.abs(f.positions - truth[-1]).max() < 3e-3
+
+
 def test_hybrid_switches_with_hysteresis():
     h = HybridFilter(FilterConfig(), 4, switch_to_ekf_nis=2.0, switch_to_ukf_nis=1.3)
     h.initialize(np.full((4, 3), 0.6))
@@ -199,6 +217,27 @@ def test_one_euro_matches_the_reference_package():
                 if np.isfinite(z[k, j, a]):
                     last = oracle(z[k, j, a], stamps[k])
                 assert got[k, j, a] == pytest.approx(last, rel=1e-12, abs=1e-15)
+
+
+def test_one_euro_keeps_the_last_face_size_when_one_landmark_is_visible():
+    """A rigid square of side 0.05 m (face size 0.05): scaled with beta equals unscaled with
+    beta / 0.05, also through frames where only landmark 0 is visible (face size 0 there, which
+    used to turn every landmark NaN for good)."""
+    square = np.array([[0.0, 0.0, 0.5], [0.05, 0.0, 0.5], [0.0, 0.05, 0.5], [0.05, 0.05, 0.5]])
+    scaled = OneEuroLandmarks(OneEuroConfig(0.5, 60.0, 1.0, scale_by_face_size=True), 4)
+    plain = OneEuroLandmarks(OneEuroConfig(0.5, 60.0 / 0.05, 1.0), 4)
+    rng = np.random.default_rng(5)
+    for k in range(30):
+        z = square + [0.002 * k, 0.001 * k, 0.0] + rng.normal(scale=1e-3, size=(4, 3)) * [0, 0, 1]
+        z[1:] = z[1:] if k % 7 else np.nan
+        for f in (scaled, plain):
+            if k == 0:
+                f.initialize(square)
+            else:
+                f.predict(DT_S)
+                f.update(z)
+    assert np.isfinite(scaled.positions).all()
+    np.testing.assert_allclose(scaled.positions, plain.positions, rtol=1e-12)
 
 
 def test_one_euro_face_size_scaling_is_scale_free():

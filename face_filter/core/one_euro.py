@@ -13,7 +13,9 @@ against the previous *filtered* value. Units: ẋ in m/s, so ``beta`` is in Hz p
 ``scale_by_face_size`` (MediaPipe's ``OneEuroFilter`` value_scale, with object_scale the mean of
 the landmark cloud's x and y extents), ẋ is in face sizes per second and ``beta`` in Hz per
 (face size/s), so one tuning fits near and far faces. (MediaPipe differentiates against the
-previous *raw* value; this follows the paper.)
+previous *raw* value; this follows the paper.) A frame whose visible landmarks have no extent
+(a single one visible: size 0) keeps the last valid face size; before any, s = 0 (ẋ = 0).
+Dividing by that 0 made every landmark NaN for good after one such frame.
 
 It is not a Kalman filter: ``position_variances`` is NaN and ``update`` returns NaN NIS. An occluded
 landmark (NaN) keeps its value and derivative; its next Δt spans the gap.
@@ -78,6 +80,7 @@ class OneEuroLandmarks:
         self.value = np.zeros(shape + (3,))
         self.rate = np.zeros(shape + (3,))
         self.elapsed_s = np.zeros(shape)
+        self.face_size_m = np.full(self.batch_shape, np.nan)
 
     def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
         self.reset()
@@ -93,6 +96,9 @@ class OneEuroLandmarks:
         visible = visible_landmarks(z, mask)
         step = visible & self.initialized
         new = visible & ~self.initialized
+        if self.config.scale_by_face_size:
+            size = face_size_m(z)
+            self.face_size_m = np.where(np.isfinite(size) & (size > 0), size, self.face_size_m)
         if step.any():
             self._step(z, step)
         self.value = np.where(new[..., None], z, self.value)
@@ -104,7 +110,11 @@ class OneEuroLandmarks:
     def _step(self, z: np.ndarray, step: np.ndarray) -> None:
         c = self.config
         dt = np.where(step, self.elapsed_s, 1.0)[..., None]
-        scale = 1.0 / face_size_m(z)[..., None, None] if c.scale_by_face_size else 1.0
+        if c.scale_by_face_size:
+            known = np.isfinite(self.face_size_m)
+            scale = np.where(known, 1.0 / np.where(known, self.face_size_m, 1.0), 0.0)[..., None, None]
+        else:
+            scale = 1.0
         error = np.where(step[..., None], z - self.value, 0.0)
         rate = self.rate + smoothing_factor(c.d_cutoff_hz, dt) * (scale * error / dt - self.rate)
         alpha = smoothing_factor(c.min_cutoff_hz + c.beta * np.abs(rate), dt)

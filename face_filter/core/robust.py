@@ -32,7 +32,10 @@ Huber update, ``huber_k`` k > 0 (in sigmas)
     the measurement with the prior kept quadratic).
 Adaptive R and Q, ``adaptive_forgetting`` λ ∈ (0, 1] (per frame)
     innovation-based (Mohamed & Schwarz 1999; Mehra's whiteness idea), with exponential forgetting
-    (Sage–Husa) instead of a window, per landmark, from accepted updates only:
+    (Sage–Husa) instead of a window, per landmark, from accepted updates only, and not from a
+    landmark's first update after it was hidden (its innovation holds the occlusion's drift, not
+    noise; the gate lets that update through unchecked, so one outlier there drove R̂ to 10¹⁶ r
+    and the landmark ignored every later measurement); a restarted landmark's ĉ₀, ĉ₁ start again:
         ĉ₀ ← (1−λ) ĉ₀ + λ ⟨y_k²⟩,   ĉ₁ ← (1−λ) ĉ₁ + λ ⟨y_k y_{k−1}⟩   (m², ⟨⟩ = mean over axes)
     A consistent filter has white innovations, ĉ₁ ≈ 0 and ĉ₀ ≈ P⁻ + r. Innovation power that is
     correlated from frame to frame (ĉ₁ > 0: the filter lags a manoeuvre) is put on Q, the white
@@ -167,14 +170,17 @@ class RobustFilter:
         y = z - prior
         r_scale = self._adaptive_r_scale(p_prior, r)
         d2 = np.sum(y ** 2 / (p_prior + r * r_scale[..., None]), axis=-1)
+        returning = self.was_hidden
         accept, restart = self._gate(d2)
         if self.options.huber_k:
             r_scale = r_scale / self._huber_weights(y, p_prior, r * r_scale)
         keep = accept if mask is None else accept & np.asarray(mask, dtype=bool)
         nis = self.inner.update(z, keep, r_scale if self.options.enabled else None)
         if restart.any():
-            self.inner.reinitialize_landmarks(z, restart if mask is None else restart & np.asarray(mask, dtype=bool))
-        self._adapt(y, np.isfinite(d2) & keep)
+            restart = restart if mask is None else restart & np.asarray(mask, dtype=bool)
+            self.inner.reinitialize_landmarks(z, restart)
+            self._forget_adaptation(restart)
+        self._adapt(y, np.isfinite(d2) & keep & ~returning)
         return nis
 
     # -- the features -------------------------------------------------------------------------------
@@ -221,6 +227,12 @@ class RobustFilter:
         with np.errstate(invalid="ignore", divide="ignore"):
             phi = 1.0 + np.maximum(self._c1, 0.0) / self._model_prior_var
         return np.clip(np.where(np.isfinite(phi), phi, 1.0), 1.0, self.options.adaptive_max_inflation)
+
+    def _forget_adaptation(self, which: np.ndarray) -> None:
+        """ĉ₀ unknown, ĉ₁ = 0 for the landmarks in ``which`` (restarted tracks)."""
+        self._c0 = np.where(which, np.nan, self._c0)
+        self._c1 = np.where(which, 0.0, self._c1)
+        self._last_y = np.where(which[..., None], np.nan, self._last_y)
 
     def _adapt(self, y: np.ndarray, used: np.ndarray) -> None:
         """ĉ₀, ĉ₁ by exponential forgetting over the accepted landmarks (module docstring)."""
