@@ -38,6 +38,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ros_bench import Probe, bench_session, latency_stats, log, machine, main_for, ros_context  # noqa: E402
 
 TARGET_RATIO = 0.9
+# The relay is the baseline (issue 7); relay_raw_drain (bytes, queue drained, like the filter
+# node's path) shows how much of the filter node's rate is the drain rather than its own work.
+DEFAULT_TARGETS = ("relay", "relay_raw_drain", "ukf", "ekf")
 MIN_ACHIEVED_FRACTION = 0.97
 SETTLE_S = 0.3
 PROBE_BOUND_CPU = 0.85
@@ -115,12 +118,13 @@ def session_processes(session) -> dict[str, Any]:
     return {p.name: p for p in session.processes}
 
 
-def run(quick: bool = False, targets: Sequence[str] = ("relay", "ukf", "ekf"), trial_s: float | None = None,
+def run(quick: bool = False, targets: Sequence[str] = DEFAULT_TARGETS,
+        trial_s: float | None = None,
         repeats: int | None = None, start_hz: float = 200.0, max_hz: float = 6400.0,
         resolution: float | None = None, latency_limit_ms: float = 200.0, backlog_growth_ms: float = 5.0,
         keep: bool = False) -> dict[str, Any]:
     """Max lossless rate of each target; see the module docstring."""
-    targets = list(targets) if not quick or list(targets) != ["relay", "ukf", "ekf"] else ["relay", "ukf"]
+    targets = list(targets) if not quick or list(targets) != list(DEFAULT_TARGETS) else ["relay", "ukf"]
     if "relay" not in targets:
         targets.insert(0, "relay")
     trial_s = trial_s or (1.5 if quick else 3.0)
@@ -173,7 +177,8 @@ def run(quick: bool = False, targets: Sequence[str] = ("relay", "ukf", "ekf"), t
               for t in targets if t != "relay"}
     result["ratio_to_relay"] = {t: statistics.median(v) if v else None for t, v in ratios.items()}
     result["target_ratio"] = TARGET_RATIO
-    result["meets_target"] = {t: v is not None and v >= TARGET_RATIO for t, v in result["ratio_to_relay"].items()}
+    result["meets_target"] = {t: v is not None and v >= TARGET_RATIO for t, v in result["ratio_to_relay"].items()
+                              if not t.startswith("relay")}
     relay_top = [tr for tr in result["trials"] if tr["target"] == "relay" and tr["ok"]]
     if relay_top:
         best = max(relay_top, key=lambda tr: tr["rate_hz"])
@@ -193,8 +198,8 @@ def run(quick: bool = False, targets: Sequence[str] = ("relay", "ukf", "ekf"), t
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="relay and ukf only, 1.5 s trials, 10 %% resolution")
-    parser.add_argument("--targets", nargs="+", default=["relay", "ukf", "ekf"],
-                        choices=["relay", "relay_raw", "ukf", "ekf"])
+    parser.add_argument("--targets", nargs="+", default=list(DEFAULT_TARGETS),
+                        choices=["relay", "relay_raw", "relay_raw_drain", "ukf", "ekf"])
     parser.add_argument("--trial-s", type=float, help="seconds per trial (default 3, quick 1.5)")
     parser.add_argument("--repeats", type=int, help="whole searches to repeat (default 1)")
     parser.add_argument("--start-hz", type=float, default=200.0)

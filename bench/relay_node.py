@@ -9,8 +9,10 @@ node adds on top of any Python node that touches the message: decoding the cloud
 the tracker step, encoding the estimate (x, y, z + 3 variances: 1296 data bytes against the
 measurement's 648, a cost the filter pays and the relay does not), and its bookkeeping.
 
-``raw:=true`` forwards the serialized bytes instead (no deserialize/serialize): a lower bound for a
-Python hop, reported for reference, not the baseline (the filter node cannot avoid decoding).
+``raw:=true`` forwards the serialized bytes instead (no deserialize/serialize), and ``drain:=true``
+also takes the messages already queued behind each callback, as the filter node does
+(:func:`face_filter.nodes.common.drain_queued`): together, a lower bound for a Python hop,
+reported for reference, not the baseline (the filter node cannot avoid decoding).
 
     .venv/bin/python bench/relay_node.py --ros-args -r __ns:=/relay [-p raw:=true]
 """
@@ -22,11 +24,12 @@ from collections.abc import Sequence
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.nodes.common import ParamSpec, declare_all, landmark_qos, qos_specs, run_node
+from face_filter.nodes.common import ParamSpec, declare_all, drain_queued, landmark_qos, qos_specs, run_node
 
 RELAY_SPECS = (
     ParamSpec("raw", False, "Forward serialized bytes (no deserialize/serialize) instead of messages",
               read_only=True),
+    ParamSpec("drain", False, "Also take the messages already queued behind each callback", read_only=True),
     *qos_specs("landmarks/measured and landmarks/filtered"),
 )
 
@@ -40,12 +43,18 @@ class RelayNode(Node):
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.received = 0
         self.out_pub = self.create_publisher(PointCloud2, "landmarks/filtered", qos)
-        self.create_subscription(PointCloud2, "landmarks/measured", self._on_measurement, qos,
-                                 raw=self.params["raw"])
-        self.get_logger().info(f"relaying {'raw bytes' if self.params['raw'] else 'messages'}")
+        self.subscription = self.create_subscription(PointCloud2, "landmarks/measured", self._on_measurement, qos,
+                                                     raw=self.params["raw"])
+        self.get_logger().info(f"relaying {'raw bytes' if self.params['raw'] else 'messages'}"
+                               f"{', draining the queue' if self.params['drain'] else ''}")
 
     def _on_measurement(self, msg: PointCloud2 | bytes) -> None:
         """Publish the message as received (a PointCloud2 object, or bytes when ``raw``)."""
+        self._relay(msg)
+        if self.params["drain"]:
+            drain_queued(self.subscription, self._relay)
+
+    def _relay(self, msg: PointCloud2 | bytes) -> None:
         self.received += 1
         self.out_pub.publish(msg)
 

@@ -48,6 +48,7 @@ FILTER_KINDS = ("ukf", "ekf")
 TARGETS: dict[str, tuple[list[str], list[str]]] = {
     "relay": ([sys.executable, str(BENCH_DIR / "relay_node.py")], []),
     "relay_raw": ([sys.executable, str(BENCH_DIR / "relay_node.py")], ["-p", "raw:=true"]),
+    "relay_raw_drain": ([sys.executable, str(BENCH_DIR / "relay_node.py")], ["-p", "raw:=true", "-p", "drain:=true"]),
     "ukf": (["@ukf_node"], []),
     "ekf": (["@ekf_node"], []),
 }
