@@ -131,7 +131,8 @@ def render(report: dict) -> str:
             lines += [f"**failed:** `{part['error']}`"]
             continue
         lines += renderer(part)
-        lines += ["", f"(took {part.get('bench_wall_s')} s)"]
+        separate = f"; {part['separate_run']}" if part.get("separate_run") else ""
+        lines += ["", f"(took {part.get('bench_wall_s')} s{separate})"]
     notes = BENCH_DIR_NOTES.read_text() if BENCH_DIR_NOTES.exists() else ""
     lines += ["", notes.rstrip()] if notes else []
     return "\n".join(lines) + "\n"
