@@ -9,11 +9,7 @@ like any message (its ``data`` is a view of the received bytes, not a copy), and
 :func:`face_filter.io.pointcloud.landmarks_to_cloud` directly as bytes that
 ``rclpy.publisher.Publisher.publish`` sends as they are.
 
-Wire format (OMG XCDR1 as rmw_fastrtps writes it): a 4-byte encapsulation header (0x00 0x01 =
-little-endian CDR, 0x00 0x00 = big-endian; 2 option bytes), then the fields in declaration order,
-each primitive aligned to its own size counted from the end of the header; a string is a uint32
-length that includes the terminating NUL, then the bytes and the NUL; a sequence is a uint32
-element count, then the elements.
+Wire format: :mod:`face_filter.io.cdr`.
 """
 from __future__ import annotations
 
@@ -24,11 +20,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from face_filter.io.cdr import ENCAPSULATION_LE, CdrReader
 from face_filter.io.pointcloud import MalformedCloudError, pack_float32_points
 
-ENCAPSULATION_LE = b"\x00\x01\x00\x00"
-ENCAPSULATION_BE = b"\x00\x00\x00\x00"
-_HEADER_BYTES = 4
 _FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
 
 
@@ -63,60 +57,10 @@ class CdrPointCloud2(NamedTuple):
     is_dense: bool
 
 
-class _Reader:
-    """Sequential CDR reader over ``buffer`` (alignment counted from the end of the header)."""
-
-    def __init__(self, buffer: memoryview, byte_order: str) -> None:
-        self.buffer = buffer
-        self.position = _HEADER_BYTES
-        self.order = byte_order
-
-    def _take(self, size: int, align: int) -> int:
-        start = self.position + (-(self.position - _HEADER_BYTES) % align)
-        end = start + size
-        if end > len(self.buffer):
-            raise MalformedCloudError(f"CDR message ends at byte {len(self.buffer)}, a field needs bytes "
-                                      f"{start}..{end}")
-        self.position = end
-        return start
-
-    def uint32(self) -> int:
-        return struct.unpack_from(self.order + "I", self.buffer, self._take(4, 4))[0]
-
-    def int32(self) -> int:
-        return struct.unpack_from(self.order + "i", self.buffer, self._take(4, 4))[0]
-
-    def uint8(self) -> int:
-        return self.buffer[self._take(1, 1)]
-
-    def octets(self, size: int) -> memoryview:
-        start = self._take(size, 1)
-        return self.buffer[start:start + size]
-
-    def point_field(self) -> CdrPointField:
-        """name (string), offset (uint32), datatype (uint8), count (uint32)."""
-        name = self.string()
-        offset, datatype, count = struct.unpack_from(self.order + "IB3xI", self.buffer, self._take(12, 4))
-        return CdrPointField(name, offset, datatype, count)
-
-    def string(self) -> str:
-        size = self.uint32()
-        raw = self.octets(size)
-        if size == 0 or raw[-1] != 0:
-            raise MalformedCloudError("CDR string without its terminating NUL")
-        try:
-            return bytes(raw[:-1]).decode("utf-8")
-        except UnicodeDecodeError as err:
-            raise MalformedCloudError(f"CDR string is not UTF-8: {err}") from None
-
-
 def parse_pointcloud2(cdr: bytes | bytearray | memoryview) -> CdrPointCloud2:
     """Read a serialized sensor_msgs/PointCloud2; MalformedCloudError if the bytes do not hold one."""
     buffer = memoryview(cdr).cast("B")
-    encapsulation = bytes(buffer[:2])
-    if encapsulation not in (ENCAPSULATION_LE[:2], ENCAPSULATION_BE[:2]):
-        raise MalformedCloudError(f"not a plain CDR message (encapsulation {encapsulation.hex() or 'missing'})")
-    reader = _Reader(buffer, "<" if encapsulation == ENCAPSULATION_LE[:2] else ">")
+    reader = CdrReader(buffer)
     stamp = CdrTime(reader.int32(), reader.uint32())
     header = CdrHeader(stamp, reader.string())
     height, width = reader.uint32(), reader.uint32()
@@ -128,15 +72,22 @@ def parse_pointcloud2(cdr: bytes | bytearray | memoryview) -> CdrPointCloud2:
     return CdrPointCloud2(header, height, width, fields, is_bigendian, point_step, row_step, data, is_dense)
 
 
-def _read_fields(reader: _Reader, message_bytes: int) -> tuple[CdrPointField, ...]:
+def _read_fields(reader: CdrReader, message_bytes: int) -> tuple[CdrPointField, ...]:
     """The ``fields`` sequence, field by field."""
     n_fields = reader.uint32()
     if n_fields * 13 > message_bytes:  # each field takes at least 13 bytes: bounds a hostile count
         raise MalformedCloudError(f"CDR message of {message_bytes} bytes cannot hold {n_fields} fields")
-    return tuple(reader.point_field() for _ in range(n_fields))
+    return tuple(_point_field(reader) for _ in range(n_fields))
 
 
-def _known_fields(reader: _Reader) -> tuple[CdrPointField, ...] | None:
+def _point_field(reader: CdrReader) -> CdrPointField:
+    """name (string), offset (uint32), datatype (uint8), count (uint32)."""
+    name = reader.string()
+    offset, datatype, count = struct.unpack_from(reader.order + "IB3xI", reader.buffer, reader.take(12, 4))
+    return CdrPointField(name, offset, datatype, count)
+
+
+def _known_fields(reader: CdrReader) -> tuple[CdrPointField, ...] | None:
     """The fields of the landmark layouts this package writes (x, y, z; then var_x, var_y, var_z),
     recognised by comparing their bytes, alignment padding excepted (rclpy leaves it
     uninitialised); the field-by-field read is most of a parse. None for any other layout."""

@@ -27,15 +27,15 @@ from functools import partial
 from pathlib import Path
 from typing import IO, Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.serialization import serialize_message
 from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.matching import Match, StampMatcher, mse_statistics
 from face_filter.core.metrics import mse_mm2
 from face_filter.io.bag import Rosbag2Writer, offered_qos_yaml
+from face_filter.io.diagnostics_cdr import OK, Status, diagnostic_array_cdr
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
@@ -171,7 +171,7 @@ class EvaluatorNode(Node):
         mse = float(mse_mm2(match.estimate_m, match.truth_m))
         self.mse[match.topic].append(mse)
         self.csv.write(f"{match.topic},{match.stamp_ns},{match.frame},{mse!r}\n")
-        data = serialize_message(self._mse_message(match, mse))
+        data = self._mse_message(match, mse)
         self.bag.write(self.mse_pub.topic_name, data, self.get_clock().now().nanoseconds)
         try:
             self.mse_pub.publish(data)  # published as the recorded bytes
@@ -179,18 +179,13 @@ class EvaluatorNode(Node):
             if self.context.ok():  # the score is recorded (bag, CSV, summary), so counts still agree
                 raise
 
-    def _mse_message(self, match: Match, mse: float) -> DiagnosticArray:
-        """The evaluation/mse message of one match."""
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name=match.topic,
-                                  message=f"frame {match.frame}", hardware_id=self.get_name())
-        status.values = [KeyValue(key="mse_mm2", value=repr(mse)),
-                         KeyValue(key="rmse_mm", value=repr(math.sqrt(mse))),
-                         KeyValue(key="frame", value=str(match.frame)),
-                         KeyValue(key="stamp_ns", value=str(match.stamp_ns))]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(match.stamp_ns, 1_000_000_000)
-        msg.header.frame_id = self._truth_frame_id
-        return msg
+    def _mse_message(self, match: Match, mse: float) -> bytes:
+        """The CDR bytes of the evaluation/mse message of one match."""
+        values = (("mse_mm2", repr(mse)), ("rmse_mm", repr(math.sqrt(mse))), ("frame", str(match.frame)),
+                  ("stamp_ns", str(match.stamp_ns)))
+        status = Status(OK, match.topic, f"frame {match.frame}", self.get_name(), values)
+        sec, nanosec = divmod(match.stamp_ns, 1_000_000_000)
+        return diagnostic_array_cdr(sec, nanosec, self._truth_frame_id, [status])
 
     # -- shutdown ---------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
