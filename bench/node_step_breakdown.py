@@ -50,7 +50,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     from face_filter.nodes.filter_node import DiagnosticWindow
 
     frames = landmark_frames()
-    tracker = LandmarkTracker(make_filter(kind, FilterConfig(), 54))
+    tracker = LandmarkTracker(make_filter(kind, FilterConfig(), 54, shared_covariance=True))  # as make_tracker builds it
     window = DiagnosticWindow()
     steps = ("parse", "decode", "track", "encode", "diagnostics_window", "relay_deserialize", "relay_serialize")
     samples: dict[tuple[str, str], list[float]] = {}

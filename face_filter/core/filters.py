@@ -262,6 +262,12 @@ class BatchedFilter(LandmarkFilter):
             self._shared_now = False
 
     @property
+    def _axis_variance(self) -> np.ndarray | np.float64:
+        """p = Pa[..., 0, 0] of the one-state axes: a numpy scalar while one Pa is shared (each
+        operation on it then costs ~0.1 µs instead of ~1 µs for an array; same IEEE arithmetic)."""
+        return self.Pa.reshape(-1)[0] if self.Pa.size == 1 else self.Pa[..., 0, 0]
+
+    @property
     def _covariance_multiplicity(self) -> int:
         """How many landmark coordinates each stored Pa block stands for."""
         return int(np.prod(self._full_covariance_shape[:-2])) // int(np.prod(self.Pa.shape[:-2]))
@@ -485,7 +491,7 @@ class ScalarAxisEKF(BatchedEKF):
 
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
         r = self._measurement_variance()
-        x, p = self.xa[..., 0], self.Pa[..., 0, 0]
+        x, p = self.xa[..., 0], self._axis_variance
         y = z - x
         S = p + r
         K = p / S
@@ -526,13 +532,13 @@ class ScalarAxisUKF(BatchedUKF):
         return offset, spread
 
     def predict(self, dt_s: float) -> None:
-        offset, spread = self._scalar_unscented(self._scalar_sqrt(self.Pa[..., 0, 0]))
+        offset, spread = self._scalar_unscented(self._scalar_sqrt(self._axis_variance))
         self.xa[..., 0] += offset
         self.Pa[..., 0, 0] = spread + self.model.axis_process_covariance(dt_s)[0, 0]
-        self._deviations = self._scalar_sqrt(self.Pa[..., 0, 0])
+        self._deviations = self._scalar_sqrt(self._axis_variance)
 
     def _correct(self, z: np.ndarray, tracked: np.ndarray) -> np.ndarray:
-        L = self._deviations if self._deviations is not None else self._scalar_sqrt(self.Pa[..., 0, 0])
+        L = self._deviations if self._deviations is not None else self._scalar_sqrt(self._axis_variance)
         offset, spread = self._scalar_unscented(L)
         r = self._measurement_variance()
         S = spread + r

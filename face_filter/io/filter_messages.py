@@ -160,7 +160,8 @@ def make_tracker(filter_type: str, config: FilterConfig, values: Mapping[str, An
     elif filter_type == "hybrid":
         landmark_filter = HybridFilter(config, n_landmarks, **hybrid_thresholds_from_parameters(values))
     else:
-        landmark_filter = make_filter(filter_type, config, n_landmarks, values["implementation"])
+        landmark_filter = make_filter(filter_type, config, n_landmarks, values["implementation"],
+                                      shared_covariance=values["implementation"] == "fast")
     robust = robust_options_from_parameters(values)
     if robust.enabled:
         landmark_filter = RobustFilter(landmark_filter, robust)
