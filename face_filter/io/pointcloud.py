@@ -1,7 +1,9 @@
 """sensor_msgs/PointCloud2 <-> numpy for the landmark messages (DESIGN.md › Landmark messages).
 
 Encoding writes the contract layout: height 1, width N, little-endian FLOAT32 fields ``x``, ``y``,
-``z`` at offsets 0, 4, 8, then any extra FLOAT32 fields in order. Decoding is duck-typed (rclpy
+``z`` at offsets 0, 4, 8, then any extra FLOAT32 fields in order. The 2D landmarks of
+``landmarks/measured_2d`` (issue 4) have the same layout with FLOAT32 ``u``, ``v`` (pixels) at
+offsets 0, 4 (:func:`pixels_to_cloud`, :func:`cloud_to_pixels`); NaN in u, v = not seen. Decoding is duck-typed (rclpy
 messages and the objects ``rosbags`` or ``mcap_ros2`` decode alike) and general: it reads every
 field at its declared offset and honours ``is_bigendian``, padding inside a point (``point_step``)
 and at row ends (``row_step``) and ``height`` > 1. Every defect of a message raises
@@ -22,6 +24,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 FLOAT32 = PointField.FLOAT32
 _FLOAT32_SIZE_BYTES = 4
 _XYZ = ("x", "y", "z")
+PIXEL_FIELDS = ("u", "v")
 _NS_PER_S = 1_000_000_000
 
 
@@ -41,11 +44,29 @@ def landmarks_to_cloud(
     landmarks) are allowed and make ``is_dense`` false; ±Inf in x, y, z raises ``ValueError``,
     since every reader rejects it. The data buffer is built by one numpy copy, no per-point loop.
     """
-    names, buffer = pack_float32_points(points_m, dict(extra_fields or {}))
-    xyz = buffer[:, :3]
-    is_dense = bool(np.isfinite(xyz).all())
-    if not is_dense and np.isinf(xyz).any():
-        raise ValueError("points contain ±Inf or overflow float32; NaN marks an unknown landmark")
+    return _encode(points_m, _XYZ, stamp, frame_id, dict(extra_fields or {}))
+
+
+def pixels_to_cloud(pixels_px: np.ndarray, stamp: Time | int, frame_id: str) -> PointCloud2:
+    """Encode N image landmarks (N, 2) in pixels as PointCloud2 with FLOAT32 ``u``, ``v`` at offsets
+    0, 4 (point_step 8), height 1; NaN rows (not seen) allowed, ±Inf raises ``ValueError``."""
+    return _encode(pixels_px, PIXEL_FIELDS, stamp, frame_id, {})
+
+
+def cloud_to_pixels(msg: Any, expected_count: int | None = None) -> np.ndarray:
+    """Decode ``u``, ``v`` (pixels) of every point, (height·width, 2) float64, by their field offsets,
+    with :func:`cloud_to_points`' rules (every defect raises :class:`MalformedCloudError`)."""
+    return cloud_to_points(msg, PIXEL_FIELDS, expected_count)
+
+
+def _encode(values: np.ndarray, base: tuple[str, ...], stamp: Time | int, frame_id: str,
+            extra: dict[str, np.ndarray]) -> PointCloud2:
+    """The contract layout for the ``base`` fields (x, y, z or u, v) followed by ``extra``."""
+    names, buffer = _pack_float32(values, base, extra)
+    leading = buffer[:, :len(base)]
+    is_dense = bool(np.isfinite(leading).all())
+    if not is_dense and np.isinf(leading).any():
+        raise ValueError(f"{'/'.join(base)} contain ±Inf or overflow float32; NaN marks an unknown landmark")
     count, point_step = buffer.shape[0], buffer.itemsize * buffer.shape[1]
     msg = PointCloud2()
     msg.header.stamp = stamp if isinstance(stamp, Time) else _time_from_ns(stamp)
@@ -62,22 +83,28 @@ def landmarks_to_cloud(
 
 
 def pack_float32_points(points_m: np.ndarray,
-                  extra: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray]:
+                        extra: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray]:
     """Field names and the (N, 3 + len(extra)) little-endian float32 buffer of x, y, z, extras."""
-    points_m = np.asarray(points_m)
-    if points_m.ndim != 2 or points_m.shape[1] != 3:
-        raise ValueError(f"points must have shape (N, 3), got {points_m.shape}")
-    names = (*_XYZ, *extra)
+    return _pack_float32(points_m, _XYZ, extra)
+
+
+def _pack_float32(values: np.ndarray, base: tuple[str, ...],
+                  extra: dict[str, np.ndarray]) -> tuple[tuple[str, ...], np.ndarray]:
+    """Field names and the (N, len(base) + len(extra)) little-endian float32 buffer of base, extras."""
+    values = np.asarray(values)
+    if values.ndim != 2 or values.shape[1] != len(base):
+        raise ValueError(f"points must have shape (N, {len(base)}), got {values.shape}")
+    names = (*base, *extra)
     if len(set(names)) != len(names):
         raise ValueError(f"duplicate field names in {names}")
-    count = points_m.shape[0]
+    count = values.shape[0]
     buffer = np.empty((count, len(names)), dtype="<f4")
-    buffer[:, :3] = points_m
-    for column, (name, values) in enumerate(extra.items(), start=3):
-        values = np.asarray(values)
-        if values.shape != (count,):
-            raise ValueError(f"extra field {name!r} must have shape ({count},), got {values.shape}")
-        buffer[:, column] = values
+    buffer[:, :len(base)] = values
+    for column, (name, column_values) in enumerate(extra.items(), start=len(base)):
+        column_values = np.asarray(column_values)
+        if column_values.shape != (count,):
+            raise ValueError(f"extra field {name!r} must have shape ({count},), got {column_values.shape}")
+        buffer[:, column] = column_values
     return names, buffer
 
 
