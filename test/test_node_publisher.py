@@ -127,3 +127,38 @@ def test_invalid_parameter_names_its_range(launch):
     proc = launch("publisher_node", *ros_args(rate_scale=-1.0))
     assert proc.wait(timeout_s=20) != 0
     assert "rate_scale" in proc.stderr() and "[0.0, 1000.0]" in proc.stderr()
+
+
+def test_publish_2d_projects_truth_with_the_dataset_camera_and_the_pose2d_noise(ros_context, launch, truth_m):
+    """landmarks/measured_2d = π(truth) + σ_px ε, ε of the pose2d experiment's pixel stream (realization 0)."""
+    from face_filter.core.pose_models import project
+    from face_filter.data.noise import pixel_measurements
+    from face_filter.experiments.pose import default_pose_setup, load_user_groups, simulate_measurements
+    from face_filter.io.pointcloud import cloud_to_pixels
+
+    listener = Listener(ros_context)
+    listener.received["measured_2d"] = []
+    node = listener.node
+    node.create_subscription(PointCloud2, "landmarks/measured_2d", lambda msg: listener.received["measured_2d"].append(
+        (cloud_stamp_ns(msg), cloud_to_pixels(msg, expected_count=54).astype(np.float32), msg.header.frame_id)),
+        landmark_qos("reliable", 100))
+    listener.subscribe()
+    proc = launch("publisher_node", *ros_args(rate_scale=0.0, seed=3, publish_2d=True, pixel_noise_std=1.5,
+                                              wait_for_subscribers=1))
+    n_frames = truth_m.shape[0]
+    listener.wait_for(n_frames)
+    assert proc.wait(timeout_s=30) == 0
+    np.testing.assert_array_equal(listener.stamps("measured_2d"), listener.stamps("truth"))
+    db = open_database()
+    camera = db.camera()
+    truth_px = project(truth_m, camera.focal_length, camera.principal_point)
+    # The dataset's own 2D annotation is this projection (to its 1e-4 px rounding): the camera is right.
+    assert np.max(np.abs(truth_px - db.landmarks_2d(1, 1))) < 1e-3
+    pixels = listener.points("measured_2d")
+    expected = pixel_measurements(truth_px, 1.5, 3, 1, 1, [0])[0]
+    np.testing.assert_array_equal(pixels, expected.astype(np.float32))
+    # ... and exactly what the offline pose2d experiment draws for (seed 3, user 1, video 1, realization 0).
+    setup = default_pose_setup("pose2d")
+    data = next(d for d in load_user_groups(db, 1, [1]))
+    offline = simulate_measurements(setup, data, camera, 1.5, 1, 3)[0, 0]
+    np.testing.assert_allclose(pixels, offline, rtol=2.0 ** -23, atol=1e-9)

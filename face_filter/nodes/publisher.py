@@ -6,12 +6,19 @@ x_k) and ``landmarks/measured`` (z_k = x_k + σ_m·ε_k with ε from
 experiment's noise), both stamped ``frame_stamps_ns(...)[i·T + k]`` from the node clock at
 playback start, in metres, frame ``frame_id``.
 
+With ``publish_2d`` it also publishes ``landmarks/measured_2d`` (issue 4): the pinhole projections
+π(x_k) of the true landmarks with the dataset's ``Camera_parameters.mat`` intrinsics plus pixel
+noise, u = π(x_k) + σ_px·ε from ``data.noise.pixel_measurements(..., seed, user, video,
+realization=i)`` — the 2D pose experiment's own stream — as FLOAT32 ``u``, ``v`` (px), same stamp
+and frame.
+
 Pacing: ``rate_scale`` k > 0 plays at k × real time by the clock; 0 publishes each frame as soon
 as every subscriber has acknowledged the previous one (``Publisher.wait_for_all_acked``), so no
 sample is overwritten in a KEEP_LAST writer history. Without ``loop`` the node exits by itself
 (code 0) once the last frame is acknowledged. Playback starts once each topic has
 ``wait_for_subscribers`` matched subscribers (``landmarks/measured``:
-max(``wait_for_subscribers``, ``wait_for_measured_subscribers``)).
+max(``wait_for_subscribers``, ``wait_for_measured_subscribers``); ``landmarks/measured_2d``:
+max(``wait_for_subscribers``, ``wait_for_measured_2d_subscribers``)).
 """
 from __future__ import annotations
 
@@ -29,11 +36,12 @@ from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
 
+from face_filter.core.pose_models import project
 from face_filter.core.tracker import frame_stamps_ns
-from face_filter.data.noise import gaussian_measurements
+from face_filter.data.noise import gaussian_measurements, pixel_measurements
 from face_filter.data.sequence import ground_truth_m, open_database
 from face_filter.data.upna import DatasetError
-from face_filter.io.pointcloud import landmarks_to_cloud
+from face_filter.io.pointcloud import landmarks_to_cloud, pixels_to_cloud
 from face_filter.nodes.common import ParamSpec, StartupError, declare_all, landmark_qos, qos_specs, run_node
 
 # Fast DDS answers wait_for_all_acked only after its next heartbeat, every 3 s by default; this
@@ -76,8 +84,16 @@ PUBLISHER_SPECS = (
     ParamSpec("wait_for_measured_subscribers", 0,
               "Start only once landmarks/measured has at least this many matched subscribers",
               low=0, high=1000, read_only=True),
-    ParamSpec("frame_id", "camera_optical_frame", "header.frame_id of both topics", read_only=True),
-    *qos_specs("landmarks/ground_truth and landmarks/measured"),
+    ParamSpec("publish_2d", False, "Also publish landmarks/measured_2d: pinhole projections (u, v, px) of the "
+              "true landmarks with the dataset's Camera_parameters.mat, plus pixel noise", read_only=True),
+    ParamSpec("pixel_noise_std", 1.0,
+              "sigma_px of the Gaussian noise added to landmarks/measured_2d, px (same seed, same noise as "
+              "the pose2d experiment)", low=0.0, high=100.0, read_only=True),
+    ParamSpec("wait_for_measured_2d_subscribers", 0,
+              "With publish_2d: start only once landmarks/measured_2d has at least this many matched subscribers",
+              low=0, high=1000, read_only=True),
+    ParamSpec("frame_id", "camera_optical_frame", "header.frame_id of every topic", read_only=True),
+    *qos_specs("landmarks/ground_truth, landmarks/measured and landmarks/measured_2d"),
 )
 
 
@@ -87,28 +103,34 @@ class PublisherNode(Node):
     def __init__(self, node_name: str = "publisher_node", **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
         self.params = declare_all(self, PUBLISHER_SPECS)
-        self.truth_m = self._load_truth()
+        self.truth_m, self.truth_px = self._load_truth()
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.truth_pub = self.create_publisher(PointCloud2, "landmarks/ground_truth", qos)
         self.measured_pub = self.create_publisher(PointCloud2, "landmarks/measured", qos)
+        self.measured_2d_pub = (self.create_publisher(PointCloud2, "landmarks/measured_2d", qos)
+                                if self.params["publish_2d"] else None)
         self.frames_published = 0
         self.done = Future()
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._play, name="playback", daemon=True)
         self._worker.start()
 
-    def _load_truth(self) -> np.ndarray:
-        """Ground truth (T, 54, 3) m of the chosen sequence; StartupError naming the bad parameter."""
+    def _load_truth(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """Ground truth (T, 54, 3) m of the chosen sequence and, with ``publish_2d``, its projection
+        (T, 54, 2) px by the dataset's camera; StartupError naming the bad parameter."""
         p = self.params
         try:
             db = open_database(p["dataset"], p["face_model"] or None)
             truth = ground_truth_m(db, p["user"], p["video"])
+            camera = db.camera() if p["publish_2d"] else None
         except (DatasetError, OSError) as err:
             raise StartupError(f"cannot play dataset={p['dataset']!r} user={p['user']} "
                                f"video={p['video']} face_model={p['face_model']!r}: {err}") from None
         self.get_logger().info(f"user {p['user']} video {p['video']}: {truth.shape[0]} frames "
                                f"from {db.root}")
-        return truth
+        if camera is None:
+            return truth, None
+        return truth, project(truth, camera.focal_length, camera.principal_point)
 
     def destroy_node(self) -> None:
         """Stop the playback thread, then destroy the node."""
@@ -141,13 +163,15 @@ class PublisherNode(Node):
     def _wait_for_subscribers(self) -> bool:
         """Block until both topics have enough matched subscribers; False if stopped first."""
         wanted_truth = self.params["wait_for_subscribers"]
-        wanted_measured = max(wanted_truth, self.params["wait_for_measured_subscribers"])
-        if wanted_measured:
-            self.get_logger().info(f"waiting for {wanted_truth} subscriber(s) on "
-                                   f"{self.truth_pub.topic_name} and {wanted_measured} on "
-                                   f"{self.measured_pub.topic_name}")
-        while (self.truth_pub.get_subscription_count() < wanted_truth
-               or self.measured_pub.get_subscription_count() < wanted_measured):
+        wanted = [(self.truth_pub, wanted_truth),
+                  (self.measured_pub, max(wanted_truth, self.params["wait_for_measured_subscribers"]))]
+        if self.measured_2d_pub is not None:
+            wanted.append((self.measured_2d_pub,
+                           max(wanted_truth, self.params["wait_for_measured_2d_subscribers"])))
+        if any(count for _, count in wanted):
+            self.get_logger().info("waiting for " + ", ".join(f"{count} subscriber(s) on {pub.topic_name}"
+                                                              for pub, count in wanted))
+        while any(pub.get_subscription_count() < count for pub, count in wanted):
             if self._stop.wait(SUBSCRIBER_POLL_S):
                 return False
         return True
@@ -158,12 +182,17 @@ class PublisherNode(Node):
         n_frames = self.truth_m.shape[0]
         measured_m = gaussian_measurements(self.truth_m, p["measurement_noise_std"], p["seed"],
                                            p["user"], p["video"], [loop_index])[0]
+        measured_px = (None if self.truth_px is None else
+                       pixel_measurements(self.truth_px, p["pixel_noise_std"], p["seed"], p["user"], p["video"],
+                                          [loop_index])[0])
         stamps_ns = frame_stamps_ns((loop_index + 1) * n_frames, p["fps"], start_ns)[loop_index * n_frames:]
-        for truth, measured, stamp_ns in zip(self.truth_m, measured_m, stamps_ns):
+        for k, (truth, measured, stamp_ns) in enumerate(zip(self.truth_m, measured_m, stamps_ns)):
             if not self._pace(int(stamp_ns) - start_ns, start_s):
                 return False
             self.truth_pub.publish(landmarks_to_cloud(truth, int(stamp_ns), p["frame_id"]))
             self.measured_pub.publish(landmarks_to_cloud(measured, int(stamp_ns), p["frame_id"]))
+            if measured_px is not None:
+                self.measured_2d_pub.publish(pixels_to_cloud(measured_px[k], int(stamp_ns), p["frame_id"]))
             self.frames_published += 1
         return True
 
@@ -180,10 +209,11 @@ class PublisherNode(Node):
         return not self._stop.wait(max(delay_s, 0.0))
 
     def _wait_acked(self, timeout_s: float) -> bool:
-        """True once every subscriber acknowledged everything published on both topics."""
+        """True once every subscriber acknowledged everything published on every topic."""
         timeout = Duration(nanoseconds=int(timeout_s * 1e9))
-        truth_acked = self.truth_pub.wait_for_all_acked(timeout)
-        return self.measured_pub.wait_for_all_acked(timeout) and truth_acked
+        publishers = [self.truth_pub, self.measured_pub] + ([self.measured_2d_pub] if self.measured_2d_pub else [])
+        acked = [pub.wait_for_all_acked(timeout) for pub in publishers]
+        return all(acked)
 
 
 def use_prompt_fastdds_acknowledgements() -> None:
