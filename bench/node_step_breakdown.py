@@ -66,7 +66,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
         msg = parse_pointcloud2(raw)
         t.append(time.perf_counter())
         z_m = cloud_to_points(msg, expected_count=54)
-        fm._require_unpadded(msg)
+        fm.require_unpadded(msg)
         stamp_ns = cloud_stamp_ns(msg)
         t.append(time.perf_counter())
         outcome = tracker.process(z_m, stamp_ns)

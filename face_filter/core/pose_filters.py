@@ -69,6 +69,8 @@ class PoseFilter:
     """Shared state, initialisation and outputs; subclasses implement predict and the correction."""
 
     kind = ""
+    #: The landmark filters' count of square-root fallbacks; the pose filters have none (API parity).
+    sqrt_fallbacks = 0
 
     def __init__(self, config: PoseFilterConfig, face_model_m: np.ndarray, camera=None,
                  batch_shape: tuple[int, ...] = ()) -> None:

@@ -29,6 +29,7 @@ UPDATED = "updated"
 DROPPED_STALE = "dropped_stale"
 RESET = "reset"
 GAP_RESET = "gap_reset"
+ENROLLING = "enrolling"  # core.pose_tracking: a frame collected for the face model, no estimate yet
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,7 @@ class TrackOutcome:
     @property
     def has_estimate(self) -> bool:
         """True when the filter holds an estimate answering this message."""
-        return self.status != DROPPED_STALE
+        return self.status not in (DROPPED_STALE, ENROLLING)
 
 
 @dataclass
@@ -54,6 +55,7 @@ class TrackerCounts:
     dropped_stale: int = 0
     reset: int = 0
     gap_reset: int = 0
+    enrolling: int = 0
 
     def add(self, status: str) -> None:
         setattr(self, status, getattr(self, status) + 1)

@@ -220,7 +220,7 @@ def _variance_fields(landmark_filter: LandmarkFilter) -> dict[str, Any]:
     return {name: variances[:, axis] for axis, name in enumerate(VARIANCE_FIELDS)}
 
 
-def _require_unpadded(msg: Any) -> None:
+def require_unpadded(msg: Any) -> None:
     """DESIGN › Semantics: a landmark message whose data length ≠ width·height·point_step is
     malformed. The generic decoder also reads padded rows (row_step > point_step·width, valid
     PointCloud2 from other tools, e.g. in bags); the filter's input contract does not."""
@@ -235,7 +235,7 @@ def _track(tracker: LandmarkTracker, msg: Any, n_landmarks: int) -> TrackOutcome
     raises :class:`~face_filter.io.pointcloud.MalformedCloudError` before the tracker is touched,
     so the state is unchanged."""
     z_m = cloud_to_points(msg, expected_count=n_landmarks)
-    _require_unpadded(msg)
+    require_unpadded(msg)
     return tracker.process(z_m, cloud_stamp_ns(msg))
 
 
@@ -255,6 +255,12 @@ def filter_measurement_cdr(tracker: LandmarkTracker, cdr: bytes,
     """:func:`filter_measurement` on serialized bytes, as the filter node runs it: the CDR of one
     measurement cloud in, the CDR of the estimate out, no rclpy message in between
     (:mod:`face_filter.io.pointcloud_cdr`). Same checks, same errors, same numbers."""
-    msg = parse_pointcloud2(cdr)
+    return filter_parsed_measurement(tracker, parse_pointcloud2(cdr), n_landmarks)
+
+
+def filter_parsed_measurement(tracker: LandmarkTracker, msg: Any,
+                              n_landmarks: int) -> tuple[TrackOutcome, bytes | None]:
+    """:func:`filter_measurement_cdr` on an already parsed cloud (``pointcloud_cdr.CdrPointCloud2``),
+    e.g. one whose header the caller rewrote (the filter node's ``face_id_source: frame_id``)."""
     outcome = _track(tracker, msg, n_landmarks)
     return outcome, estimate_cdr(tracker.filter, msg.header) if outcome.has_estimate else None

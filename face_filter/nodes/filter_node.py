@@ -1,6 +1,7 @@
 """The landmark filter node: ``landmarks/measured`` → ``LandmarkTracker`` → ``landmarks/filtered``.
 
-Each message goes through :func:`face_filter.io.filter_messages.filter_measurement_cdr`, which
+Each message goes through :func:`face_filter.io.filter_messages.filter_measurement_cdr`'s step
+(parse, then :func:`~face_filter.io.filter_messages.filter_parsed_measurement`), which
 ``face-filter replay`` also calls, so a replayed bag gives the bytes this node publishes. The node
 subscribes and publishes serialized bytes (no rclpy message conversion, ≈ 20–40 µs a message
 each way) and takes the messages already queued behind each callback
@@ -44,18 +45,27 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
+from face_filter.core.faces import FaceRegistry, check_namespace_prefix, face_from_frame_id, face_from_topic
 from face_filter.core.filters import FILTER_TYPES, IMPLEMENTATIONS
 from face_filter.core.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 from face_filter.core.one_euro import OneEuroConfig
+from face_filter.core.pose_models import POSE_MODEL_NAMES, PoseFilterConfig
+from face_filter.core.pose_tracking import EnrollingPoseTracker
 from face_filter.core.robust import RobustFilter, RobustOptions
-from face_filter.core.tracker import TrackOutcome
-from face_filter.io.filter_messages import (CONFIG_FIELDS, apply_live_parameters, check_parameters,
-                                           config_from_parameters, filter_counters, filter_measurement_cdr,
+from face_filter.core.tracker import TrackerCounts, TrackOutcome
+from face_filter.io.filter_messages import (CONFIG_FIELDS, TRACKER_FIELDS, apply_live_parameters, check_parameters,
+                                           config_from_parameters, filter_counters, filter_parsed_measurement,
                                            make_tracker)
 from face_filter.io.pointcloud import MalformedCloudError
+from face_filter.io.pointcloud_cdr import CdrPointCloud2, parse_pointcloud2
+from face_filter.io.pose_messages import (FACE_MODEL_SOURCES, POSE_CONFIG_FIELDS, camera_from_parameters,
+                                          check_pose_parameters,
+                                          face_model_from_parameters, filter_pose_measurement, make_pose_tracker,
+                                          pose_config_from_parameters)
 from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
                                      run_node)
+from face_filter.nodes.faces import FACE_PARAM_SPECS, FaceOutputs, create_outputs, tf_broadcaster
 
 DEFAULTS = FilterConfig()
 ROBUST_DEFAULTS = RobustOptions()
@@ -69,9 +79,11 @@ def filter_param_specs(preset_type: str | None) -> tuple[ParamSpec, ...]:
     return (
         ParamSpec("filter_type", preset_type or "ekf",
                   "Filter: 'ekf', 'ukf', 'hybrid' (EKF or UKF step per frame from the NIS) or 'one_euro' "
-                  "(One Euro low-pass, no covariance); preset by ekf_node / ukf_node",
+                  "(One Euro low-pass, no covariance); preset by ekf_node / ukf_node; the pose models: ekf, ukf",
                   choices=FILTER_TYPES, read_only=True),
-        ParamSpec("model", DEFAULTS.model, "Per-landmark motion model", choices=MODEL_NAMES, read_only=True),
+        ParamSpec("model", DEFAULTS.model, "Per-landmark motion model, or a rigid-head pose model "
+                  "(rigid_head_3d: landmarks/measured, rigid_head_2d: landmarks/measured_2d; docs/POSE.md)",
+                  choices=MODEL_NAMES + POSE_MODEL_NAMES, read_only=True),
         ParamSpec("implementation", "fast",
                   "'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow)",
                   choices=IMPLEMENTATIONS, read_only=True),
@@ -130,6 +142,8 @@ def filter_param_specs(preset_type: str | None) -> tuple[ParamSpec, ...]:
         ParamSpec("diagnostics_period_s", 1.0, "Period of /diagnostics, s", low=0.05, high=60.0,
                   read_only=True),
         *qos_specs("landmarks/measured and landmarks/filtered"),
+        *POSE_PARAM_SPECS,
+        *FACE_PARAM_SPECS,
     )
 
 
@@ -170,6 +184,51 @@ def robust_param_specs() -> tuple[ParamSpec, ...]:
     )
 
 
+# The rigid-head pose models' parameters (issue 4; PoseFilterConfig, docs/POSE.md › In the node).
+POSE_DEFAULTS = PoseFilterConfig()
+POSE_PARAM_SPECS = (
+    ParamSpec("dataset", "", "Pose models: UPNA-layout root giving the face model (face_model.path empty) and "
+              "Camera_parameters.mat (camera.path empty and camera.fx..cy 0); empty = the embedded synthetic "
+              "database", read_only=True),
+    ParamSpec("user", 1, "Pose models: whose face model in dataset (1-based)", low=1, high=99, read_only=True),
+    ParamSpec("face_model.source", "dataset",
+              "Pose models: 'dataset' (face_model.path, or dataset/user) or 'estimated' (generalized Procrustes "
+              "over each face's first face_model.estimation_frames frames; rigid_head_3d only)",
+              choices=FACE_MODEL_SOURCES, read_only=True),
+    ParamSpec("face_model.path", "", "Pose models: a 54x3 face model file, mm (UPNA user_XX_model3D.txt); "
+              "empty = dataset/user's", read_only=True),
+    ParamSpec("face_model.estimation_frames", 10, "Pose models, face_model.source estimated: K frames "
+              "collected (nothing published) before the model is estimated and the filter starts",
+              low=2, high=10_000, read_only=True),
+    ParamSpec("camera.path", "", "rigid_head_2d: a Camera_parameters.mat; empty = dataset's", read_only=True),
+    ParamSpec("camera.fx", 0.0, "rigid_head_2d: focal length f_x, px; 0 (all four) = from camera.path", low=0.0,
+              high=1.0e6, read_only=True, constraints="all of camera.fx, fy, cx, cy > 0, or all 0"),
+    ParamSpec("camera.fy", 0.0, "rigid_head_2d: focal length f_y, px", low=0.0, high=1.0e6, read_only=True,
+              constraints="all of camera.fx, fy, cx, cy > 0, or all 0"),
+    ParamSpec("camera.cx", 0.0, "rigid_head_2d: principal point c_x, px", low=0.0, high=1.0e6, read_only=True,
+              constraints="all of camera.fx, fy, cx, cy > 0, or all 0"),
+    ParamSpec("camera.cy", 0.0, "rigid_head_2d: principal point c_y, px", low=0.0, high=1.0e6, read_only=True,
+              constraints="all of camera.fx, fy, cx, cy > 0, or all 0"),
+    ParamSpec("pose.measurement_noise_std", POSE_DEFAULTS.measurement_noise_std,
+              "rigid_head_3d: sigma_m of the 3D landmarks, m (R = sigma_m^2 I)", low=1.0e-6, high=1.0),
+    ParamSpec("pose.pixel_noise_std", POSE_DEFAULTS.pixel_noise_std,
+              "rigid_head_2d: sigma_px of the 2D landmarks, px (R = sigma_px^2 I)", low=1.0e-3, high=100.0),
+    ParamSpec("pose.acceleration_noise_std", POSE_DEFAULTS.acceleration_noise_std,
+              "Pose models: sigma_a, white linear acceleration std, m/s^2", low=1.0e-6, high=1000.0),
+    ParamSpec("pose.angular_acceleration_noise_std", POSE_DEFAULTS.angular_acceleration_noise_std,
+              "Pose models: sigma_alpha, white angular acceleration std, rad/s^2", low=1.0e-6, high=1000.0),
+    ParamSpec("pose.velocity_noise_std", POSE_DEFAULTS.velocity_noise_std,
+              "Pose models: sigma_v, prior std of the initial velocity, m/s (used at the next initialisation)",
+              low=1.0e-6, high=100.0),
+    ParamSpec("pose.angular_velocity_noise_std", POSE_DEFAULTS.angular_velocity_noise_std,
+              "Pose models: sigma_omega, prior std of the initial angular velocity, rad/s (next initialisation)",
+              low=1.0e-6, high=100.0),
+    ParamSpec("pose.ukf.alpha", POSE_DEFAULTS.alpha, "Pose UKF: Merwe alpha (n = 12)", low=1.0e-6, high=1.0),
+    ParamSpec("pose.ukf.beta", POSE_DEFAULTS.beta, "Pose UKF: Merwe beta", low=0.0, high=10.0),
+    ParamSpec("pose.ukf.kappa", POSE_DEFAULTS.kappa, "Pose UKF: Merwe kappa", low=-2.0, high=100.0),
+)
+
+
 @dataclass
 class DiagnosticWindow:
     """What happened since the last /diagnostics message."""
@@ -206,10 +265,10 @@ class DiagnosticWindow:
         }
 
 
-def _as_parameter_names(text: str) -> str:
-    """A FilterConfig error with its field names written as the node's parameter names
-    (``alpha`` → ``ukf.alpha``), so the message names the parameter to fix."""
-    for name, config_field in CONFIG_FIELDS.items():
+def _as_parameter_names(text: str, fields: dict[str, str]) -> str:
+    """A FilterConfig (PoseFilterConfig) error with its field names written as the node's parameter
+    names (``alpha`` → ``ukf.alpha``), so the message names the parameter to fix."""
+    for name, config_field in fields.items():
         if name != config_field:
             text = re.sub(rf"(?<![\w.]){re.escape(config_field)}\b", name, text)
     return text
@@ -220,8 +279,18 @@ def _ms(seconds: float) -> str:
     return f"{1000.0 * seconds:.4f}"
 
 
+@dataclass
+class FaceTrack:
+    """One face: its tracker (``LandmarkTracker``, or ``EnrollingPoseTracker`` while its model is
+    estimated) and its publishers."""
+
+    face_id: str
+    tracker: object
+    outputs: FaceOutputs
+
+
 class FilterNode(Node):
-    """The landmark filter node (module docstring)."""
+    """The landmark or head-pose filter node, one tracker per face (module docstring)."""
 
     def __init__(self, preset_type: str | None = None, node_name: str = "filter_node", **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
@@ -229,41 +298,148 @@ class FilterNode(Node):
         if preset_type and self.params["filter_type"] != preset_type:
             raise StartupError(f"invalid parameter 'filter_type' = {self.params['filter_type']!r}: "
                                f"{node_name} runs {preset_type!r}; use filter_node to choose")
-        self.config = self._config_with(self.params, DEFAULTS)
+        self.pose_model = self.params["model"] in POSE_MODEL_NAMES
+        self.config = self._config_with(self.params, POSE_DEFAULTS if self.pose_model else DEFAULTS)
         self._check(self.params)
-        self.tracker = make_tracker(self.params["filter_type"], self.config, self.params)
+        self.face_model_m, self.camera = self._pose_inputs() if self.pose_model else (None, None)
+        self.source = self.params["face_id_source"]
+        if self.source != "none":
+            try:
+                check_namespace_prefix(self.params["faces_namespace"])
+            except ValueError as err:
+                raise StartupError(f"invalid parameter 'faces_namespace': {err}") from None
+        first_tracker = self._checked_tracker()
         self.received = 0
         self.rejected = 0
+        self.numerical_resets = 0
         self.last_rejection = ""
         self.window = DiagnosticWindow()
-        qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
-        self.estimate_pub = self.create_publisher(PointCloud2, "landmarks/filtered", qos)
+        self.qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
+        self.input_topic = "landmarks/measured_2d" if self.params["model"] == "rigid_head_2d" else "landmarks/measured"
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.measurement_sub = self.create_subscription(PointCloud2, "landmarks/measured", self._on_measurement,
-                                                        qos, raw=True)
+        self.tf = tf_broadcaster(self, self.params["broadcast_tf"]) if self.pose_model else None
+        self.faces = FaceRegistry(self._new_face, self.params["face_timeout_s"])
+        self.dropped_counts = TrackerCounts()
+        self.face_subscriptions: dict[str, object] = {}
+        self.single: FaceTrack | None = None
+        if self.source == "none":
+            self.single = FaceTrack(self.params["face_id"], first_tracker, self._create_outputs(self.params["face_id"]))
+        if self.source != "namespace":
+            self.measurement_sub = self.create_subscription(PointCloud2, self.input_topic, self._on_measurement,
+                                                            self.qos, raw=True)
+        else:
+            self.create_timer(self.params["face_discovery_period_s"], self._discover_faces)
+        if self.source != "none":
+            self.create_timer(min(self.params["face_timeout_s"] / 4, 0.25), self._expire_faces)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(self.params["diagnostics_period_s"], self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_changes)
         self.add_post_set_parameters_callback(self._apply_changes)
         kind = self.params["filter_type"]
         details = "" if kind == "one_euro" else f" / {self.config.model} / {self.params['implementation']}"
-        wrapped = " + gating/Huber/adaptive" if isinstance(self.tracker.filter, RobustFilter) else ""
-        self.get_logger().info(f"{kind}{details}{wrapped} filter on {self.params['n_landmarks']} landmarks")
+        wrapped = " + gating/Huber/adaptive" if isinstance(first_tracker.filter, RobustFilter) else ""
+        self.get_logger().info(f"{kind}{details}{wrapped} filter on {self.params['n_landmarks']} landmarks, "
+                               f"faces: {self.source}")
+
+    @property
+    def tracker(self):
+        """The tracker of the one face (``face_id_source`` none), else None."""
+        return None if self.single is None else self.single.tracker
+
+    @property
+    def estimate_pub(self):
+        """``landmarks/filtered`` of the one face (``face_id_source`` none), else None."""
+        return None if self.single is None else self.single.outputs.landmarks
+
+    # -- trackers ---------------------------------------------------------------------------------
+    def _pose_inputs(self):
+        """The face model (None: estimated per face) and, for rigid_head_2d, the camera."""
+        try:
+            model_m = face_model_from_parameters(self.params)
+            camera = camera_from_parameters(self.params) if self.params["model"] == "rigid_head_2d" else None
+        except (ValueError, OSError) as err:
+            raise StartupError(f"invalid pose parameters (face_model.*, camera.*, dataset, user): {err}") from None
+        return model_m, camera
+
+    def _make_tracker(self):
+        """A new face's tracker with the current configuration and parameters."""
+        if not self.pose_model:
+            return make_tracker(self.params["filter_type"], self.config, self.params)
+
+        def build(face_model_m):
+            return make_pose_tracker(self.params["filter_type"], self.config, self.params, face_model_m, self.camera)
+
+        if self.face_model_m is None:
+            return EnrollingPoseTracker(build, self.params["face_model.estimation_frames"])
+        return build(self.face_model_m)
+
+    def _checked_tracker(self):
+        """``_make_tracker``, a StartupError if the combination cannot be built (e.g. pose EKF, reference)."""
+        try:
+            return self._make_tracker()
+        except ValueError as err:
+            raise StartupError(f"invalid filter parameters: {err}") from None
+
+    def _create_outputs(self, face_id: str) -> FaceOutputs:
+        return create_outputs(self, self.source, self.params["faces_namespace"], face_id, self.pose_model, self.qos)
+
+    def _new_face(self, face_id: str) -> FaceTrack:
+        """FaceRegistry factory: a tracker and publishers for a face seen for the first time."""
+        self.get_logger().info(f"face {face_id!r} appeared")
+        return FaceTrack(face_id, self._make_tracker(), self._create_outputs(face_id))
+
+    def _face_tracks(self) -> list[FaceTrack]:
+        return [self.single] if self.single is not None else list(self.faces.entries.values())
+
+    def _landmark_trackers(self):
+        """Every built ``LandmarkTracker`` (an enrolling face has none yet)."""
+        for face in self._face_tracks():
+            tracker = face.tracker
+            if isinstance(tracker, EnrollingPoseTracker):
+                tracker = tracker.tracker
+            if tracker is not None:
+                yield tracker
+
+    def _expire_faces(self) -> None:
+        """Drop the faces not heard from for ``face_timeout_s`` (their counts are kept in the totals)."""
+        for face_id, face in self.faces.expire(time.monotonic_ns()):
+            for name, value in vars(face.tracker.counts).items():
+                setattr(self.dropped_counts, name, getattr(self.dropped_counts, name) + value)
+            face.outputs.destroy(self)
+            self.get_logger().info(f"face {face_id!r} dropped after {self.params['face_timeout_s']} s without messages")
+
+    def _discover_faces(self) -> None:
+        """namespace mode: subscribe to new ``<faces_namespace>/<id>/<input>`` topics, unsubscribe from
+        those with no publisher left."""
+        prefix = self.params["faces_namespace"]
+        for topic, _ in self.get_topic_names_and_types():
+            face_id = face_from_topic(topic, prefix, self.input_topic)
+            if face_id is not None and face_id not in self.face_subscriptions and self.count_publishers(topic):
+                self.face_subscriptions[face_id] = self.create_subscription(
+                    PointCloud2, topic, lambda cdr, face_id=face_id: self._on_measurement(cdr, face_id), self.qos,
+                    raw=True)
+        for face_id, subscription in list(self.face_subscriptions.items()):
+            if not self.count_publishers(subscription.topic_name):
+                self.destroy_subscription(self.face_subscriptions.pop(face_id))
 
     # -- parameters -------------------------------------------------------------------------------
-    @staticmethod
-    def _config_with(values: dict, base: FilterConfig) -> FilterConfig:
+    def _config_with(self, values: dict, base):
         """``base`` with the filter fields among ``values`` changed; StartupError if invalid."""
+        configure, fields = ((pose_config_from_parameters, POSE_CONFIG_FIELDS) if self.pose_model
+                             else (config_from_parameters, CONFIG_FIELDS))
         try:
-            return config_from_parameters(values, base)
+            return configure(values, base)
         except ValueError as err:
-            raise StartupError(f"invalid filter parameters: {_as_parameter_names(str(err))}") from None
+            raise StartupError(f"invalid filter parameters: {_as_parameter_names(str(err), fields)}") from None
 
     def _check(self, values: dict) -> None:
         """StartupError (one line naming the parameter) unless the full parameter set ``values``
-        builds this node's tracker (combinations: hysteresis band, gate units, filter type)."""
+        builds this node's tracker (combinations: hysteresis band, gate units, filter type; for the
+        pose models ekf or ukf, without the landmark filters' gating/robust/adaptive options)."""
         try:
             check_parameters(self.params["filter_type"], values)
+            if self.pose_model:
+                check_pose_parameters(self.params["filter_type"], values)
         except ValueError as err:
             raise StartupError(f"invalid filter parameters: {err}") from None
 
@@ -278,31 +454,83 @@ class FilterNode(Node):
         return SetParametersResult(successful=True)
 
     def _apply_changes(self, params: list[Parameter]) -> None:
-        """post_set callback: push accepted changes into the filter and the tracker."""
+        """post_set callback: push accepted changes into every face's filter and tracker (and into the
+        parameters new faces are built from)."""
         changes = {p.name: p.value for p in params}
         self.config = self._config_with(changes, self.config)
         self.params.update(changes)
-        apply_live_parameters(self.tracker, self.config, self.params)
+        for tracker in self._landmark_trackers():
+            if self.pose_model:
+                tracker.filter.set_config(self.config)
+                for name, attribute in TRACKER_FIELDS.items():
+                    setattr(tracker, attribute, float(self.params[name]))
+            else:
+                apply_live_parameters(tracker, self.config, self.params)
 
     # -- messages ---------------------------------------------------------------------------------
-    def _on_measurement(self, cdr: bytes) -> None:
-        """Handle this message, then those already queued behind it."""
-        self._handle_measurement(cdr)
-        drain_queued(self.measurement_sub, self._handle_measurement)
+    def _face_of(self, msg: CdrPointCloud2, face_id: str | None) -> tuple[FaceTrack, CdrPointCloud2]:
+        """The message's face (module docstring of ``nodes.faces``) and the message, whose frame is the
+        camera frame in frame_id mode. MalformedCloudError if the frame names no face."""
+        if self.single is not None:
+            return self.single, msg
+        if face_id is None:
+            parsed = face_from_frame_id(msg.header.frame_id)
+            if parsed is None:
+                raise MalformedCloudError(f"header.frame_id {msg.header.frame_id!r} names no face "
+                                          "(expected face_<id> or <camera frame>/face_<id>)")
+            face_id, camera_frame = parsed
+            msg = msg._replace(header=msg.header._replace(frame_id=camera_frame or self.params["camera_frame_id"]))
+        return self.faces.seen(face_id, time.monotonic_ns()), msg
 
-    def _handle_measurement(self, cdr: bytes) -> None:
-        """Decode, track, publish the estimate (header copied from the measurement's)."""
+    def _on_measurement(self, cdr: bytes, face_id: str | None = None) -> None:
+        """Handle this message, then those already queued behind it on the same subscription."""
+        self._handle_measurement(cdr, face_id)
+        subscription = self.measurement_sub if face_id is None else self.face_subscriptions[face_id]
+        drain_queued(subscription, lambda queued: self._handle_measurement(queued, face_id))
+
+    def _handle_measurement(self, cdr: bytes, face_id: str | None) -> None:
+        """Parse, track, publish the estimates of the message's face (header copied from the
+        measurement's; in frame_id mode with the camera frame)."""
         start_s = time.perf_counter()
         self.received += 1
         self.window.received += 1
         try:
-            outcome, estimate = filter_measurement_cdr(self.tracker, cdr, self.params["n_landmarks"])
+            face, msg = self._face_of(parse_pointcloud2(cdr), face_id)
+            if self.pose_model:
+                outcome = self._track_pose(face, msg)
+            else:
+                outcome, estimate = filter_parsed_measurement(face.tracker, msg, self.params["n_landmarks"])
+                if estimate is not None:
+                    face.outputs.landmarks.publish(estimate)
         except MalformedCloudError as err:
             self._reject(str(err))
             return
-        if estimate is not None:
-            self.estimate_pub.publish(estimate)
-        self.window.add_processed(time.perf_counter() - start_s, outcome)
+        if outcome is not None:
+            self.window.add_processed(time.perf_counter() - start_s, outcome)
+
+    def _track_pose(self, face: FaceTrack, msg: CdrPointCloud2) -> TrackOutcome | None:
+        """One pose step: landmarks/filtered, head_pose, head_pose/transform (and /tf). A numerical
+        failure of the filter (a non-positive-definite P in the UKF's Cholesky) resets that face's
+        tracker, which re-initialises from the next message; it is counted (``numerical_resets``)."""
+        try:
+            answer = filter_pose_measurement(face.tracker, msg, self.params["model"], self.params["n_landmarks"],
+                                             f"face_{face.face_id}")
+        except np.linalg.LinAlgError as err:
+            face.tracker.reset()
+            self.numerical_resets += 1
+            self.get_logger().warning(f"face {face.face_id!r}: pose filter failed numerically ({err}); reset",
+                                      throttle_duration_sec=WARNING_THROTTLE_S)
+            return None
+        if answer.landmarks is not None:
+            face.outputs.landmarks.publish(answer.landmarks)
+        if answer.pose is not None:
+            face.outputs.pose.publish(answer.pose)
+            face.outputs.transform.publish(answer.transform)
+            if self.tf is not None:
+                self.tf.sendTransform(answer.transform)
+            roll, yaw, pitch = face.tracker.filter.upna_angles_deg()
+            self.get_logger().debug(f"face {face.face_id!r}: roll {roll:.2f} yaw {yaw:.2f} pitch {pitch:.2f} deg")
+        return answer.outcome
 
     def _reject(self, reason: str) -> None:
         """Count a malformed message and warn (throttled)."""
@@ -313,8 +541,9 @@ class FilterNode(Node):
                                   throttle_duration_sec=WARNING_THROTTLE_S)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        """``~/reset``: forget the state; the next message initialises."""
-        self.tracker.reset()
+        """``~/reset``: forget every face's state; the next message of each initialises it."""
+        for face in self._face_tracks():
+            face.tracker.reset()
         self.get_logger().info("filter reset by ~/reset")
         response.success = True
         response.message = "filter state cleared; the next message initialises it"
@@ -332,15 +561,18 @@ class FilterNode(Node):
         else:
             status.level = DiagnosticStatus.OK
             status.message = "ok"
-        values = {**window.values(), **self._totals()}
+        values = {**window.values(), **self._totals(), **self._face_values()}
         status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
 
     def _totals(self) -> dict[str, str]:
-        """Counts since start and the filter's identity."""
-        counts = self.tracker.counts
+        """Counts since start (over every face, dropped ones included) and the filter's identity."""
+        counts = TrackerCounts(**vars(self.dropped_counts))
+        for face in self._face_tracks():
+            for name, value in vars(face.tracker.counts).items():
+                setattr(counts, name, getattr(counts, name) + value)
         return {
             "received": str(self.received),
             "updated": str(counts.updated),
@@ -349,12 +581,42 @@ class FilterNode(Node):
             "gap_reset": str(counts.gap_reset),
             "dropped_stale": str(counts.dropped_stale),
             "rejected": str(self.rejected),
-            "sqrt_fallbacks": str(self.tracker.filter.sqrt_fallbacks),
-            **filter_counters(self.tracker.filter),
+            "sqrt_fallbacks": str(sum(t.filter.sqrt_fallbacks for t in self._landmark_trackers())),
+            **self._filter_counters(),
             "filter_type": self.params["filter_type"],
             "model": self.config.model,
             "implementation": self.params["implementation"],
         }
+
+    def _filter_counters(self) -> dict[str, str]:
+        """``filter_counters`` of the one face's filter; with several faces, its integer counters summed
+        over the live faces."""
+        per_face = [filter_counters(tracker.filter) for tracker in self._landmark_trackers()]
+        if self.single is not None:
+            return per_face[0] if per_face else {}
+        summed: dict[str, int] = {}
+        for counters in per_face:
+            for key, value in counters.items():
+                if value.isdigit():
+                    summed[key] = summed.get(key, 0) + int(value)
+        return {key: str(value) for key, value in summed.items()}
+
+    def _face_values(self) -> dict[str, str]:
+        """Several faces and pose models: face counts, and each face's roll/yaw/pitch (deg, UPNA
+        R = Rz(roll)·Ry(yaw)·Rx(pitch)); empty for one face of a landmark model (unchanged keys)."""
+        values = {}
+        if self.source != "none":
+            values |= {"faces_active": str(len(self.faces.entries)), "faces_created": str(self.faces.created),
+                       "faces_dropped": str(self.faces.dropped)}
+        if self.pose_model:
+            values["enrolling"] = str(sum(f.tracker.counts.enrolling for f in self._face_tracks()))
+            values["numerical_resets"] = str(self.numerical_resets)
+            for face in self._face_tracks():
+                pose_filter = face.tracker.filter
+                if pose_filter is not None and pose_filter.initialized:
+                    roll, yaw, pitch = pose_filter.upna_angles_deg()
+                    values[f"face_{face.face_id}_roll_yaw_pitch_deg"] = f"{roll:.3f} {yaw:.3f} {pitch:.3f}"
+        return values
 
 
 def main(args: Sequence[str] | None = None) -> None:
