@@ -163,8 +163,8 @@ def test_the_repository_config_gives_the_node_defaults():
 
 
 @pytest.mark.parametrize("pattern, values, message", [
-    ("/**", {"dataset": "x", "output_dir": "y", "use_sim_time": True}, None),
-    ("/**/ukf_node", {"dataset": "x"}, "unknown parameter(s) dataset (under /**/ukf_node)"),
+    ("/**", {"video": 2, "output_dir": "y", "use_sim_time": True}, None),
+    ("/**/ukf_node", {"video": 2}, "unknown parameter(s) video (under /**/ukf_node)"),
     ("/**", {"bogus": 1, "ukf.alfa": 0.1}, "unknown parameter(s) bogus (under /**), ukf.alfa (under /**)"),
 ])
 def test_other_nodes_parameters_are_skipped_only_under_wildcards(pattern, values, message):

@@ -47,11 +47,11 @@ class EnrollingPoseTracker:
 
     @property
     def counts(self) -> TrackerCounts:
-        """The tracker's counts once built (enrollment's dropped stamps added), else enrollment's."""
-        if self.tracker is None:
-            return self.enrollment_counts
-        counts = TrackerCounts(**vars(self.tracker.counts))
-        counts.dropped_stale += self.enrollment_counts.dropped_stale
+        """Enrollment's counts (``enrolling``, ``dropped_stale``) plus the tracker's once built."""
+        counts = TrackerCounts(**vars(self.enrollment_counts))
+        if self.tracker is not None:
+            for name, value in vars(self.tracker.counts).items():
+                setattr(counts, name, getattr(counts, name) + value)
         return counts
 
     def reset(self) -> None:
