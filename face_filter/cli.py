@@ -124,7 +124,8 @@ def _add_replay(sub) -> None:
     p.add_argument("--params-file", type=Path, help="the node's ROS parameter YAML (as --ros-args --params-file)")
     p.add_argument("--node-name", help="node whose entries apply in the file (default: ekf_node / ukf_node; "
                         "filter_node for hybrid and one_euro)")
-    p.add_argument("--measured-topic", default="/landmarks/measured")
+    p.add_argument("--measured-topic", help="default /landmarks/measured (/landmarks/measured_2d for model "
+                                           "rigid_head_2d)")
     p.add_argument("--output-topic", default="/landmarks/filtered")
     p.add_argument("--out", required=True, type=Path, help="new rosbag2 folder (must not exist)")
 
@@ -299,8 +300,9 @@ def run_replay_command(args) -> int:
     with _message_progress("replay") as progress:
         result = replay_bag(args.bag, args.out, settings, args.measured_topic, args.output_topic, progress)
     counts = result.tracker_counts
+    pose = " (+ /head_pose, /head_pose/transform)" if settings.pose_model else ""
     print(f"{args.filter} ({settings.config.model}, {settings.implementation}): {result.measurements} measurements "
-          f"-> {result.estimates} estimates on {args.output_topic} ({counts.initialized} initialised, "
+          f"-> {result.estimates} estimates on {args.output_topic}{pose} ({counts.initialized} initialised, "
           f"{counts.reset} resets, {counts.gap_reset} gap resets, {counts.dropped_stale} stale dropped, "
           f"{result.rejected} rejected)")
     if result.rejected:

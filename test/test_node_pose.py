@@ -56,8 +56,8 @@ class Probe:
         sub(PointCloud2, INPUT[model], lambda m: self.inputs.__setitem__(cloud_stamp_ns(m), decode(m)), qos)
         for topic in set(INPUT.values()) - {INPUT[model]}:
             sub(PointCloud2, topic, lambda m: None, qos)
-        sub(PointCloud2, "landmarks/ground_truth", lambda m: self.truth.__setitem__(cloud_stamp_ns(m), cloud_to_points(m)),
-            qos)
+        sub(PointCloud2, "landmarks/ground_truth",
+            lambda m: self.truth.__setitem__(cloud_stamp_ns(m), cloud_to_points(m)), qos)
         sub(PoseWithCovarianceStamped, "head_pose", lambda m: self.poses.__setitem__(cloud_stamp_ns(m), m), qos)
         sub(TransformStamped, "head_pose/transform", self.transforms.append, qos)
         sub(PointCloud2, "landmarks/filtered",

@@ -1,13 +1,15 @@
 """``face-filter replay``: the filter node run offline over a recorded bag.
 
-Each measurement message goes through :func:`face_filter.io.filter_messages.filter_measurement`,
-the very function the filter node calls, with a tracker built from the node's own parameter table
-(:func:`face_filter.nodes.filter_node.filter_param_specs`: names, types, defaults, ranges), so the
-estimates are what ``ekf_node``/``ukf_node``/``filter_node`` would publish for the same input,
-for every ``filter_type`` (``ekf``, ``ukf``, ``hybrid``, ``one_euro``; the gating, robust and
-adaptive parameters included: :func:`~face_filter.io.filter_messages.make_tracker` builds them
-all). The output bag holds every input message as raw bytes plus the estimates, each logged at its
-measurement's log time.
+Each measurement message goes through :func:`face_filter.io.filter_messages.filter_measurement`
+(for the rigid-head models ``rigid_head_3d`` / ``rigid_head_2d``,
+:func:`face_filter.io.pose_messages.filter_pose_measurement`, which also writes ``/head_pose``
+and ``/head_pose/transform``), the very function the filter node calls, with a tracker built from
+the node's own parameter table (:func:`face_filter.nodes.filter_node.filter_param_specs`: names,
+types, defaults, ranges), so the estimates are what ``ekf_node``/``ukf_node``/``filter_node``
+would publish for the same input, for every ``filter_type`` (``ekf``, ``ukf``, ``hybrid``,
+``one_euro``; the gating, robust and adaptive parameters included:
+:func:`~face_filter.io.filter_messages.make_tracker` builds them all). The output bag holds every
+input message as raw bytes plus the estimates, each logged at its measurement's log time.
 
 Parameter files are read as rcl reads them (``--ros-args --params-file``): top-level keys are
 node names, optionally nested under namespace keys, each with a ``ros__parameters`` mapping;
@@ -29,21 +31,30 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rclpy.serialization import serialize_message
 
 from face_filter.core.models import FilterConfig
+from face_filter.core.pose_models import POSE_MODEL_NAMES, PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker, TrackerCounts
 from face_filter.experiments.bag_analysis import CLOUD_TYPE, absolute_topic
 from face_filter.io.bag import BagError, Rosbag2Writer, bag_topic_info, iter_bag_messages, offered_qos_yaml
 from face_filter.io.filter_messages import check_parameters, config_from_parameters, filter_measurement_cdr, make_tracker
 from face_filter.io.pointcloud import MalformedCloudError
+from face_filter.io.pointcloud_cdr import parse_pointcloud2
+from face_filter.io.pose_messages import (camera_from_parameters, check_pose_parameters, face_model_from_parameters,
+                                          filter_pose_measurement, make_pose_face_tracker,
+                                          pose_config_from_parameters)
 from face_filter.nodes.common import ParamSpec, StartupError
 from face_filter.nodes.evaluator import EVALUATOR_SPECS
 from face_filter.nodes.filter_node import DEFAULTS, filter_param_specs
 from face_filter.nodes.publisher import PUBLISHER_SPECS
 
 DEFAULT_MEASURED_TOPIC = "/landmarks/measured"
+DEFAULT_MEASURED_2D_TOPIC = "/landmarks/measured_2d"
 DEFAULT_FILTERED_TOPIC = "/landmarks/filtered"
 PRESET_EXECUTABLES = ("ekf", "ukf")      # ekf_node, ukf_node
+POSE_TOPICS = {"pose": ("/head_pose", "geometry_msgs/msg/PoseWithCovarianceStamped"),
+               "transform": ("/head_pose/transform", "geometry_msgs/msg/TransformStamped")}
 IMPLICIT_PARAMETERS = frozenset({"use_sim_time"})  # rclpy declares it on every node
 _PARAMETERS_KEY = "ros__parameters"
 _TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
@@ -179,12 +190,26 @@ class ReplaySettings:
     (the properties read the parameters of the same meaning)."""
 
     filter_type: str
-    config: FilterConfig
+    config: FilterConfig | PoseFilterConfig
     parameters: dict[str, Any]
 
-    def make_tracker(self) -> LandmarkTracker:
-        """The tracker the node builds from these parameters (the same function)."""
-        return make_tracker(self.filter_type, self.config, self.parameters)
+    @property
+    def pose_model(self) -> bool:
+        """True for the rigid-head models (``rigid_head_3d``, ``rigid_head_2d``)."""
+        return self.config.model in POSE_MODEL_NAMES
+
+    def make_tracker(self):
+        """The tracker the node builds from these parameters (the same functions; a pose model's face
+        model and camera are read from its files now, ValueError naming the file)."""
+        if not self.pose_model:
+            return make_tracker(self.filter_type, self.config, self.parameters)
+        camera = camera_from_parameters(self.parameters) if self.config.model == "rigid_head_2d" else None
+        return make_pose_face_tracker(self.filter_type, self.parameters, face_model_from_parameters(self.parameters),
+                                      camera)
+
+    @property
+    def default_measured_topic(self) -> str:
+        return DEFAULT_MEASURED_2D_TOPIC if self.config.model == "rigid_head_2d" else DEFAULT_MEASURED_TOPIC
 
     @property
     def implementation(self) -> str:
@@ -227,9 +252,15 @@ def replay_settings(filter_kind: str, entries: Sequence[ParamsEntry], node_name:
     if resolved["filter_type"] != filter_kind:
         raise ValueError(f"invalid parameter 'filter_type' = {resolved['filter_type']!r}: "
                          f"replay --filter {filter_kind} runs {filter_kind!r}")
-    config = config_from_parameters(resolved, DEFAULTS)
+    if resolved["model"] not in POSE_MODEL_NAMES:
+        config = config_from_parameters(resolved, DEFAULTS)
+        check_parameters(filter_kind, resolved)
+        return ReplaySettings(filter_kind, config, resolved)
     check_parameters(filter_kind, resolved)
-    return ReplaySettings(filter_kind, config, resolved)
+    check_pose_parameters(filter_kind, resolved)
+    if resolved["face_id_source"] != "none":
+        raise ValueError(f"replay runs one face: face_id_source must be 'none', got {resolved['face_id_source']!r}")
+    return ReplaySettings(filter_kind, pose_config_from_parameters(resolved, PoseFilterConfig()), resolved)
 
 
 def _filter_node_values(entries: Sequence[ParamsEntry], filter_names: set[str]) -> dict[str, Any]:
@@ -288,16 +319,20 @@ class ReplayResult:
     first_rejection: str = ""
 
 
-def replay_bag(bag: Path, out: Path, settings: ReplaySettings, measured_topic: str = DEFAULT_MEASURED_TOPIC,
+def replay_bag(bag: Path, out: Path, settings: ReplaySettings, measured_topic: str | None = None,
                filtered_topic: str = DEFAULT_FILTERED_TOPIC,
                progress: Callable[[int, int], None] | None = None) -> ReplayResult:
-    """Filter ``measured_topic`` of ``bag`` into a new rosbag2 folder ``out`` (module docstring).
-    ``progress(read, total)`` is called at the start, every 256 messages and at the end."""
+    """Filter ``measured_topic`` of ``bag`` (default ``/landmarks/measured``, ``/landmarks/measured_2d``
+    for ``rigid_head_2d``) into a new rosbag2 folder ``out`` (module docstring); the pose models also
+    write :data:`POSE_TOPICS`. ``progress(read, total)`` is called at the start, every 256 messages
+    and at the end."""
     if out.exists():
         raise FileExistsError(f"{out} exists; replay writes a new rosbag2 folder")
     topics = bag_topic_info(bag)
-    measured, filtered = absolute_topic(measured_topic), absolute_topic(filtered_topic)
-    _check_topics(topics, measured, filtered)
+    measured = absolute_topic(measured_topic or settings.default_measured_topic)
+    filtered = absolute_topic(filtered_topic)
+    outputs = {"landmarks": (filtered, CLOUD_TYPE)} | (POSE_TOPICS if settings.pose_model else {})
+    _check_topics(topics, measured, [name for name, _ in outputs.values()])
     tracker = settings.make_tracker()
     result = ReplayResult(0, 0, 0, 0, tracker.counts)
     total = sum(info.message_count for info in topics.values())
@@ -307,43 +342,69 @@ def replay_bag(bag: Path, out: Path, settings: ReplaySettings, measured_topic: s
         for name, info in topics.items():
             writer.add_topic(name, info.type_name, info.serialization_format, info.offered_qos_profiles,
                              info.schema, info.type_hash)
-        writer.add_topic(filtered, CLOUD_TYPE, offered_qos_profiles=offered_qos_yaml(
-            reliability=settings.qos_reliability, depth=settings.qos_depth))
+        for name, type_name in outputs.values():
+            writer.add_topic(name, type_name, offered_qos_profiles=offered_qos_yaml(
+                reliability=settings.qos_reliability, depth=settings.qos_depth))
+        filter_one = _pose_filter_one if settings.pose_model else _filter_one
         for read, message in enumerate(iter_bag_messages(bag), start=1):
             writer.write(message.topic, message.data, message.log_time_ns)
             result.copied += 1
             if message.topic == measured:
-                estimate = _filter_one(tracker, message.data, settings.n_landmarks, result)
-                if estimate is not None:
-                    writer.write(filtered, estimate, message.log_time_ns)
+                for key, cdr in filter_one(tracker, message.data, settings, result):
+                    writer.write(outputs[key][0], cdr, message.log_time_ns)
             if progress and read % 256 == 0:
                 progress(read, total)
     if progress:
         progress(result.copied, max(result.copied, total))
+    result.tracker_counts = tracker.counts
     return result
 
 
-def _check_topics(topics: dict, measured: str, filtered: str) -> None:
-    """The measured topic must be a PointCloud2 in the bag; the output topic must not be there."""
+def _check_topics(topics: dict, measured: str, outputs: Sequence[str]) -> None:
+    """The measured topic must be a PointCloud2 in the bag; the output topics must not be there."""
     if measured not in topics:
         raise BagError(f"topic {measured} is not in the bag (topics: {sorted(topics) or 'none'}); "
                        f"pass --measured-topic")
     if topics[measured].type_name != CLOUD_TYPE:
         raise BagError(f"topic {measured} is {topics[measured].type_name}, not {CLOUD_TYPE}")
-    if filtered in topics:
-        raise BagError(f"the bag already has {filtered}; write the replay elsewhere with "
-                       f"--output-topic (e.g. {filtered}_replay)")
+    for name in outputs:
+        if name in topics:
+            raise BagError(f"the bag already has {name}; write the replay elsewhere with "
+                           f"--output-topic (e.g. {name}_replay)" if name == outputs[0] else
+                           f"the bag already has {name}, which a pose model's replay writes")
 
 
-def _filter_one(tracker: LandmarkTracker, cdr: bytes, n_landmarks: int, result: ReplayResult) -> bytes | None:
-    """CDR of the estimate answering one measurement, or None (dropped as stale, or rejected)."""
+def _filter_one(tracker: LandmarkTracker, cdr: bytes, settings: ReplaySettings,
+                result: ReplayResult) -> list[tuple[str, bytes]]:
+    """[("landmarks", CDR of the estimate)] answering one measurement, or [] (stale, or rejected)."""
     result.measurements += 1
     try:
-        _, estimate = filter_measurement_cdr(tracker, cdr, n_landmarks)
+        _, estimate = filter_measurement_cdr(tracker, cdr, settings.n_landmarks)
     except MalformedCloudError as err:
-        result.rejected += 1
-        result.first_rejection = result.first_rejection or str(err)
-        return None
-    if estimate is not None:
-        result.estimates += 1
-    return estimate
+        _rejected(result, err)
+        return []
+    if estimate is None:
+        return []
+    result.estimates += 1
+    return [("landmarks", estimate)]
+
+
+def _pose_filter_one(tracker, cdr: bytes, settings: ReplaySettings, result: ReplayResult) -> list[tuple[str, bytes]]:
+    """The landmarks, head_pose and transform answering one measurement (those the node publishes)."""
+    result.measurements += 1
+    try:
+        answer = filter_pose_measurement(tracker, parse_pointcloud2(cdr), settings.config.model,
+                                         settings.n_landmarks, f"face_{settings.parameters['face_id']}")
+    except MalformedCloudError as err:
+        _rejected(result, err)
+        return []
+    messages = [("landmarks", answer.landmarks)] if answer.landmarks is not None else []
+    messages += [(key, serialize_message(msg)) for key, msg in (("pose", answer.pose), ("transform", answer.transform))
+                 if msg is not None]
+    result.estimates += bool(messages)
+    return messages
+
+
+def _rejected(result: ReplayResult, err: Exception) -> None:
+    result.rejected += 1
+    result.first_rejection = result.first_rejection or str(err)

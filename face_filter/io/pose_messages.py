@@ -31,6 +31,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from face_filter.core.metrics import MM_PER_M
 from face_filter.core.pose_filters import POSE_FILTER_KINDS, PoseFilter, make_pose_filter
 from face_filter.core.pose_models import PoseFilterConfig
+from face_filter.core.pose_tracking import EnrollingPoseTracker
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
 from face_filter.data.sequence import open_database
 from face_filter.data.upna import CameraParameters, read_camera, read_table
@@ -76,7 +77,8 @@ def make_pose_tracker(filter_type: str, config: PoseFilterConfig, values: Mappin
     """A one-head pose filter (``implementation`` from ``values``) in a tracker with the node's
     :data:`~face_filter.io.filter_messages.TRACKER_FIELDS`."""
     pose_filter = make_pose_filter(filter_type, config, face_model_m, camera, values["implementation"])
-    return LandmarkTracker(pose_filter, **{attribute: float(values[name]) for name, attribute in TRACKER_FIELDS.items()})
+    return LandmarkTracker(pose_filter, **{attribute: float(values[name])
+                                           for name, attribute in TRACKER_FIELDS.items()})
 
 
 FACE_MODEL_SOURCES = ("dataset", "estimated")
@@ -116,6 +118,21 @@ def camera_from_parameters(values: Mapping[str, Any]) -> CameraParameters:
     if values["camera.path"]:
         return read_camera(values["camera.path"])
     return open_database(values["dataset"]).camera()
+
+
+def make_pose_face_tracker(filter_type: str, values: Mapping[str, Any], face_model_m: np.ndarray | None,
+                           camera=None):
+    """One face's tracker: ``make_pose_tracker`` with ``face_model_m``, or, when it is None
+    (``face_model.source`` estimated), an ``EnrollingPoseTracker`` over ``face_model.estimation_frames``.
+    The configuration is read from ``values`` when the filter is built, so a face enrolled after a live
+    parameter change gets the new values (the node keeps ``values`` current)."""
+    def build(model_m: np.ndarray) -> LandmarkTracker:
+        config = pose_config_from_parameters(values, PoseFilterConfig())
+        return make_pose_tracker(filter_type, config, values, model_m, camera)
+
+    if face_model_m is None:
+        return EnrollingPoseTracker(build, values["face_model.estimation_frames"])
+    return build(face_model_m)
 
 
 def decode_measurement(msg: Any, model: str, n_landmarks: int) -> np.ndarray:
@@ -166,20 +183,28 @@ def pose_from_message(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True)
 class PoseAnswer:
-    """What one measurement produced: the outcome and the messages to publish (None: nothing)."""
+    """What one measurement produced: the outcome and the messages to publish (None: nothing).
+    ``numerical_failure`` holds the error text when the filter failed and its tracker was reset."""
 
-    outcome: TrackOutcome
+    outcome: TrackOutcome | None
     landmarks: bytes | None = None
     pose: PoseWithCovarianceStamped | None = None
     transform: TransformStamped | None = None
+    numerical_failure: str = ""
 
 
 def filter_pose_measurement(tracker, msg: Any, model: str, n_landmarks: int, child_frame_id: str) -> PoseAnswer:
     """Decode, ``tracker.process``, encode (module docstring). ``tracker`` is a ``LandmarkTracker`` of a
     pose filter or a ``pose_tracking.EnrollingPoseTracker``. A malformed message raises
-    MalformedCloudError before the tracker is touched."""
+    MalformedCloudError before the tracker is touched. A numerical failure of the filter (a P that is
+    no longer positive definite for the UKF's Cholesky factor, a singular information matrix) resets
+    the tracker, which re-initialises from the next message, and answers nothing."""
     z = decode_measurement(msg, model, n_landmarks)
-    outcome = tracker.process(z, cloud_stamp_ns(msg))
+    try:
+        outcome = tracker.process(z, cloud_stamp_ns(msg))
+    except np.linalg.LinAlgError as err:
+        tracker.reset()
+        return PoseAnswer(None, numerical_failure=str(err))
     if not outcome.has_estimate:
         return PoseAnswer(outcome)
     pose_filter = tracker.filter

@@ -60,8 +60,8 @@ from face_filter.io.filter_messages import (CONFIG_FIELDS, TRACKER_FIELDS, apply
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.io.pointcloud_cdr import CdrPointCloud2, parse_pointcloud2
 from face_filter.io.pose_messages import (FACE_MODEL_SOURCES, POSE_CONFIG_FIELDS, camera_from_parameters,
-                                          check_pose_parameters,
-                                          face_model_from_parameters, filter_pose_measurement, make_pose_tracker,
+                                          check_pose_parameters, face_model_from_parameters,
+                                          filter_pose_measurement, make_pose_face_tracker,
                                           pose_config_from_parameters)
 from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
                                      run_node)
@@ -365,13 +365,7 @@ class FilterNode(Node):
         """A new face's tracker with the current configuration and parameters."""
         if not self.pose_model:
             return make_tracker(self.params["filter_type"], self.config, self.params)
-
-        def build(face_model_m):
-            return make_pose_tracker(self.params["filter_type"], self.config, self.params, face_model_m, self.camera)
-
-        if self.face_model_m is None:
-            return EnrollingPoseTracker(build, self.params["face_model.estimation_frames"])
-        return build(self.face_model_m)
+        return make_pose_face_tracker(self.params["filter_type"], self.params, self.face_model_m, self.camera)
 
     def _checked_tracker(self):
         """``_make_tracker``, a StartupError if the combination cannot be built (e.g. pose EKF, reference)."""
@@ -510,17 +504,13 @@ class FilterNode(Node):
 
     def _track_pose(self, face: FaceTrack, msg: CdrPointCloud2) -> TrackOutcome | None:
         """One pose step: landmarks/filtered, head_pose, head_pose/transform (and /tf). A numerical
-        failure of the filter (a non-positive-definite P in the UKF's Cholesky) resets that face's
-        tracker, which re-initialises from the next message; it is counted (``numerical_resets``)."""
-        try:
-            answer = filter_pose_measurement(face.tracker, msg, self.params["model"], self.params["n_landmarks"],
-                                             f"face_{face.face_id}")
-        except np.linalg.LinAlgError as err:
-            face.tracker.reset()
+        failure resets that face's tracker (``filter_pose_measurement``); counted as ``numerical_resets``."""
+        answer = filter_pose_measurement(face.tracker, msg, self.params["model"], self.params["n_landmarks"],
+                                         f"face_{face.face_id}")
+        if answer.numerical_failure:
             self.numerical_resets += 1
-            self.get_logger().warning(f"face {face.face_id!r}: pose filter failed numerically ({err}); reset",
-                                      throttle_duration_sec=WARNING_THROTTLE_S)
-            return None
+            self.get_logger().warning(f"face {face.face_id!r}: pose filter failed numerically "
+                                      f"({answer.numerical_failure}); reset", throttle_duration_sec=WARNING_THROTTLE_S)
         if answer.landmarks is not None:
             face.outputs.landmarks.publish(answer.landmarks)
         if answer.pose is not None:
