@@ -1,0 +1,71 @@
+"""io.pose_messages: pose → PoseWithCovarianceStamped / TransformStamped layout, and the shared step."""
+import numpy as np
+import pytest
+from std_msgs.msg import Header
+
+from face_filter.core.pose_filters import make_pose_filter
+from face_filter.core.pose_models import PoseFilterConfig
+from face_filter.core.rotations import exp_quat, matrix_from_quat
+from face_filter.core.tracker import LandmarkTracker
+from face_filter.data.face_model import synthetic_face_model
+from face_filter.io.pointcloud import landmarks_to_cloud
+from face_filter.io.pose_messages import (filter_pose_measurement, pose_config_from_parameters, pose_from_message,
+                                          pose_transform, pose_with_covariance)
+
+
+@pytest.fixture
+def initialised():
+    model_m = synthetic_face_model(1) / 1000.0
+    q = exp_quat(np.array([0.1, -0.2, 0.3]))
+    z = model_m @ matrix_from_quat(q).T + [0.01, -0.02, 0.6]
+    filt = make_pose_filter("ekf", PoseFilterConfig(), model_m)
+    filt.initialize(z)
+    return filt, q
+
+
+def test_pose_message_is_xyzw_and_the_6x6_block_row_major(initialised):
+    filt, q = initialised
+    header = Header(frame_id="cam")
+    header.stamp.sec = 5
+    msg = pose_with_covariance(filt, header)
+    assert (msg.header.frame_id, msg.header.stamp.sec) == ("cam", 5)
+    o = msg.pose.pose.orientation
+    np.testing.assert_allclose([o.x, o.y, o.z, o.w], [*q[1:], q[0]], atol=1e-12)   # exact pose: Kabsch recovers it
+    np.testing.assert_allclose([msg.pose.pose.position.x, msg.pose.pose.position.y, msg.pose.pose.position.z],
+                               [0.01, -0.02, 0.6], atol=1e-12)
+    cov = np.asarray(msg.pose.covariance).reshape(6, 6)
+    np.testing.assert_array_equal(cov, filt.P[:6, :6])     # x, y, z, rotX, rotY, rotZ = δT, δθ (camera axes)
+    assert cov[0, 5] == filt.P[0, 5] and cov[5, 0] == filt.P[5, 0]
+    T, q_back, cov_back = pose_from_message(msg)
+    np.testing.assert_array_equal(q_back, filt.quat)
+    np.testing.assert_array_equal(cov_back, cov)
+    transform = pose_transform(filt, header, "face_9")
+    assert transform.child_frame_id == "face_9" and transform.header.frame_id == "cam"
+    r = transform.transform.rotation
+    assert [r.x, r.y, r.z, r.w] == [o.x, o.y, o.z, o.w]
+    assert transform.transform.translation.z == msg.pose.pose.position.z
+
+
+def test_numerical_failure_resets_the_tracker_and_answers_nothing(initialised, monkeypatch):
+    filt, _ = initialised
+    tracker = LandmarkTracker(filt)
+    cloud = landmarks_to_cloud(filt.positions, 10, "cam")
+    assert filter_pose_measurement(tracker, cloud, "rigid_head_3d", 54, "face_0").pose is not None
+
+    def broken(z):
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
+
+    monkeypatch.setattr(filt, "update", broken)
+    answer = filter_pose_measurement(tracker, landmarks_to_cloud(filt.positions, 20, "cam"), "rigid_head_3d", 54,
+                                     "face_0")
+    assert answer.outcome is None and answer.pose is None and "positive definite" in answer.numerical_failure
+    assert tracker.last_stamp_ns is None and not filt.initialized   # the next message initialises
+
+
+def test_pose_config_from_parameters_maps_names():
+    config = pose_config_from_parameters({"model": "rigid_head_2d", "pose.pixel_noise_std": 2.0,
+                                          "pose.ukf.alpha": 0.5, "measurement_noise_std": 0.5}, PoseFilterConfig())
+    assert (config.model, config.pixel_noise_std, config.alpha) == ("rigid_head_2d", 2.0, 0.5)
+    assert config.measurement_noise_std == PoseFilterConfig().measurement_noise_std   # a landmark-model name
+    with pytest.raises(ValueError):
+        pose_config_from_parameters({"pose.ukf.alpha": 0.0}, PoseFilterConfig())
