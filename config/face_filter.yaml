@@ -21,7 +21,8 @@
     # ---- publisher_node: plays one sequence on landmarks/ground_truth and landmarks/measured --
     # (all read-only)
     dataset: ""                 # UPNA-layout root folder; "" = the embedded synthetic database
-    user: 1                     # user number, 1-based, [1, 99]
+                                # (also the pose filter nodes' face model and camera source)
+    user: 1                     # user number, 1-based, [1, 99] (pose filter nodes: whose face model)
     video: 1                    # video number, 1-based, [1, 99]
     face_model: ""              # path of a 54x3 model file (mm) replacing ROOT/User_XX/user_XX_model3D.txt; "" = none
     fps: 30.0                   # Hz, [0.1, 10000.0]; frame k is stamped start + round(k * 1e9 / fps) ns
@@ -32,6 +33,10 @@
     wait_for_subscribers: 0     # start once each topic has this many matched subscribers, [0, 1000]
     wait_for_measured_subscribers: 0  # ... and landmarks/measured at least this many, [0, 1000]
     frame_id: camera_optical_frame    # header.frame_id (x right, y down, z forward)
+    publish_2d: false           # also publish landmarks/measured_2d: FLOAT32 u, v (px) = pinhole projection of
+                                # the truth by the dataset's Camera_parameters.mat + pixel noise
+    pixel_noise_std: 1.0        # sigma_px, px, [0.0, 100.0]; same seed = the pose2d experiment's noise
+    wait_for_measured_2d_subscribers: 0  # with publish_2d: ... and landmarks/measured_2d this many, [0, 1000]
 
     # ---- shared by publisher_node and the filter nodes -------------------------------------------
     measurement_noise_std: 0.001  # sigma_m, m, [0.0, 1.0]. publisher: std of the Gaussian noise it adds
@@ -92,6 +97,48 @@
       d_cutoff: 1.0             # Hz, [1.0e-06, 10000.0]; low-pass of the speed estimate
       scale_by_face_size: false # MediaPipe-style: speed in face sizes/s (face size = mean x/y extent of the cloud)
     diagnostics_period_s: 1.0   # period of /diagnostics, s, [0.05, 60.0]. read-only
+
+    # ---- filter nodes, head pose (issue 4; docs/POSE.md > In the node) ---------------------------
+    # model: rigid_head_3d (input landmarks/measured) | rigid_head_2d (input landmarks/measured_2d, u v px)
+    # publishes landmarks/filtered = R m + T (var_* = diag(J P J^T), m^2), head_pose
+    # (geometry_msgs/PoseWithCovarianceStamped: quaternion x y z w; 6x6 covariance on x y z rotX rotY rotZ,
+    # m^2 / rad^2, rotations about the camera axes), head_pose/transform (geometry_msgs/TransformStamped,
+    # child frame face_<id>), /tf too when tf2_ros is importable. The landmark-model noise names above
+    # (measurement_noise_std, ...) do not apply to the pose models: they have their own pose.* below.
+    # dataset and user (above, shared with the publisher) give the face model and camera by default.
+    face_model.source: dataset  # dataset (face_model.path, or dataset/user's model) | estimated (3D only:
+                                # generalized Procrustes over each face's first K frames; nothing is
+                                # published for the first K-1). read-only
+    face_model.path: ""         # 54x3 model file, mm (UPNA user_XX_model3D.txt); "" = dataset/user's. read-only
+    face_model.estimation_frames: 10  # K, frames, [2, 10000]. read-only
+    camera.path: ""             # rigid_head_2d: a Camera_parameters.mat; "" = dataset's. read-only
+    camera.fx: 0.0              # px, [0.0, 1000000.0]; all four > 0 = these intrinsics,
+    camera.fy: 0.0              #   all four 0 = from camera.path / dataset. read-only
+    camera.cx: 0.0
+    camera.cy: 0.0
+    pose.measurement_noise_std: 0.001      # rigid_head_3d sigma_m, m, [1e-06, 1.0]; R = sigma_m^2 I
+    pose.pixel_noise_std: 1.0              # rigid_head_2d sigma_px, px, [0.001, 100.0]; R = sigma_px^2 I
+    pose.acceleration_noise_std: 0.3       # sigma_a, white linear acceleration, m/s^2, [1e-06, 1000.0]
+    pose.angular_acceleration_noise_std: 1.0  # sigma_alpha, white angular acceleration, rad/s^2, [1e-06, 1000.0]
+    pose.velocity_noise_std: 0.1           # sigma_v, initial velocity prior, m/s, [1e-06, 100.0]
+    pose.angular_velocity_noise_std: 0.5   # sigma_omega, initial angular velocity prior, rad/s, [1e-06, 100.0]
+    pose.ukf.alpha: 1.0                    # pose UKF Merwe alpha, [1e-06, 1.0] (n = 12; see docs/POSE.md)
+    pose.ukf.beta: 2.0                     # [0.0, 10.0]
+    pose.ukf.kappa: 0.0                    # [-2.0, 100.0]
+    #   (pose.* change live; a new sigma_v / sigma_omega applies at the next initialisation)
+
+    # ---- filter nodes, several faces (every model) --------------------------------------------
+    face_id_source: none        # none (one face) | frame_id (face_<id> suffix of header.frame_id on the one
+                                # input topic) | namespace (subscribe <faces_namespace>/<id>/landmarks/measured,
+                                # or .../measured_2d, found every face_discovery_period_s). read-only
+    face_id: "0"                # face_id_source none: the face's id (child frame face_<face_id>). read-only
+    faces_namespace: /humans/faces  # per-face outputs <faces_namespace>/<id>/landmarks/filtered, .../head_pose,
+                                    # .../head_pose/transform (ROS4HRI); namespace mode's inputs. read-only
+    face_timeout_s: 2.0         # s, [0.01, 3600.0]; a face silent this long is dropped (tracker, publishers). read-only
+    face_discovery_period_s: 0.5  # s, [0.01, 60.0]; namespace mode's topic scan. read-only
+    camera_frame_id: camera_optical_frame  # frame_id mode: outputs' frame when a measurement's frame is only
+                                           # face_<id> (else the part before /face_<id>). read-only
+    broadcast_tf: true          # pose models: also send head_pose/transform on /tf if tf2_ros imports. read-only
 
     # ---- evaluator_node ------------------------------------------------------------------------
     # Subscribes landmarks/ground_truth, measured_topic and estimate_topics (raw CDR), records them

@@ -28,6 +28,14 @@ stale and jumping stamps) live in :mod:`face_filter.core.tracker`; this node dec
 - Noise, UKF, ``dt``, ``reset_jump_s``, ``max_gap_s``, ``hybrid.*`` and ``one_euro.*`` parameters
   change live; the rest (``gating.*``, ``robust.*``, ``adaptive.*`` too: they decide which filter
   object is built) are read-only.
+
+Head pose (issue 4, docs/POSE.md › In the node): ``model`` ``rigid_head_3d`` (input
+``landmarks/measured``) or ``rigid_head_2d`` (``landmarks/measured_2d``, u, v px) runs a pose filter
+(``filter_type`` ekf or ukf; :mod:`face_filter.io.pose_messages`: ``landmarks/filtered``
+reconstructed from the pose, ``head_pose``, ``head_pose/transform``, /tf when tf2_ros imports); the
+parameters are the ``pose.*`` (live), ``face_model.*``, ``camera.*``, ``dataset`` and ``user`` of
+:data:`POSE_PARAM_SPECS`. Several faces (every model): ``face_id_source`` and the rest of
+:data:`face_filter.nodes.faces.FACE_PARAM_SPECS`, one tracker per face (:mod:`face_filter.nodes.faces`).
 """
 from __future__ import annotations
 
