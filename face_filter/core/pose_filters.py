@@ -26,7 +26,6 @@ removed: the EKF in information form, the UKF with the Woodbury identity.
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from face_filter.core.filters import centered_weighted_mean, merwe_weights
 from face_filter.core.geometry import rotation_to_upna_angles
@@ -341,8 +340,11 @@ class ReferencePoseUKF(PoseFilter):
             raise ValueError("the reference (filterpy) pose UKF runs one head: batch_shape must be ()")
         super().__init__(config, face_model_m, camera)
 
-    def _filterpy(self) -> UnscentedKalmanFilter:
-        """A filterpy UKF loaded with the current (x, P) and sigma points drawn from them."""
+    def _filterpy(self):
+        """A filterpy UKF loaded with the current (x, P) and sigma points drawn from them (filterpy is
+        imported here: it pulls in scipy.stats, ≈ 1 s, which the fast filters and the node never need)."""
+        from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
         c = self.config
         points = MerweScaledSigmaPoints(ERROR_STATE_DIM, c.alpha, c.beta, c.kappa, subtract=_sigma_offset)
         ukf = UnscentedKalmanFilter(dim_x=ERROR_STATE_DIM, dim_z=self.n_landmarks * self.model.measurement_dim,
@@ -358,7 +360,7 @@ class ReferencePoseUKF(PoseFilter):
     def _hx(self, x: np.ndarray, visible: np.ndarray) -> np.ndarray:
         return self.model.measure(HeadState.from_vector(x), self.face_model_m)[visible].ravel()
 
-    def _load(self, ukf: UnscentedKalmanFilter) -> None:
+    def _load(self, ukf) -> None:
         if self.initialized:
             self.state, self.P = HeadState.from_vector(ukf.x), symmetric(ukf.P)
 

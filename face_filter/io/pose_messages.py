@@ -33,8 +33,6 @@ from face_filter.core.pose_filters import POSE_FILTER_KINDS, PoseFilter, make_po
 from face_filter.core.pose_models import PoseFilterConfig
 from face_filter.core.pose_tracking import EnrollingPoseTracker
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
-from face_filter.data.sequence import open_database
-from face_filter.data.upna import CameraParameters, read_camera, read_table
 from face_filter.io.filter_messages import (TRACKER_FIELDS, estimate_cdr, require_unpadded,
                                            robust_options_from_parameters)
 from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_pixels, cloud_to_points
@@ -90,6 +88,9 @@ def face_model_from_parameters(values: Mapping[str, Any]) -> np.ndarray | None:
     ``face_model.path``, or (path empty) ``ROOT/User_XX/user_XX_model3D.txt`` of ``dataset`` ('' =
     the embedded synthetic database) and ``user``; None for ``estimated`` (built from the first
     ``face_model.estimation_frames`` frames, 3D only). ValueError (``DatasetError``) with the file's name."""
+    from face_filter.data.sequence import open_database   # scipy.io: only pose nodes pay its ~0.2 s import
+    from face_filter.data.upna import read_table
+
     source = values["face_model.source"]
     if source == "estimated":
         if values["model"] == "rigid_head_2d":
@@ -105,10 +106,13 @@ def face_model_from_parameters(values: Mapping[str, Any]) -> np.ndarray | None:
     return model_mm / MM_PER_M
 
 
-def camera_from_parameters(values: Mapping[str, Any]) -> CameraParameters:
+def camera_from_parameters(values: Mapping[str, Any]):
     """Pinhole intrinsics (px): ``camera.fx``, ``fy``, ``cx``, ``cy`` when all four are > 0; when all
     are 0, ``camera.path`` (a Camera_parameters.mat) or, path empty, ``dataset``'s
     ``ROOT/Camera_parameters.mat``. ValueError for a mix of set and unset values."""
+    from face_filter.data.sequence import open_database   # as in face_model_from_parameters
+    from face_filter.data.upna import CameraParameters, read_camera
+
     intrinsics = [float(values[name]) for name in CAMERA_INTRINSICS]
     if all(v > 0 for v in intrinsics):
         return CameraParameters(focal_length=intrinsics[:2], principal_point=intrinsics[2:])
