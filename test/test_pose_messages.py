@@ -69,3 +69,74 @@ def test_pose_config_from_parameters_maps_names():
     assert config.measurement_noise_std == PoseFilterConfig().measurement_noise_std   # a landmark-model name
     with pytest.raises(ValueError):
         pose_config_from_parameters({"pose.ukf.alpha": 0.0}, PoseFilterConfig())
+
+
+def test_a_diverged_state_resets_instead_of_raising_on_encode(initialised, monkeypatch):
+    import dataclasses
+    filt, _ = initialised
+    tracker = LandmarkTracker(filt)
+    assert filter_pose_measurement(tracker, landmarks_to_cloud(filt.positions, 10, "cam"), "rigid_head_3d", 54,
+                                   "face_0").pose is not None
+
+    def diverging(z):
+        filt.state = dataclasses.replace(filt.state, position_m=np.array([0.0, 0.0, 1e39]))  # beyond float32
+        return np.array(1.0)
+
+    monkeypatch.setattr(filt, "update", diverging)
+    answer = filter_pose_measurement(tracker, landmarks_to_cloud(np.zeros((54, 3)), 20, "cam"), "rigid_head_3d", 54,
+                                     "face_0")
+    assert answer.outcome is None and answer.landmarks is None and "diverged" in answer.numerical_failure
+    assert not filt.initialized
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+@pytest.mark.parametrize("model", ["rigid_head_3d", "rigid_head_2d"])
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+def test_hostile_values_never_raise_anything_but_malformed(model, kind):
+    """Scaled (0, 1e-30 ... 3e37), collapsed, random, partly or wholly NaN frames and stamp jumps:
+    every message is answered, reset or rejected; none raises. Seed 6 drives a filter past float32
+    (landmarks of 1e39 m), which raised in the encoder before the divergence reset."""
+    from rclpy.serialization import serialize_message
+
+    from face_filter.core.pose_models import project
+    from face_filter.data.sequence import ground_truth_m, open_database
+    from face_filter.io.pointcloud import MalformedCloudError, pixels_to_cloud
+    from face_filter.io.pointcloud_cdr import parse_pointcloud2
+    from face_filter.io.pose_messages import make_pose_face_tracker
+    from face_filter.nodes.filter_node import filter_param_specs
+
+    db = open_database()
+    camera = db.camera()
+    truth = ground_truth_m(db, 1, 1)
+    base = truth if model == "rigid_head_3d" else project(truth, camera.focal_length, camera.principal_point)
+    encode = landmarks_to_cloud if model == "rigid_head_3d" else pixels_to_cloud
+    values = {s.name: s.default for s in filter_param_specs(None)} | {"model": model, "filter_type": kind}
+    tracker = make_pose_face_tracker(kind, values, db.face_model(1) / 1000.0, camera)
+    rng = np.random.default_rng(6)
+    answered = failures = 0
+    for k in range(1500):
+        z = base[k % len(base)].copy()
+        r = rng.random()
+        if r < 0.15:
+            z = z * rng.choice([1e-30, 1e-6, 0.0, -1.0, 1e6, 3e37])
+        elif r < 0.3:
+            z[rng.random(54) < rng.random()] = np.nan
+        elif r < 0.4:
+            z[:] = z[0]
+        elif r < 0.5:
+            z = rng.normal(scale=rng.choice([1e-3, 1.0, 1e4]), size=z.shape)
+        elif r < 0.55:
+            z[:] = np.nan
+        stamp_ns = 10**9 + k * 33_333_333 + (int(rng.integers(-2e9, 2e9)) if rng.random() < 0.05 else 0)
+        try:
+            cdr = serialize_message(encode(z.astype(np.float32).astype(float), max(stamp_ns, 0), "cam"))
+        except ValueError:      # ±Inf after the float32 cast: not a message anyone can send
+            continue
+        try:
+            answer = filter_pose_measurement(tracker, parse_pointcloud2(cdr), model, 54, "face_0")
+        except MalformedCloudError:
+            continue
+        answered += answer.landmarks is not None
+        failures += bool(answer.numerical_failure)
+    assert answered > 1000
+    print(f"{model} {kind}: {answered} answered, {failures} numerical resets")

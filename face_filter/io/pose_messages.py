@@ -185,6 +185,16 @@ def pose_from_message(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6))
 
 
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
+
+
+def _representable(pose_filter: PoseFilter) -> bool:
+    """True when the landmarks and their variances fit float32 (NaN or beyond: the filter diverged)."""
+    return bool(np.all(np.abs(pose_filter.positions) < _FLOAT32_MAX)
+                and np.all(np.abs(pose_filter.position_variances) < _FLOAT32_MAX)
+                and np.all(np.isfinite(pose_filter.P)))
+
+
 @dataclass(frozen=True)
 class PoseAnswer:
     """What one measurement produced: the outcome and the messages to publish (None: nothing).
@@ -201,8 +211,9 @@ def filter_pose_measurement(tracker, msg: Any, model: str, n_landmarks: int, chi
     """Decode, ``tracker.process``, encode (module docstring). ``tracker`` is a ``LandmarkTracker`` of a
     pose filter or a ``pose_tracking.EnrollingPoseTracker``. A malformed message raises
     MalformedCloudError before the tracker is touched. A numerical failure of the filter (a P that is
-    no longer positive definite for the UKF's Cholesky factor, a singular information matrix) resets
-    the tracker, which re-initialises from the next message, and answers nothing."""
+    no longer positive definite for the UKF's Cholesky factor, a singular information matrix, or a
+    state that diverged beyond what the float32 messages can carry, as absurd inputs can drive it)
+    resets the tracker, which re-initialises from the next message, and answers nothing."""
     z = decode_measurement(msg, model, n_landmarks)
     try:
         outcome = tracker.process(z, cloud_stamp_ns(msg))
@@ -212,6 +223,9 @@ def filter_pose_measurement(tracker, msg: Any, model: str, n_landmarks: int, chi
     if not outcome.has_estimate:
         return PoseAnswer(outcome)
     pose_filter = tracker.filter
+    if pose_filter.initialized and not _representable(pose_filter):
+        tracker.reset()
+        return PoseAnswer(None, numerical_failure="the pose diverged (landmarks or covariance not finite in float32)")
     landmarks = estimate_cdr(pose_filter, msg.header)
     if not pose_filter.initialized:
         return PoseAnswer(outcome, landmarks)
