@@ -135,6 +135,7 @@
     faces_namespace: /humans/faces  # per-face outputs <faces_namespace>/<id>/landmarks/filtered, .../head_pose,
                                     # .../head_pose/transform (ROS4HRI); namespace mode's inputs. read-only
     face_timeout_s: 2.0         # s, [0.01, 3600.0]; a face silent this long is dropped (tracker, publishers). read-only
+    max_faces: 64               # faces held at once, [1, 10000]; a further new face is rejected (counted). read-only
     face_discovery_period_s: 0.5  # s, [0.01, 60.0]; namespace mode's topic scan. read-only
     camera_frame_id: camera_optical_frame  # frame_id mode: outputs' frame when a measurement's frame is only
                                            # face_<id> (else the part before /face_<id>). read-only

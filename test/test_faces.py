@@ -1,8 +1,8 @@
 """core.faces: face ids from frame and topic names, the per-face registry and its timeout (no ROS)."""
 import pytest
 
-from face_filter.core.faces import (FaceRegistry, check_namespace_prefix, face_from_frame_id, face_from_topic,
-                                    face_topic)
+from face_filter.core.faces import (FaceRegistry, TooManyFacesError, check_namespace_prefix, face_from_frame_id,
+                                    face_from_topic, face_topic)
 
 
 @pytest.mark.parametrize("frame_id, expected", [
@@ -61,3 +61,16 @@ def test_registry_creates_on_first_sight_and_drops_after_timeout():
 def test_registry_timeout_must_be_positive():
     with pytest.raises(ValueError, match="timeout must be > 0"):
         FaceRegistry(factory=str, timeout_s=0.0)
+
+
+def test_registry_capacity_rejects_a_new_face_until_one_times_out():
+    registry = FaceRegistry(factory=str.upper, timeout_s=1.0, capacity=2)
+    registry.seen("a", 0)
+    registry.seen("b", 0)
+    with pytest.raises(TooManyFacesError, match="2 faces are tracked"):
+        registry.seen("c", 10)
+    assert registry.seen("a", 10) == "A" and registry.created == 2      # known faces still pass
+    registry.expire(1_000_000_001)                                       # b timed out, a not
+    assert registry.seen("c", 1_000_000_001) == "C" and list(registry.entries) == ["a", "c"]
+    with pytest.raises(ValueError, match="capacity must be >= 1"):
+        FaceRegistry(factory=str, timeout_s=1.0, capacity=0)

@@ -161,3 +161,19 @@ def test_frame_id_pose_faces_each_equal_to_a_single_face_run_and_dropped(ros_con
                 np.testing.assert_allclose(T, oracle.filter.position_m, rtol=1e-12)
                 np.testing.assert_allclose(q, oracle.filter.quat, rtol=0, atol=1e-12)
                 np.testing.assert_allclose(cov, oracle.filter.pose_covariance, rtol=1e-9, atol=1e-20)
+
+
+def test_a_new_face_beyond_max_faces_is_rejected_and_counted(ros_context):
+    node = node_with(ros_context, face_id_source="frame_id", max_faces=1)
+    client = Client(ros_context, node)
+    client.listen("a", "/humans/faces/a/landmarks/filtered", PointCloud2, cloud_to_points)
+    pub = client.client.create_publisher(PointCloud2, "landmarks/measured", QOS)
+    spin_until(client.executor, lambda: pub.get_subscription_count() >= 1, what="matching")
+    (s0, z0), (s1, z1) = face_frames("a", range(2))
+    pub.publish(landmarks_to_cloud(z0, s0, "face_a"))
+    pub.publish(landmarks_to_cloud(z1, s0, "face_b"))       # a second face: over the limit
+    pub.publish(landmarks_to_cloud(z1, s1, "face_a"))
+    diagnostics = client.wait_diagnostics("received", "3")
+    assert diagnostics["rejected"] == "1" and diagnostics["faces_created"] == "1"
+    assert list(node.faces.entries) == ["a"] and node.faces.entries["a"].tracker.counts.updated == 1
+    assert "max_faces" in node.last_rejection

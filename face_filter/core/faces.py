@@ -14,7 +14,9 @@ allows), so it can be put back into a topic or frame name unchanged.
   ``/humans/faces/3/landmarks/measured``.
 
 Timeout rule: a face last seen at t_last is dropped at the first ``expire(now)`` with
-now − t_last > timeout (integer nanoseconds, like ``core.tracker``'s thresholds).
+now − t_last > timeout (integer nanoseconds, like ``core.tracker``'s thresholds). At most
+``capacity`` faces are held: a new face beyond that raises :class:`TooManyFacesError` (a stream of
+made-up ids cannot grow the node without bound).
 """
 from __future__ import annotations
 
@@ -30,6 +32,10 @@ _ID = r"[A-Za-z0-9_]+"
 _FRAME_RE = re.compile(rf"(?:(?P<camera>.*)/)?face_(?P<id>{_ID})")
 
 Entry = TypeVar("Entry")
+
+
+class TooManyFacesError(ValueError):
+    """A new face while the registry holds ``capacity`` faces."""
 
 
 def face_from_frame_id(frame_id: str) -> tuple[str, str] | None:
@@ -64,6 +70,7 @@ class FaceRegistry(Generic[Entry]):
 
     factory: Callable[[str], Entry]
     timeout_s: float
+    capacity: int = 64
     entries: dict[str, Entry] = field(default_factory=dict)
     last_seen_ns: dict[str, int] = field(default_factory=dict)
     created: int = 0
@@ -72,11 +79,17 @@ class FaceRegistry(Generic[Entry]):
     def __post_init__(self) -> None:
         if not self.timeout_s > 0:
             raise ValueError(f"face timeout must be > 0 s, got {self.timeout_s!r}")
+        if self.capacity < 1:
+            raise ValueError(f"face capacity must be >= 1, got {self.capacity!r}")
 
     def seen(self, face_id: str, now_ns: int) -> Entry:
-        """The entry of ``face_id`` (created now if new), marked as seen at ``now_ns``."""
+        """The entry of ``face_id`` (created now if new), marked as seen at ``now_ns``;
+        TooManyFacesError for a new face when ``capacity`` are held."""
         entry = self.entries.get(face_id)
         if entry is None:
+            if len(self.entries) >= self.capacity:
+                raise TooManyFacesError(f"face {face_id!r} is new but {self.capacity} faces are tracked "
+                                        f"(max_faces); it is ignored until one times out")
             entry = self.entries[face_id] = self.factory(face_id)
             self.created += 1
         self.last_seen_ns[face_id] = int(now_ns)

@@ -14,7 +14,8 @@
   for ``rigid_head_2d``) it has not yet; it unsubscribes when the topic has no publisher left.
 
 In both multi-face modes a face's tracker and publishers are created at its first message and dropped
-after ``face_timeout_s`` without one (counted in /diagnostics as ``faces_dropped``); the outputs are
+after ``face_timeout_s`` without one (counted in /diagnostics as ``faces_dropped``); at most
+``max_faces`` are held (a message of a further new face is rejected and counted); the outputs are
 ``<faces_namespace>/<id>/landmarks/filtered``, ``<faces_namespace>/<id>/head_pose`` and
 ``<faces_namespace>/<id>/head_pose/transform``. The pose models broadcast the transform on /tf too
 when ``broadcast_tf`` is set and ``tf2_ros`` can be imported (native installs; tf2 is not on PyPI).
@@ -47,6 +48,8 @@ FACE_PARAM_SPECS = (
               "face <id> are <faces_namespace>/<id>/...", read_only=True),
     ParamSpec("face_timeout_s", 2.0, "A face not heard from for this long is dropped (tracker, publishers), s",
               low=0.01, high=3600.0, read_only=True),
+    ParamSpec("max_faces", 64, "Most faces tracked at once; a new face beyond it is rejected (counted) until "
+              "one times out", low=1, high=10_000, read_only=True),
     ParamSpec("face_discovery_period_s", 0.5, "Period of the topic discovery in namespace mode, s",
               low=0.01, high=60.0, read_only=True),
     ParamSpec("camera_frame_id", "camera_optical_frame",

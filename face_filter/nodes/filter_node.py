@@ -54,7 +54,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
 
-from face_filter.core.faces import FaceRegistry, check_namespace_prefix, face_from_frame_id, face_from_topic
+from face_filter.core.faces import (FaceRegistry, TooManyFacesError, check_namespace_prefix, face_from_frame_id,
+                                   face_from_topic)
 from face_filter.core.filters import FILTER_TYPES, IMPLEMENTATIONS
 from face_filter.core.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS
 from face_filter.core.models import MODEL_NAMES, FilterConfig
@@ -282,7 +283,7 @@ class FilterNode(Node):
         self.input_topic = "landmarks/measured_2d" if self.params["model"] == "rigid_head_2d" else "landmarks/measured"
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.tf = tf_broadcaster(self, self.params["broadcast_tf"]) if self.pose_model else None
-        self.faces = FaceRegistry(self._new_face, self.params["face_timeout_s"])
+        self.faces = FaceRegistry(self._new_face, self.params["face_timeout_s"], self.params["max_faces"])
         self.dropped_counts = TrackerCounts()
         self.face_subscriptions: dict[str, object] = {}
         self.single: FaceTrack | None = None
@@ -460,7 +461,7 @@ class FilterNode(Node):
                 outcome, estimate = filter_parsed_measurement(face.tracker, msg, self.params["n_landmarks"])
                 if estimate is not None:
                     face.outputs.landmarks.publish(estimate)
-        except MalformedCloudError as err:
+        except (MalformedCloudError, TooManyFacesError) as err:
             self._reject(str(err))
             return
         if outcome is not None:
@@ -487,7 +488,7 @@ class FilterNode(Node):
         return answer.outcome
 
     def _reject(self, reason: str) -> None:
-        """Count a malformed message and warn (throttled)."""
+        """Count a malformed message (or one of a face beyond max_faces) and warn (throttled)."""
         self.rejected += 1
         self.window.rejected += 1
         self.last_rejection = reason
