@@ -84,6 +84,14 @@ def run_schedule(client: Client, send, frames: dict[str, list]) -> None:
         client.spin(0.015)
 
 
+def assert_leading_frames_only_missing(received: dict, face_messages: list) -> None:
+    """A face's output publisher is created at its first message, so the first estimates can go out
+    before the test's subscription matched it (volatile QoS); after that, none may be missing."""
+    stamps = [stamp_ns for stamp_ns, _ in face_messages]
+    assert sorted(received) == stamps[len(stamps) - len(received):]
+    assert len(received) >= len(stamps) // 2
+
+
 def node_with(context, **params) -> FilterNode:
     overrides = [Parameter("diagnostics_period_s", value=0.1), Parameter("face_timeout_s", value=TIMEOUT_S)]
     overrides += [Parameter(name.replace("__", "."), value=value) for name, value in params.items()]
@@ -119,7 +127,7 @@ def test_namespace_three_faces_each_equal_to_a_single_face_run_and_dropped_after
     for face, face_messages in frames.items():
         oracle = LandmarkTracker(make_filter("ukf", config, N))
         received = client.outputs[face]
-        assert len(received) >= len(face_messages) - 1   # the very first may precede the output's matching
+        assert_leading_frames_only_missing(received, face_messages)
         for stamp_ns, z in face_messages:
             oracle.process(z, stamp_ns)
             if stamp_ns in received:
@@ -152,7 +160,7 @@ def test_frame_id_pose_faces_each_equal_to_a_single_face_run_and_dropped(ros_con
     for face, face_messages in frames.items():
         oracle = LandmarkTracker(make_pose_filter("ekf", PoseFilterConfig(), model_m))
         received = client.outputs[face]
-        assert len(received) >= len(face_messages) - 1
+        assert_leading_frames_only_missing(received, face_messages)
         for stamp_ns, z in face_messages:
             oracle.process(z, stamp_ns)
             if stamp_ns in received:
