@@ -254,6 +254,8 @@ def test_without_tf2_ros_or_broadcast_tf_false_no_broadcaster(ros_context, monke
     ({"model": "rigid_head_3d", "face_model.path": "/nonexistent/model.txt"}, ["face_model", "/nonexistent/model.txt"]),
     ({"model": "rigid_head_3d", "n_landmarks": 53}, ["53"]),
     ({"face_id_source": "namespace", "faces_namespace": "humans/faces"}, ["faces_namespace", "absolute"]),
+    ({"model": "rigid_head_3d", "filter_type": "hybrid"}, ["filter_type 'hybrid'", "ekf or ukf"]),
+    ({"model": "rigid_head_2d", "gating.probability": 0.997}, ["gating", "pose models have none"]),
 ])
 def test_bad_pose_and_face_parameters_are_one_line_startup_errors(ros_context, params, words):
     with pytest.raises(StartupError) as error:
