@@ -31,7 +31,7 @@ from face_filter.nodes.filter_node import FilterNode
 N = 54
 T0_NS = 1_700_000_000_000_000_000
 FRAME_NS = 33_333_333
-TIMEOUT_S = 0.5
+TIMEOUT_S = 1.5   # well above a loaded machine's stalls (0.5 s let a face time out mid-schedule at load 7)
 # Face -> the steps at which it sends a frame: a and b overlap, b and c overlap, a vanishes first.
 SCHEDULE = {"a": range(0, 20), "b": range(10, 30), "c": range(20, 40)}
 QOS = landmark_qos("reliable", 100)
@@ -116,10 +116,10 @@ def test_namespace_three_faces_each_equal_to_a_single_face_run_and_dropped_after
         publishers[face].publish(landmarks_to_cloud(z, stamp_ns, "camera_optical_frame"))
 
     run_schedule(client, send, frames)
-    # a vanished at step 19: it is dropped while c is still live or right after.
-    diagnostics = client.wait_diagnostics("faces_dropped", "3", timeout_s=5.0)
+    # a vanished at step 19, b at 29, c at 39: each is dropped face_timeout_s after its last message.
+    diagnostics = client.wait_diagnostics("faces_dropped", "3", timeout_s=15.0)
     assert diagnostics["faces_created"] == "3" and diagnostics["faces_active"] == "0"
-    assert any(d.get("faces_active") == "2" for d in client.diagnostics)   # they did overlap
+    assert max(int(d.get("faces_active", 0)) for d in client.diagnostics) >= 2   # they did overlap
     assert diagnostics["received"] == str(sum(map(len, SCHEDULE.values())))
     assert node.faces.entries == {}
     assert all(client.client.count_publishers(f"/humans/faces/{f}/landmarks/filtered") == 0 for f in SCHEDULE)
@@ -154,7 +154,7 @@ def test_frame_id_pose_faces_each_equal_to_a_single_face_run_and_dropped(ros_con
 
     pub.publish(landmarks_to_cloud(frames["a"][0][1], T0_NS, "camera_optical_frame"))  # names no face: rejected
     run_schedule(client, send, frames)
-    diagnostics = client.wait_diagnostics("faces_dropped", "3", timeout_s=5.0)
+    diagnostics = client.wait_diagnostics("faces_dropped", "3", timeout_s=15.0)
     assert diagnostics["faces_created"] == "3" and diagnostics["rejected"] == "1"
     model_m = db.face_model(1) / 1000.0
     for face, face_messages in frames.items():
