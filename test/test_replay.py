@@ -232,16 +232,26 @@ def test_replay_equals_the_live_ukf_node_byte_for_byte(tmp_path, input_bag, para
     """The bag's measurement bytes published to a ukf_node subprocess started with the same
     parameter file: every estimate it publishes equals replay's, header, layout and data bytes."""
     replayed = _replayed(input_bag, tmp_path / "out", params_file)
-    node = launch("ukf_node", "--ros-args", "--params-file", str(params_file))
+    live = _live_estimates(launch, ros_env, "ukf_node", params_file, input_bag, len(replayed))
+    assert len(live) == len(replayed)
+    _assert_same_estimates(live, replayed)
+
+
+def _live_estimates(launch, ros_env, executable: str, params_file: Path, input_bag: Path, count: int) -> list:
+    """The estimates a live node, started with ``params_file``, publishes for the bag's measurements."""
+    node = launch(executable, "--ros-args", "--params-file", str(params_file))
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
     try:
-        live = _play_through_node(context, [m.data for m in iter_bag_messages(input_bag, [MEASURED])],
-                                  len(replayed))
+        live = _play_through_node(context, [m.data for m in iter_bag_messages(input_bag, [MEASURED])], count)
     finally:
         context.try_shutdown()
     assert node.proc.poll() is None, node.stderr()
-    assert len(live) == len(replayed)
+    return live
+
+
+def _assert_same_estimates(live: list, replayed: list) -> None:
+    """Header, layout and data bytes equal, message by message."""
     for got, want in zip(live, replayed):
         assert (got.header, got.fields, got.point_step, got.width, got.is_dense) == \
                (want.header, want.fields, want.point_step, want.width, want.is_dense)
@@ -297,19 +307,9 @@ def test_replay_equals_the_live_filter_node_byte_for_byte(tmp_path, input_bag, f
         assert tracker.filter.config == OneEuroConfig(0.5, 60.0, 1.0, True)
     replay_bag(input_bag, tmp_path / "out", settings)
     replayed = [deserialize_message(m.data, PointCloud2) for m in iter_bag_messages(tmp_path / "out", [FILTERED])]
-    node = launch("filter_node", "--ros-args", "--params-file", str(path))
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
-    try:
-        live = _play_through_node(context, [m.data for m in iter_bag_messages(input_bag, [MEASURED])],
-                                  len(replayed))
-    finally:
-        context.try_shutdown()
-    assert node.proc.poll() is None, node.stderr()
+    live = _live_estimates(launch, ros_env, "filter_node", path, input_bag, len(replayed))
     assert len(live) == len(replayed) == len(_measurement_stamps_ns()) - 2
-    for got, want in zip(live, replayed):
-        assert got.header == want.header and got.fields == want.fields
-        assert bytes(got.data) == bytes(want.data)
+    _assert_same_estimates(live, replayed)
     variances = cloud_to_points(replayed[-1], FIELDS)[:, 3:]
     assert np.isnan(variances).all() == (filter_type == "one_euro")
 
