@@ -21,7 +21,7 @@ from face_filter.data.synthetic import (
     synthetic_pose,
     synthetic_sequence,
 )
-from face_filter.data.upna import DatasetError, UpnaDatabase
+from face_filter.data.upna import DatasetError, UpnaDatabase, sequence_path
 
 POSE_NAMES = ["Tx", "Ty", "Tz", "Roll", "Yaw", "Pitch"]
 
@@ -211,3 +211,18 @@ def test_embedded_dataset_is_generated_once(tmp_path, monkeypatch):
     assert db.users() == list(range(1, 11)) and db.videos(10) == list(range(1, 13))
     np.testing.assert_array_equal(db.landmarks_2d(4, 8), synthetic_sequence(4, 8).landmarks_2d_px)
     assert db.pose(10, 12).shape == (300, 6)
+
+
+def test_a_cache_written_by_another_generator_is_regenerated(tmp_path, capsys):
+    """The marker alone cannot tell generator versions apart: a development cache of an earlier
+    generator once passed it, and skewed every figure measured on it by ~1 %."""
+    root = tmp_path / "db"
+    ensure_database(root, users=1, videos=2, frames=10, fps=30.0, seed=0)
+    current = sequence_path(root, 1, 1, "groundtruth3D").read_text()
+    sequence_path(root, 1, 1, "groundtruth3D").write_text(current.replace("\t", "\t0", 1))  # an older generator's file
+    assert ensure_database(root, users=1, videos=2, frames=10, fps=30.0, seed=0) == root
+    assert "another version of the generator" in capsys.readouterr().err
+    assert sequence_path(root, 1, 1, "groundtruth3D").read_text() == current
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["db"]
+    ensure_database(root, users=1, videos=2, frames=10, fps=30.0, seed=0)
+    assert capsys.readouterr().err == ""                  # a current cache is left alone

@@ -30,6 +30,7 @@ import io
 import json
 import os
 import shutil
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -170,9 +171,12 @@ def synthetic_sequence(user: int, video: int, frames: int = 300, fps: float = 30
 
 
 def _write_table(path: Path, table: np.ndarray) -> None:
+    path.write_text(_table_text(table), encoding="ascii")
+
+
+def _table_text(table: np.ndarray) -> str:
     """One row per line, tab-separated with a trailing tab (as UPNA), values as shortest repr."""
-    lines = ("\t".join(map(repr, row)) + "\t\n" for row in table.tolist())
-    path.write_text("".join(lines), encoding="ascii")
+    return "".join("\t".join(map(repr, row)) + "\t\n" for row in table.tolist())
 
 
 def _write_user(root: Path, user: int, videos: int, frames: int, fps: float, seed: int) -> None:
@@ -262,7 +266,37 @@ def ensure_database(root: str | Path, users: int, videos: int, frames: int, fps:
     if found != info:
         raise DatasetError(f"{root / MARKER_FILE} describes {found}, expected {info}; "
                            "delete the folder to regenerate")
+    if not _matches_generator(root, frames, fps, seed):
+        _replace_stale(root, users, videos, frames, fps, seed)
     return root
+
+
+def _matches_generator(root: Path, frames: int, fps: float, seed: int) -> bool:
+    """Whether user 1's model and video 1's ground truth on disk are what this code generates
+    (a cache written by an older generator with the same parameters would pass the marker check:
+    it happened during development, and every figure measured on it was off by ~1 %)."""
+    expected = {model_path(root, 1): synthetic_user_model(1, seed),
+                sequence_path(root, 1, 1, "groundtruth3D"): synthetic_sequence(1, 1, frames, fps, seed).pose}
+    try:
+        return all(path.read_text(encoding="ascii") == _table_text(table) for path, table in expected.items())
+    except OSError:
+        return False
+
+
+def _replace_stale(root: Path, users: int, videos: int, frames: int, fps: float, seed: int) -> None:
+    """Move a stale cached database aside, generate the current one in its place, delete the old."""
+    stale = root.with_name(f"{root.name}.stale-{os.getpid()}")
+    print(f"face_filter: {root} was written by another version of the generator; regenerating it",
+          file=sys.stderr)
+    try:
+        os.rename(root, stale)
+    except FileNotFoundError:  # another process moved it first
+        pass
+    try:
+        generate_database(root, users, videos, frames, fps, seed)
+    except FileExistsError:  # another process regenerated it first
+        pass
+    shutil.rmtree(stale, ignore_errors=True)
 
 
 def cache_dir() -> Path:
