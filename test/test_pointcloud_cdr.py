@@ -115,3 +115,28 @@ def test_the_known_layout_shortcut_ignores_padding_bytes_only(extra):
         except MalformedCloudError:
             continue
         assert fields != pointcloud_cdr._cdr_fields(("x", "y", "z", *extra))
+
+
+def test_the_known_layout_decode_shortcut_equals_the_general_path_or_defers_to_it():
+    p = points(6)
+    parsed = parse_pointcloud2(pointcloud2_cdr(p, 1, 2, "cam", {"var_x": p[:, 0], "var_y": p[:, 1], "var_z": p[:, 2]}))
+    assert parsed.layout_names == ("x", "y", "z", "var_x", "var_y", "var_z")
+    general = parsed._replace(layout_names=None)
+    for fields in (("x", "y", "z"), ("x", "y", "z", "var_x", "var_y", "var_z")):
+        np.testing.assert_array_equal(cloud_to_points(parsed, fields, 6), cloud_to_points(general, fields, 6))
+    np.testing.assert_array_equal(cloud_to_points(parsed, ("var_x",)), cloud_to_points(general, ("var_x",)))
+    with pytest.raises(MalformedCloudError, match="expected 5"):
+        cloud_to_points(parsed, expected_count=5)                       # the general path's error
+    for defect in (dict(is_bigendian=True), dict(height=2, width=3), dict(point_step=12, row_step=72)):
+        changed = parsed._replace(**defect)
+        try:
+            expected = cloud_to_points(changed._replace(layout_names=None))
+        except MalformedCloudError as err:
+            with pytest.raises(MalformedCloudError, match=str(err)[:20]):
+                cloud_to_points(changed)
+        else:
+            np.testing.assert_array_equal(cloud_to_points(changed), expected)
+    infinite = bytearray(pointcloud2_cdr(p, 1, 2, "cam"))
+    infinite[-1 - 12 * 6:-1 - 12 * 6 + 4] = np.float32(np.inf).tobytes()  # x of the first point
+    with pytest.raises(MalformedCloudError, match="Inf"):
+        cloud_to_points(parse_pointcloud2(bytes(infinite)))

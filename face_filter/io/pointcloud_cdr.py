@@ -55,6 +55,7 @@ class CdrPointCloud2(NamedTuple):
     row_step: int
     data: memoryview
     is_dense: bool
+    layout_names: tuple[str, ...] | None = None  # the fields, when they are one of KNOWN_LAYOUTS
 
 
 def parse_pointcloud2(cdr: bytes | bytearray | memoryview) -> CdrPointCloud2:
@@ -64,12 +65,15 @@ def parse_pointcloud2(cdr: bytes | bytearray | memoryview) -> CdrPointCloud2:
     stamp = CdrTime(reader.int32(), reader.uint32())
     header = CdrHeader(stamp, reader.string())
     height, width = reader.uint32(), reader.uint32()
-    fields = _known_fields(reader) or _read_fields(reader, len(buffer))
+    known = _known_fields(reader)
+    fields = known or _read_fields(reader, len(buffer))
     is_bigendian = bool(reader.uint8())
     point_step, row_step = reader.uint32(), reader.uint32()
     data = reader.octets(reader.uint32())
     is_dense = bool(reader.uint8())
-    return CdrPointCloud2(header, height, width, fields, is_bigendian, point_step, row_step, data, is_dense)
+    layout_names = tuple(field.name for field in known) if known else None
+    return CdrPointCloud2(header, height, width, fields, is_bigendian, point_step, row_step, data, is_dense,
+                          layout_names)
 
 
 def _read_fields(reader: CdrReader, message_bytes: int) -> tuple[CdrPointField, ...]:
