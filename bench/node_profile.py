@@ -25,10 +25,11 @@ from ros_bench import Probe, bench_session, latency_stats, log, machine, main_fo
 
 # Frames that mark a step of the node's per-message work (substring of the collapsed frame).
 STEPS = {
-    "callback total (_on_measurement / relay)": ("_on_measurement",),
+    "callback total (_handle_measurement / relay)": ("_handle_measurement ", "_relay "),
+    "parse: parse_pointcloud2": ("parse_pointcloud2 ",),
     "decode: cloud_to_points": ("cloud_to_points ",),
     "tracker.process (predict + update)": ("process (face_filter/core/tracker.py",),
-    "encode: estimate_cloud": ("estimate_cloud ",),
+    "encode: estimate_cdr": ("estimate_cdr ",),
     "publish (serialize + rmw)": ("publish (rclpy/publisher.py",),
     "diagnostics window": ("add_processed ",),
     "rclpy executor (wait, take, dispatch)": ("rclpy/executors.py",),

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.nodes.common import ParamSpec, declare_all, drain_queued, landmark_qos, qos_specs, run_node
+from face_filter.nodes.common import ParamSpec, create_draining_subscription, declare_all, landmark_qos, qos_specs, run_node
 
 RELAY_SPECS = (
     ParamSpec("raw", False, "Forward serialized bytes (no deserialize/serialize) instead of messages",
@@ -43,18 +43,13 @@ class RelayNode(Node):
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.received = 0
         self.out_pub = self.create_publisher(PointCloud2, "landmarks/filtered", qos)
-        self.subscription = self.create_subscription(PointCloud2, "landmarks/measured", self._on_measurement, qos,
-                                                     raw=self.params["raw"])
+        subscribe = create_draining_subscription if self.params["drain"] else Node.create_subscription
+        subscribe(self, PointCloud2, "landmarks/measured", self._relay, qos, raw=self.params["raw"])
         self.get_logger().info(f"relaying {'raw bytes' if self.params['raw'] else 'messages'}"
                                f"{', draining the queue' if self.params['drain'] else ''}")
 
-    def _on_measurement(self, msg: PointCloud2 | bytes) -> None:
-        """Publish the message as received (a PointCloud2 object, or bytes when ``raw``)."""
-        self._relay(msg)
-        if self.params["drain"]:
-            drain_queued(self.subscription, self._relay)
-
     def _relay(self, msg: PointCloud2 | bytes) -> None:
+        """Publish the message as received (a PointCloud2 object, or bytes when ``raw``)."""
         self.received += 1
         self.out_pub.publish(msg)
 

@@ -27,6 +27,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ros_bench import process_cpu_s  # bench/ is on sys.path for every caller of this module
+
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.prefix) / "bin"
 NODES = ("evaluator_node", "ukf_node", "publisher_node")
@@ -56,12 +58,11 @@ class PipelineResult:
 
 
 def _cpu_s(pid: int) -> float | None:
-    """User + system CPU time of a process, s (/proc/PID/stat fields 14 and 15)."""
+    """``ros_bench.process_cpu_s``, or None once the process is gone."""
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return process_cpu_s(pid)
     except OSError:
         return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _rss_mib(pid: int) -> float | None:

@@ -55,6 +55,13 @@ TARGETS: dict[str, tuple[list[str], list[str]]] = {
 _CDR_STAMP_OFFSET = 4  # after the 4-byte encapsulation header: Header.stamp.sec (int32), .nanosec (uint32)
 _NS_PER_S = 1_000_000_000
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU time of process ``pid`` so far, s (``/proc/PID/stat`` fields 14 and 15;
+    clock-tick resolution). OSError once the process is gone."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / _CLK_TCK
 _PAGE_KIB = os.sysconf("SC_PAGE_SIZE") // 1024
 
 
@@ -115,10 +122,8 @@ class BenchProcess:
         return self.proc.returncode
 
     def cpu_s(self) -> float:
-        """User + system CPU time so far, s (``/proc/PID/stat``; clock-tick resolution)."""
-        stat = Path(f"/proc/{self.pid}/stat").read_text()
-        fields = stat.rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / _CLK_TCK
+        """User + system CPU time so far, s."""
+        return process_cpu_s(self.pid)
 
     def memory_kib(self) -> dict[str, int]:
         """``VmRSS`` (resident now) and ``VmHWM`` (peak resident) in KiB."""

@@ -14,6 +14,7 @@ so Q is rank one, the hardest case for a 2×2 P.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,23 +80,30 @@ def axis_check(Pa: np.ndarray) -> tuple[bool, float, float]:
     return bool(np.all(ok)), float(np.max(asymmetry)), float(np.min(relative))
 
 
+def hostile_sequence(rng: np.random.Generator, truth: np.ndarray, noise_std: float | np.ndarray,
+                     steps: int) -> Iterator[tuple[float, np.ndarray]]:
+    """(Δt, z) for each step, the module docstring's hostile timing and occlusions: z = truth + noise;
+    every landmark hidden for steps 200–229 of every 250, otherwise each one with probability 0.1."""
+    gaps = rng.random(steps) < 0.05
+    dts = np.where(gaps, rng.choice([1e-4, 0.5, 3.0], steps), FRAME_S)
+    for k in range(steps):
+        z = truth + noise_std * rng.standard_normal(truth.shape)
+        if 200 <= k % 250 < 230:
+            z[:] = np.nan
+        else:
+            z[rng.random(truth.shape[:-1]) < 0.1] = np.nan
+        yield float(dts[k]), z
+
+
 def stress(kind: str, model: str, ratio: float, steps: int, seed: int = 0, r_m2: float = R_M2) -> StressResult:
     """One stress run (module docstring)."""
     rng = np.random.default_rng(seed)
     filt = make_filter(kind, stress_config(model, ratio, r_m2), N)
     truth = rng.normal(0.0, 0.05, (N, 3)) + [0.0, 0.0, 0.6]
     filt.initialize(truth)
-    gaps = rng.random(steps) < 0.05
-    dts = np.where(gaps, rng.choice([1e-4, 0.5, 3.0], steps), FRAME_S)
-    noise = np.sqrt(r_m2)
     first_bad, max_asym, min_rel, min_var, checked = None, 0.0, 1.0, np.inf, 0
-    for k in range(steps):
-        filt.predict(float(dts[k]))
-        z = truth + noise * rng.standard_normal((N, 3))
-        if 200 <= k % 250 < 230:
-            z[:] = np.nan
-        else:
-            z[rng.random(N) < 0.1] = np.nan
+    for k, (dt_s, z) in enumerate(hostile_sequence(rng, truth, np.sqrt(r_m2), steps)):
+        filt.predict(dt_s)
         filt.update(z)
         ok, asym, rel = axis_check(filt.Pa)
         checked += N
@@ -124,17 +132,10 @@ def stress_over_ratios(kind: str, model: str, steps: int, seed: int = 0, n_per_r
     noise_std = np.sqrt(R_M2 * r_scale)[..., None]
     truth = rng.normal(0.0, 0.05, shape + (3,)) + [0.0, 0.0, 0.6]
     filt.initialize(truth)
-    gaps = rng.random(steps) < 0.05
-    dts = np.where(gaps, rng.choice([1e-4, 0.5, 3.0], steps), FRAME_S)
     first_bad: list[int | None] = [None] * len(ratios)
     max_asym, min_rel, min_var = np.zeros(len(ratios)), np.ones(len(ratios)), np.full(len(ratios), np.inf)
-    for k in range(steps):
-        filt.predict(float(dts[k]))
-        z = truth + noise_std * rng.standard_normal(shape + (3,))
-        if 200 <= k % 250 < 230:
-            z[:] = np.nan
-        else:
-            z[rng.random(shape) < 0.1] = np.nan
+    for k, (dt_s, z) in enumerate(hostile_sequence(rng, truth, noise_std, steps)):
+        filt.predict(dt_s)
         filt.update(z, r_scale=r_scale)
         ok, asymmetry, relative = axis_metrics(filt.Pa)
         max_asym = np.maximum(max_asym, asymmetry.max(axis=(1, 2)))

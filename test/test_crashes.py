@@ -66,9 +66,9 @@ def test_a_score_computed_while_the_context_shuts_down_is_recorded_not_raised(ro
 
     node = EvaluatorNode(context=ros_context, parameter_overrides=[Parameter("output_dir", value=str(tmp_path / "e"))])
     frame = serialize_message(valid_frames(1)[0])
-    node._on_message("/landmarks/ground_truth", frame)
+    node._handle_message("/landmarks/ground_truth", frame)
     ros_context.shutdown()
-    node._on_message("/landmarks/filtered", frame)  # scored after the shutdown: must not raise
+    node._handle_message("/landmarks/filtered", frame)  # scored after the shutdown: must not raise
     node.close()
     assert node.summary()["topics"]["/landmarks/filtered"]["frames"] == 1
     assert metadata_counts(tmp_path / "e" / "bag")[MSE] == 1

@@ -1,6 +1,7 @@
 """nodes.common.drain_queued: one callback takes the messages already queued behind it, in order."""
 import time
 
+import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -49,3 +50,27 @@ def test_the_limit_bounds_one_callback(ros_context) -> None:
     spin_until(executor, lambda: len(handled) == 20)
     assert calls == [0, 6, 12, 18] and handled == list(range(20))
     node.destroy_node()
+
+
+def test_run_node_treats_a_wait_on_a_shut_down_context_as_a_shutdown(ros_env, monkeypatch):
+    """The race SIGTERM can hit: the context goes away between the executor's ok() check and its
+    next wait set, and rclpy raises RCLError instead of ExternalShutdownException (seen once in
+    test_crashes). run_node must exit 0 then, and still raise the same error while rclpy is ok."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from face_filter.nodes.common import run_node
+
+    def shut_down_then_wait(self, *args):
+        rclpy.shutdown()
+        raise RuntimeError("failed to initialize wait set: the given context is not valid")
+
+    monkeypatch.setattr(SingleThreadedExecutor, "spin", shut_down_then_wait)
+    assert run_node(lambda: Node("shutdown_race_probe"), []) == 0
+
+    def fail_while_running(self, *args):
+        raise RuntimeError("a genuine failure")
+
+    monkeypatch.setattr(SingleThreadedExecutor, "spin", fail_while_running)
+    with pytest.raises(RuntimeError, match="genuine"):
+        run_node(lambda: Node("failure_probe"), [])

@@ -295,13 +295,19 @@ def test_runtime_rejects_invalid_combination(harness):
     ("ekf", {"initial_covariance": 1}, ["initial_covariance", "DOUBLE"]),
 ])
 def test_startup_validation(ros_context, preset, params, words):
+    assert_one_line_startup_error(ros_context, preset, params, words)
+
+
+def assert_one_line_startup_error(context, preset: str | None, params: dict, words: list[str]) -> None:
+    """FilterNode(preset) with ``params`` (``__`` for ``.`` in names) refuses to start with one line
+    that holds every one of ``words``."""
     overrides = [Parameter(name.replace("__", "."), value=value) for name, value in params.items()]
     with pytest.raises(StartupError) as error:
-        FilterNode(preset, "filter_node", context=ros_context, parameter_overrides=overrides)
+        FilterNode(preset, "filter_node", context=context, parameter_overrides=overrides)
     message = str(error.value)
     assert "\n" not in message
     for word in words:
-        assert word in message
+        assert word in message, (word, message)
 
 
 def test_descriptors_document_every_parameter(harness):

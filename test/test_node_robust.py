@@ -11,7 +11,7 @@ import pytest
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_env import launch, ros_args, ros_context, ros_env  # noqa: F401 (fixtures)
-from test_node_filter import N, Harness, stamp
+from test_node_filter import N, Harness, assert_one_line_startup_error, stamp
 
 from face_filter.core.filters import make_filter
 from face_filter.core.hybrid import HybridFilter
@@ -19,8 +19,6 @@ from face_filter.core.models import FilterConfig
 from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
 from face_filter.core.robust import RobustFilter, RobustOptions, sigmas_to_probability
 from face_filter.core.tracker import LandmarkTracker
-from face_filter.nodes.common import StartupError
-from face_filter.nodes.filter_node import FilterNode
 
 OUTLIER_FRAME, OUTLIER_LANDMARK, OUTLIER_M = 12, 5, 0.02
 TUNED_ONE_EURO = {"one_euro__min_cutoff": 0.5, "one_euro__beta": 60.0, "one_euro__d_cutoff": 1.0,
@@ -149,13 +147,7 @@ def test_gated_node_rejects_an_injected_outlier(harness):
     ({"filter_type": "one_euro", "one_euro__scale_by_face_size": 1}, ["one_euro.scale_by_face_size", "BOOL"]),
 ])
 def test_startup_validation_of_the_new_parameters(ros_context, params, words):
-    overrides = [Parameter(name.replace("__", "."), value=value) for name, value in params.items()]
-    with pytest.raises(StartupError) as error:
-        FilterNode(None, "filter_node", context=ros_context, parameter_overrides=overrides)
-    message = str(error.value)
-    assert "\n" not in message
-    for word in words:
-        assert word in message, (word, message)
+    assert_one_line_startup_error(ros_context, None, params, words)
 
 
 def test_invalid_combination_exits_2_with_one_line(launch):

@@ -253,19 +253,22 @@ class BatchedFilter(LandmarkFilter):
         self.xa = np.zeros(full[:-1])
         shape = (1,) * (len(full) - 2) + full[-2:] if self.shared_covariance else full
         self.Pa = np.broadcast_to(self.model.axis_initial_covariance(), shape).copy()
-        self._shared_now = self.shared_covariance
+
+    @property
+    def _covariance_is_shared(self) -> bool:
+        """One Pa stands for every landmark coordinate (its shape is not the full one)."""
+        return self.Pa.shape != self._full_covariance_shape
 
     def _covariances_diverge(self) -> None:
         """Give every landmark coordinate its own Pa (a no-op once they have one)."""
-        if self._shared_now:
+        if self._covariance_is_shared:
             self.Pa = np.broadcast_to(self.Pa, self._full_covariance_shape).copy()
-            self._shared_now = False
 
     @property
     def _axis_variance(self) -> np.ndarray | np.float64:
         """p = Pa[..., 0, 0] of the one-state axes: a numpy scalar while one Pa is shared (each
         operation on it then costs ~0.1 µs instead of ~1 µs for an array; same IEEE arithmetic)."""
-        return self.Pa.reshape(-1)[0] if self.Pa.size == 1 else self.Pa[..., 0, 0]
+        return self.Pa.reshape(-1)[0] if self._covariance_is_shared else self.Pa[..., 0, 0]
 
     @property
     def _covariance_multiplicity(self) -> int:
@@ -299,7 +302,7 @@ class BatchedFilter(LandmarkFilter):
         if np.any(new):
             self.xa[new] = 0.0
             self.xa[new, :, 0] = z[new]
-            if self._shared_now and new.all():
+            if self._covariance_is_shared and new.all():
                 self.Pa[...] = self.model.axis_initial_covariance()
             else:
                 self._covariances_diverge()

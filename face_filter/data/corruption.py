@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from face_filter.core.config_checks import require_choice
 from face_filter.data.face_model import LANDMARK_GROUPS
 from face_filter.data.noise import standard_normal_noise
 
@@ -51,8 +52,7 @@ class CorruptionConfig:
     drop_probability: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.noise not in NOISE_KINDS:
-            raise ValueError(f"noise must be one of {NOISE_KINDS}, got {self.noise!r}")
+        require_choice("noise", self.noise, NOISE_KINDS)
         if self.noise == "student_t" and not self.student_nu > 2:
             raise ValueError(f"student_nu must be > 2 for a finite variance, got {self.student_nu}")
         for name in ("outlier_probability", "occlusion_start_probability", "drop_probability"):

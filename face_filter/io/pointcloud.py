@@ -23,6 +23,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 FLOAT32 = PointField.FLOAT32
 _FLOAT32_SIZE_BYTES = 4
+_LITTLE_ENDIAN_FLOAT32 = np.dtype("<f4")
 _XYZ = ("x", "y", "z")
 PIXEL_FIELDS = ("u", "v")
 _NS_PER_S = 1_000_000_000
@@ -142,7 +143,7 @@ def cloud_to_points(
     if data.size != row_step * height:
         raise MalformedCloudError(
             f"data has {data.size} bytes, expected row_step {row_step} · height {height}")
-    dtype = np.dtype(">f4" if _bool_attr(msg, "is_bigendian") else "<f4")
+    dtype = np.dtype(">f4") if _bool_attr(msg, "is_bigendian") else _LITTLE_ENDIAN_FLOAT32
     if count == 0:
         return np.empty((0, len(fields)))
     points = _gather(data, dtype, (height, width), (row_step, point_step), offsets)
@@ -165,12 +166,12 @@ def _known_layout_points(msg: Any, fields: Sequence[str], expected_count: int | 
              and (expected_count is None or width == expected_count))
     if not plain:
         return None
-    points = np.ndarray((width, len(fields)), dtype="<f4", buffer=msg.data,
-                        strides=(point_step, _FLOAT32_SIZE_BYTES)).astype(float)
+    offsets = range(0, _FLOAT32_SIZE_BYTES * len(fields), _FLOAT32_SIZE_BYTES)
+    points = _gather(msg.data, _LITTLE_ENDIAN_FLOAT32, (1, width), (msg.row_step, point_step), offsets)
     return None if np.isinf(points).any() else points
 
 
-def _gather(data: np.ndarray, dtype: np.dtype, shape: tuple[int, int],
+def _gather(data: np.ndarray | memoryview, dtype: np.dtype, shape: tuple[int, int],
             strides_bytes: tuple[int, int], offsets: Sequence[int]) -> np.ndarray:
     """(height·width, len(offsets)) float64 copy of the scalar at each offset inside every point,
     read through one strided view per field (row_step, point_step) — no per-point loop."""

@@ -134,6 +134,20 @@ def drain_queued(subscription: Subscription, handle: Callable[[Any], None], limi
     return limit
 
 
+def create_draining_subscription(node: Node, msg_type: Any, topic: str, handle: Callable[[Any], None],
+                                 qos: QoSProfile, raw: bool = False, limit: int = DRAIN_LIMIT) -> Subscription:
+    """``node.create_subscription`` whose callback hands each message to ``handle`` and then the
+    ones already queued behind it (:func:`drain_queued`)."""
+    subscription: Subscription | None = None
+
+    def on_message(msg: Any) -> None:
+        handle(msg)
+        drain_queued(subscription, handle, limit)
+
+    subscription = node.create_subscription(msg_type, topic, on_message, qos, raw=raw)
+    return subscription
+
+
 def _one_line(err: BaseException) -> str:
     """An exception's text on one line."""
     return " ".join(str(err).split())
@@ -171,6 +185,13 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
         print(f"{_program_name()}: error: {_one_line(err)}", file=sys.stderr)
         return STARTUP_ERROR_EXIT_CODE
     except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except RuntimeError:
+        # rclpy's RCLError "failed to initialize wait set: the given context is not valid": SIGINT
+        # or SIGTERM shut the context down between the executor's ok() check and its next wait
+        # (the longer the callbacks, the likelier). A shutdown, not a failure.
+        if rclpy.ok():
+            raise
         return 0
     finally:
         if node is not None:

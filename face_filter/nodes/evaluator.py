@@ -29,7 +29,6 @@ from typing import IO, Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.subscription import Subscription
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.matching import Match, StampMatcher, mse_statistics
@@ -38,8 +37,8 @@ from face_filter.io.bag import Rosbag2Writer, offered_qos_yaml
 from face_filter.io.diagnostics_cdr import OK, Status, diagnostic_array_cdr
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
-from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
-                                     run_node)
+from face_filter.nodes.common import (ParamSpec, StartupError, create_draining_subscription, declare_all, landmark_qos,
+                                     qos_specs, run_node)
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 MSE_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
@@ -84,11 +83,10 @@ class EvaluatorNode(Node):
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.mse_pub = self.create_publisher(DiagnosticArray, MSE_TOPIC, qos)
         self.bag.add_topic(self.mse_pub.topic_name, MSE_TYPE, offered_qos_profiles=self._qos_yaml())
-        self.subscriptions_by_topic: dict[str, Subscription] = {}
         for topic in (self.truth_topic, *self.scored_topics):
             self.bag.add_topic(topic, CLOUD_TYPE, offered_qos_profiles=self._qos_yaml())
-            self.subscriptions_by_topic[topic] = self.create_subscription(
-                PointCloud2, topic, partial(self._on_message, topic), qos, raw=True)
+            # draining: at 1 kHz × 3 topics the executor's per-message cost alone would saturate the node
+            create_draining_subscription(self, PointCloud2, topic, partial(self._handle_message, topic), qos, raw=True)
         self.create_timer(FLUSH_PERIOD_S, self.csv.flush)
         self.get_logger().info(f"scoring {', '.join(self.scored_topics)} against {self.truth_topic}; "
                                f"writing {self.out_dir}")
@@ -129,14 +127,6 @@ class EvaluatorNode(Node):
         return offered_qos_yaml(reliability=self.params["qos_reliability"], depth=self.params["qos_depth"])
 
     # -- messages ---------------------------------------------------------------------------------
-    def _on_message(self, topic: str, data: bytes) -> None:
-        """Handle this message, then the ones already queued behind it on the same topic
-        (:func:`~face_filter.nodes.common.drain_queued`: at 1 kHz × 3 topics the executor's
-        per-message cost alone would saturate the node)."""
-        handle = partial(self._handle_message, topic)
-        handle(data)
-        drain_queued(self.subscriptions_by_topic[topic], handle)
-
     def _handle_message(self, topic: str, data: bytes) -> None:
         """Record the CDR bytes, decode, match and score."""
         self.received[topic] += 1

@@ -5,7 +5,7 @@ Each message goes through :func:`face_filter.io.filter_messages.filter_measureme
 ``face-filter replay`` also calls, so a replayed bag gives the bytes this node publishes. The node
 subscribes and publishes serialized bytes (no rclpy message conversion, ≈ 20–40 µs a message
 each way) and takes the messages already queued behind each callback
-(:func:`~face_filter.nodes.common.drain_queued`).
+(:func:`~face_filter.nodes.common.create_draining_subscription`).
 
 ``filter_node`` takes ``filter_type`` (default ``ekf``; ``ekf``, ``ukf``, ``hybrid``, ``one_euro``);
 ``ekf_node`` and ``ukf_node`` are the same node with it preset. The tracker is built by
@@ -72,8 +72,8 @@ from face_filter.io.pointcloud_cdr import CdrPointCloud2, parse_pointcloud2
 from face_filter.io.pose_messages import (POSE_CONFIG_FIELDS, camera_from_parameters, check_pose_parameters,
                                           face_model_from_parameters, filter_pose_measurement,
                                           make_pose_face_tracker, pose_config_from_parameters)
-from face_filter.nodes.common import (ParamSpec, StartupError, declare_all, drain_queued, landmark_qos, qos_specs,
-                                     run_node)
+from face_filter.nodes.common import (ParamSpec, StartupError, create_draining_subscription, declare_all, landmark_qos,
+                                     qos_specs, run_node)
 from face_filter.nodes.faces import FACE_PARAM_SPECS, FaceOutputs, create_outputs, tf_broadcaster
 from face_filter.nodes.pose_params import POSE_DEFAULTS, POSE_PARAM_SPECS
 
@@ -290,8 +290,8 @@ class FilterNode(Node):
         if self.source == "none":
             self.single = FaceTrack(self.params["face_id"], first_tracker, self._create_outputs(self.params["face_id"]))
         if self.source != "namespace":
-            self.measurement_sub = self.create_subscription(PointCloud2, self.input_topic, self._on_measurement,
-                                                            self.qos, raw=True)
+            create_draining_subscription(self, PointCloud2, self.input_topic,
+                                         lambda cdr: self._handle_measurement(cdr, None), self.qos, raw=True)
         else:
             self.create_timer(self.params["face_discovery_period_s"], self._discover_faces)
         if self.source != "none":
@@ -374,9 +374,9 @@ class FilterNode(Node):
         for topic, _ in self.get_topic_names_and_types():
             face_id = face_from_topic(topic, prefix, self.input_topic)
             if face_id is not None and face_id not in self.face_subscriptions and self.count_publishers(topic):
-                self.face_subscriptions[face_id] = self.create_subscription(
-                    PointCloud2, topic, lambda cdr, face_id=face_id: self._on_measurement(cdr, face_id), self.qos,
-                    raw=True)
+                self.face_subscriptions[face_id] = create_draining_subscription(
+                    self, PointCloud2, topic, lambda cdr, face_id=face_id: self._handle_measurement(cdr, face_id),
+                    self.qos, raw=True)
         for face_id, subscription in list(self.face_subscriptions.items()):
             if not self.count_publishers(subscription.topic_name):
                 self.destroy_subscription(self.face_subscriptions.pop(face_id))
@@ -440,12 +440,6 @@ class FilterNode(Node):
             face_id, camera_frame = parsed
             msg = msg._replace(header=msg.header._replace(frame_id=camera_frame or self.params["camera_frame_id"]))
         return self.faces.seen(face_id, time.monotonic_ns()), msg
-
-    def _on_measurement(self, cdr: bytes, face_id: str | None = None) -> None:
-        """Handle this message, then those already queued behind it on the same subscription."""
-        self._handle_measurement(cdr, face_id)
-        subscription = self.measurement_sub if face_id is None else self.face_subscriptions[face_id]
-        drain_queued(subscription, lambda queued: self._handle_measurement(queued, face_id))
 
     def _handle_measurement(self, cdr: bytes, face_id: str | None) -> None:
         """Parse, track, publish the estimates of the message's face (header copied from the
