@@ -152,7 +152,7 @@
     # (all read-only)
     estimate_topics: [landmarks/filtered]   # PointCloud2 topics to score
     measured_topic: landmarks/measured      # also scored (the raw baseline) and recorded
-    max_pending: 2000           # stamps buffered per topic awaiting a match, [1, 1000000]; evictions counted
+    max_pending: 2000           # messages buffered per topic awaiting a match, [1, 1000000]; evictions counted
     # output_dir: REQUIRED, no default (empty = start-up error); OUTPUT_DIR/bag must not exist yet.
     #   Give it on the command line: -p output_dir:=/tmp/face_filter_eval
 

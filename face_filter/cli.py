@@ -113,7 +113,7 @@ def _add_analyze(sub) -> None:
     p.add_argument("--landmarks", type=parse_range, default=[1, 11, 30, 38],
                    help="1-based landmarks whose x, y, z are plotted (default 1,11,30,38)")
     p.add_argument("--max-pending", type=int, default=2000,
-                   help="stamps buffered per topic while waiting for a match")
+                   help="messages buffered per topic while waiting for a match")
 
 
 def _add_replay(sub) -> None:

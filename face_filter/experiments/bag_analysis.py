@@ -3,7 +3,7 @@
 Any rosbag2 folder or bare ``.mcap`` with the landmark topics (the evaluator's ``OUT/bag``, a
 ``ros2 bag record -s mcap``, a replay's output) is read as a stream (:func:`iter_bag_messages`).
 Estimates are matched to ground truth by exact header stamp in bounded buffers (``max_pending``
-stamps per topic, oldest evicted first), as the evaluator node does; ``frame`` is the 0-based
+messages per topic, oldest evicted first), as the evaluator node does; ``frame`` is the 0-based
 index of the ground-truth message in log-time order. Memory holds the buffers, a (stamp, MSE)
 pair per matched frame (16 bytes) and the plotted landmarks' tracks on at most
 ``MAX_TRACK_FRAMES`` frames, so it does not grow with the size of the point clouds.

@@ -4,7 +4,7 @@ Subscribes (raw, CDR bytes) to ``landmarks/ground_truth``, ``measured_topic`` (s
 baseline) and each of ``estimate_topics``. Every message is written into ``OUT/bag/`` (rosbag2,
 MCAP) exactly as received, then decoded from those bytes (:mod:`face_filter.io.pointcloud_cdr`)
 and matched to the ground-truth message with the same header stamp, in bounded buffers
-(``max_pending`` stamps each; evictions are counted).
+(``max_pending`` messages each; evictions are counted).
 
 Each match gives one per-frame MSE (mm², :func:`face_filter.core.metrics.mse_mm2`):
 - published on ``evaluation/mse`` as ``diagnostic_msgs/DiagnosticArray``: one message per
@@ -55,7 +55,7 @@ EVALUATOR_SPECS = (
     ParamSpec("output_dir", "", "Output folder for bag/, mse.csv and summary.json (required)",
               read_only=True, constraints="not empty; OUT/bag must not exist"),
     ParamSpec("max_pending", 2000,
-              "Stamps buffered per topic while waiting for a match; older ones are evicted",
+              "Messages buffered per topic while waiting for a match; the oldest are evicted",
               low=1, high=1_000_000, read_only=True),
     *qos_specs("the subscribed topics and evaluation/mse"),
 )
