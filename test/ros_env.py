@@ -7,6 +7,7 @@ Import the fixtures into a test module (``from ros_env import ros_env, ros_conte
 - ``ros_context``: a fresh, initialised ``rclpy.Context`` in that domain, shut down afterwards.
 - ``launch``: starts node executables as subprocesses in that environment; every one still
   running at the end gets SIGINT, then SIGKILL after a grace period.
+- ``wait_until_heard_by``: proof that a node in another process delivers to our subscriptions.
 """
 from __future__ import annotations
 
@@ -25,7 +26,9 @@ from pathlib import Path
 import pytest
 import rclpy
 from rclpy.context import Context
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "face_filter_test_domains"
@@ -151,6 +154,28 @@ def spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], 
         if time.monotonic() > deadline:
             pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
         executor.spin_once(timeout_sec=0.02)
+
+
+def wait_until_heard_by(executor: SingleThreadedExecutor, client: Node, node_name: str,
+                        timeout_s: float = 30.0) -> None:
+    """Spin until ``/diagnostics`` from ``node_name`` reaches a subscription created now, i.e.
+    after every other subscription of ``client``; then that node's writers deliver to them all.
+
+    ``subscription.get_publisher_count()`` only says that *our* reader knows the remote writer;
+    the remote writer learns of our reader separately, possibly later, and a volatile writer does
+    not resend what it published before. The remote participant learns of our readers in the
+    order we created them (DDS's reliable, ordered discovery stream), so once a reader created
+    last hears from it, it has matched the earlier ones too."""
+    heard: list[bool] = []
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        heard.extend(True for status in msg.status if status.name.startswith(f"/{node_name}"))
+
+    subscription = client.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    try:
+        spin_until(executor, lambda: bool(heard), timeout_s, what=f"/diagnostics from {node_name}")
+    finally:
+        client.destroy_subscription(subscription)
 
 
 def ros_args(**params: object) -> list[str]:

@@ -100,16 +100,17 @@ def test_evaluator_scores_records_and_closes_on_sigterm(ros_context, launch, tmp
                                               estimate_topics="[landmarks/est_a, landmarks/est_b]"))
     feeder.wait_matched()
     expected = feed(feeder)
-    spin_until(feeder.executor, lambda: len(feeder.mse) >= len(expected) and feeder.delivered(),
+    last_scored = expected[-1][:2]  # the sentinel: scored after everything else
+    spin_until(feeder.executor, lambda: feeder.delivered() and any(mse_key(m) == last_scored for m in feeder.mse),
                20.0, what="evaluation/mse")
     spin_until(feeder.executor, lambda: len(read_csv(out)) >= len(expected), 3.0, what="mse.csv flushed")
     assert proc.stop(signal.SIGTERM) == 0
 
     rows = read_csv(out)
     assert sorted(rows) == sorted(expected)  # same float32 inputs, same mse_mm2: exact
-    check_mse_messages(feeder.mse, expected)
+    check_mse_messages(feeder.mse, rows)
     check_summary(out, rows)
-    check_bag(out / "bag", feeder)
+    check_bag(out / "bag", feeder, len(rows))
 
 
 def read_csv(out: Path) -> list[tuple[str, int, int, float]]:
@@ -123,14 +124,23 @@ def read_csv(out: Path) -> list[tuple[str, int, int, float]]:
         return [(t, int(s), int(f), float(m)) for t, s, f, m in reader]
 
 
-def check_mse_messages(messages: list[DiagnosticArray], expected) -> None:
-    by_key = {(t, s): (f, m) for t, s, f, m in expected}
-    for msg in messages:
+def mse_key(msg: DiagnosticArray) -> tuple[str, int]:
+    """(topic scored, stamp_ns) of one evaluation/mse message."""
+    return msg.status[0].name, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def check_mse_messages(messages: list[DiagnosticArray], rows) -> None:
+    """The messages received are the CSV's last rows, in its order, with the same values.
+
+    Only the last rows: our subscription matched the evaluator's publisher before we fed it, but
+    the evaluator's writer may learn of our reader a little later (discovery is not symmetric),
+    and a volatile topic does not resend what it published before that. From then on the topic
+    is reliable, so nothing may be missing after the first message received."""
+    assert messages, "no evaluation/mse message"
+    assert [mse_key(m) for m in messages] == [(t, s) for t, s, _, _ in rows[-len(messages):]]
+    for msg, (_, stamp_ns, frame, mse) in zip(messages, rows[-len(messages):]):
         assert len(msg.status) == 1
-        status = msg.status[0]
-        values = {kv.key: kv.value for kv in status.values}
-        stamp_ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-        frame, mse = by_key[(status.name, stamp_ns)]
+        values = {kv.key: kv.value for kv in msg.status[0].values}
         assert int(values["frame"]) == frame and int(values["stamp_ns"]) == stamp_ns
         assert float(values["mse_mm2"]) == mse
         assert float(values["rmse_mm"]) == np.sqrt(mse)
@@ -149,10 +159,12 @@ def check_summary(out: Path, rows) -> None:
     assert summary["topics"][TOPICS["b"]]["rejected"] == 1
 
 
-def check_bag(folder: Path, feeder: Feeder) -> None:
+def check_bag(folder: Path, feeder: Feeder, scores: int) -> None:
+    """The bag holds every input as delivered and every score; what we received of
+    evaluation/mse is its tail (see check_mse_messages)."""
     metadata = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     counts = {t["topic_metadata"]["name"]: t["message_count"] for t in metadata["topics_with_message_count"]}
-    expected_counts = {topic: len(wire) for topic, wire in feeder.wire.items()}
+    expected_counts = {topic: len(wire) for topic, wire in feeder.wire.items()} | {MSE_TOPIC: scores}
     assert counts == expected_counts
     assert metadata["message_count"] == sum(expected_counts.values())
     recorded: dict[str, list[bytes]] = {topic: [] for topic in counts}
@@ -163,8 +175,8 @@ def check_bag(folder: Path, feeder: Feeder) -> None:
             recorded[connection.topic].append(bytes(raw))
     assert {t: len(r) for t, r in recorded.items()} == expected_counts
     for topic, wire in feeder.wire.items():  # the CDR bytes as delivered, in order; the evaluator
-        for got, delivered in zip(recorded[topic], wire):  # (another process) also gets the RTPS
-            padding = got[len(delivered):]  # alignment padding to 4 bytes, which stays in the bag
+        for got, delivered in zip(recorded[topic][-len(wire):], wire):  # (another process) also gets
+            padding = got[len(delivered):]  # the RTPS alignment padding to 4 bytes, which stays in the bag
             assert got[:len(delivered)] == delivered and len(padding) < 4 and not any(padding)
 
 

@@ -14,7 +14,7 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_env import launch, ros_env, spin_until  # noqa: F401 (fixtures)
+from ros_env import launch, ros_env, spin_until, wait_until_heard_by  # noqa: F401 (fixtures)
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
 
@@ -243,7 +243,8 @@ def _live_estimates(launch, ros_env, executable: str, params_file: Path, input_b
     context = Context()
     rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
     try:
-        live = _play_through_node(context, [m.data for m in iter_bag_messages(input_bag, [MEASURED])], count)
+        live = _play_through_node(context, executable, [m.data for m in iter_bag_messages(input_bag, [MEASURED])],
+                                  count)
     finally:
         context.try_shutdown()
     assert node.proc.poll() is None, node.stderr()
@@ -325,8 +326,9 @@ def test_replay_cli_takes_the_new_filter_types(tmp_path, input_bag, capsys):
     assert "filter_type" in error and "'one_euro'" in error          # the file says one_euro
 
 
-def _play_through_node(context: Context, measurements: list[bytes], expected: int) -> list[PointCloud2]:
-    """Publish raw CDR measurements (reliable, depth 100) and collect the node's estimates."""
+def _play_through_node(context: Context, node_name: str, measurements: list[bytes],
+                       expected: int) -> list[PointCloud2]:
+    """Publish raw CDR measurements (reliable, depth 100) and collect the estimates of ``node_name``."""
     client = Node("replay_test_player", context=context)
     qos = landmark_qos("reliable", 100)
     publisher = client.create_publisher(PointCloud2, "landmarks/measured", qos)
@@ -334,8 +336,8 @@ def _play_through_node(context: Context, measurements: list[bytes], expected: in
     client.create_subscription(PointCloud2, "landmarks/filtered", received.append, qos)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(client)
-    spin_until(executor, lambda: publisher.get_subscription_count() >= 1
-               and client.count_publishers("landmarks/filtered") >= 1, timeout_s=30.0, what="ukf_node")
+    spin_until(executor, lambda: publisher.get_subscription_count() >= 1, timeout_s=30.0, what=node_name)
+    wait_until_heard_by(executor, client, node_name)
     for data in measurements:
         publisher.publish(data)
     assert publisher.wait_for_all_acked(Duration(seconds=20)), "measurements not acknowledged"
