@@ -342,6 +342,19 @@ def test_diagnostics_report_rates_latency_and_identity(harness):
                 "dropped_stale", "reset", "updated", "initialized", "rejected"):
         assert key in values, key
     assert int(values["updated"]) == 4
+    assert values["filtered_subscribers"] == "1"                 # the harness's client
+
+
+def test_diagnostics_count_the_subscribers_our_filtered_writer_matched(harness):
+    h = harness("ekf")
+    extra = [h.client.create_subscription(PointCloud2, "landmarks/filtered", lambda _: None, 10) for _ in range(2)]
+    h.send_points(landmarks(0), stamp(0))
+    assert h.wait_diagnostics(received=1)["filtered_subscribers"] == "3"
+    for subscription in extra:
+        h.client.destroy_subscription(subscription)
+    spin_until(h.executor, lambda: h.node.estimate_pub.get_subscription_count() == 1, what="unmatching")
+    h.diagnostics.clear()
+    assert h.wait_diagnostics(received=1)["filtered_subscribers"] == "1"
 
 
 def test_startup_error_exits_nonzero_with_one_line(launch):

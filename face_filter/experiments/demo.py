@@ -3,8 +3,10 @@
 evaluator_node, ekf_node and ukf_node (outputs remapped to ``landmarks/filtered_ekf`` and
 ``landmarks/filtered_ukf``) start first, in an isolated DDS domain (random ROS_DOMAIN_ID,
 LOCALHOST discovery, ROS_LOG_DIR under OUT). Once this process sees every subscription in the ROS
-graph it starts publisher_node, which itself waits until its topics have matched their
-subscribers (1 on ground truth, 3 on measured), so no frame is lost to discovery. When the
+graph, and each filter node's ``/diagnostics`` says its writer has matched the evaluator
+(``filtered_subscribers``: the graph alone can show a subscription its writer has not matched yet),
+it starts publisher_node, which itself waits until its topics have matched their subscribers (1 on
+ground truth, 3 on measured), so no frame is lost to discovery. When the
 publisher has played the sequence and exited, and the evaluator has scored every frame (or gone
 quiet), the other nodes get SIGINT. Outputs under OUT: ``bag/``, ``mse.csv``, ``summary.json``
 (the evaluator's), ``figures/demo_mse.png``, ``logs/*.log``.
@@ -240,6 +242,8 @@ class _Monitor:
         self.last_scored_s = time.monotonic()
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
         self.subscription = self.node.create_subscription(DiagnosticArray, "evaluation/mse", self._on_mse, qos)
+        self.filtered_subscribers: dict[str, int] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -256,6 +260,14 @@ class _Monitor:
             self.scored[status.name] += 1
         self.last_scored_s = time.monotonic()
 
+    def _on_diagnostics(self, msg: Any) -> None:
+        """Keep each filter node's last ``filtered_subscribers``."""
+        for status in msg.status:
+            node_name = status.name.split(":", 1)[0]
+            for pair in status.values:
+                if pair.key == "filtered_subscribers":
+                    self.filtered_subscribers[node_name] = int(pair.value)
+
     def _spin_while(self, procs: _Processes, condition: Callable[[], bool], deadline_s: float, what: str) -> None:
         """Spin while ``condition()`` holds; DemoError on a dead node or at ``deadline_s``."""
         while condition():
@@ -265,7 +277,8 @@ class _Monitor:
             self.executor.spin_once(timeout_sec=POLL_S)
 
     def wait_for_graph(self, procs: _Processes, timeout_s: float) -> None:
-        """Until every subscription of the pipeline is in the graph and evaluation/mse is matched."""
+        """Until every subscription of the pipeline is in the graph, evaluation/mse is matched and
+        both filter nodes report that their writer matched the evaluator."""
         node = self.node
 
         def incomplete() -> bool:
@@ -273,7 +286,8 @@ class _Monitor:
                     or node.count_subscribers("/" + TRUTH_TOPIC) < 1
                     or any(node.count_subscribers("/" + t) < 1 or node.count_publishers("/" + t) < 1
                            for t in FILTER_TOPICS.values())
-                    or self.subscription.get_publisher_count() < 1)
+                    or self.subscription.get_publisher_count() < 1
+                    or any(self.filtered_subscribers.get(f"/{label.lower()}_node", 0) < 1 for label in FILTER_TOPICS))
 
         self._spin_while(procs, incomplete, time.monotonic() + timeout_s, "the nodes to discover each other")
 

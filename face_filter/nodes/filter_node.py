@@ -23,8 +23,9 @@ stale and jumping stamps) live in :mod:`face_filter.core.tracker`; this node dec
 - ``~/reset`` (std_srvs/Trigger) forgets the state; the next message initialises.
 - ``/diagnostics`` every ``diagnostics_period_s``: input rate, processing latency, counts, mean
   NIS, square-root fallbacks, and where the filter keeps them the gate's rejected / restarted
-  landmark-updates and the hybrid's UKF steps, UKF fraction and switches; level WARN when a
-  message was rejected in the window.
+  landmark-updates and the hybrid's UKF steps, UKF fraction and switches; for one face
+  ``filtered_subscribers`` (matched by our writer); level WARN when a message was rejected in
+  the window.
 - Noise, UKF, ``dt``, ``reset_jump_s``, ``max_gap_s``, ``hybrid.*`` and ``one_euro.*`` parameters
   change live; the rest (``gating.*``, ``robust.*``, ``adaptive.*`` too: they decide which filter
   object is built) are read-only.
@@ -510,7 +511,7 @@ class FilterNode(Node):
         else:
             status.level = DiagnosticStatus.OK
             status.message = "ok"
-        values = {**window.values(), **self._totals(), **self._face_values()}
+        values = {**window.values(), **self._totals(), **self._face_values(), **self._listener_values()}
         status.values = [KeyValue(key=key, value=value) for key, value in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -549,6 +550,13 @@ class FilterNode(Node):
                 if value.isdigit():
                     summed[key] = summed.get(key, 0) + int(value)
         return {key: str(value) for key, value in summed.items()}
+
+    def _listener_values(self) -> dict[str, str]:
+        """One face: ``filtered_subscribers``, the subscriptions our ``landmarks/filtered`` writer has
+        matched. A subscriber's own count of publishers can say 1 before this does (each side
+        discovers the other on its own), and whatever is published before reaches it never."""
+        publisher = self.estimate_pub
+        return {} if publisher is None else {"filtered_subscribers": str(publisher.get_subscription_count())}
 
     def _face_values(self) -> dict[str, str]:
         """Several faces and pose models: face counts, and each face's roll/yaw/pitch (deg, UPNA
