@@ -7,7 +7,7 @@ Import the fixtures into a test module (``from ros_env import ros_env, ros_conte
 - ``ros_context``: a fresh, initialised ``rclpy.Context`` in that domain, shut down afterwards.
 - ``launch``: starts node executables as subprocesses in that environment; every one still
   running at the end gets SIGINT, then SIGKILL after a grace period.
-- ``wait_until_heard_by``: proof that a node in another process delivers to our subscriptions.
+- ``wait_until_matched_by``: proof that a filter node in another process delivers to us.
 """
 from __future__ import annotations
 
@@ -120,13 +120,30 @@ class NodeProcess:
     def stop(self, sig: int = signal.SIGINT, timeout_s: float = STOP_GRACE_S) -> int:
         """Send ``sig`` and wait; SIGKILL if it does not exit within ``timeout_s``."""
         if self.proc.poll() is None:
+            if sig == signal.SIGKILL:
+                return self.kill()
             self.proc.send_signal(sig)
             try:
                 return self.proc.wait(timeout_s)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+                return self.kill()
         return self.proc.returncode
+
+    def kill(self) -> int:
+        """SIGKILL, wait, and remove the shared memory it can no longer release."""
+        self.proc.kill()
+        self.proc.wait()
+        clean_shared_memory_zombies()
+        return self.proc.returncode
+
+
+def clean_shared_memory_zombies() -> None:
+    """``fastdds shm clean``: remove the Fast DDS shared-memory segments and ports that no live
+    process holds. A SIGKILLed participant leaves them behind, and a later participant that maps
+    such a port may lose samples or hang (eProsima/Fast-DDS#1144, #2051); live ones are untouched."""
+    tool = Path(sys.prefix) / "bin" / "fastdds"
+    if tool.is_file():
+        subprocess.run([str(tool), "shm", "clean"], capture_output=True, timeout=60, check=False)
 
 
 @pytest.fixture
@@ -156,24 +173,30 @@ def spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], 
         executor.spin_once(timeout_sec=0.02)
 
 
-def wait_until_heard_by(executor: SingleThreadedExecutor, client: Node, node_name: str,
-                        timeout_s: float = 30.0) -> None:
-    """Spin until ``/diagnostics`` from ``node_name`` reaches a subscription created now, i.e.
-    after every other subscription of ``client``; then that node's writers deliver to them all.
+def wait_until_matched_by(executor: SingleThreadedExecutor, client: Node, node_name: str,
+                          filtered_subscribers: int = 1, timeout_s: float = 30.0) -> None:
+    """Spin until ``/diagnostics`` from filter node ``node_name`` reaches a subscription created
+    now, after every other subscription of ``client``, saying that its ``landmarks/filtered``
+    writer has matched ``filtered_subscribers`` subscriptions.
 
     ``subscription.get_publisher_count()`` only says that *our* reader knows the remote writer;
-    the remote writer learns of our reader separately, possibly later, and a volatile writer does
-    not resend what it published before. The remote participant learns of our readers in the
-    order we created them (DDS's reliable, ordered discovery stream), so once a reader created
+    the remote writer learns of our reader separately, possibly seconds later, and a volatile
+    writer never resends what it published before. The node's own count is the writer's view. Its
+    other outputs are covered by the order: the remote participant learns of our readers in the
+    order we created them (DDS's reliable, ordered discovery stream), so once the reader created
     last hears from it, it has matched the earlier ones too."""
-    heard: list[bool] = []
+    heard: list[int] = []
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
-        heard.extend(True for status in msg.status if status.name.startswith(f"/{node_name}"))
+        for status in msg.status:
+            if status.name.split(":", 1)[0] == f"/{node_name}":
+                values = {kv.key: kv.value for kv in status.values}
+                heard.append(int(values.get("filtered_subscribers", -1)))
 
     subscription = client.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     try:
-        spin_until(executor, lambda: bool(heard), timeout_s, what=f"/diagnostics from {node_name}")
+        spin_until(executor, lambda: bool(heard) and heard[-1] >= filtered_subscribers, timeout_s,
+                   what=f"{node_name}'s writer to match {filtered_subscribers} subscription(s)")
     finally:
         client.destroy_subscription(subscription)
 

@@ -18,7 +18,7 @@ import pytest
 import yaml
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from ros_env import REPO_ROOT, ros_context, ros_env, spin_until, wait_until_heard_by  # noqa: F401 (fixtures)
+from ros_env import REPO_ROOT, ros_context, ros_env, spin_until, wait_until_matched_by  # noqa: F401 (fixtures)
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
@@ -67,7 +67,7 @@ def test_colcon_build_installs_nodes_and_installed_ukf_node_answers(colcon_insta
                             cwd=tmp_path, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
         spin_until(executor, lambda: pub.get_subscription_count() >= 1, 30.0, what="the installed ukf_node")
-        wait_until_heard_by(executor, node, "ukf_node")
+        wait_until_matched_by(executor, node, "ukf_node")
         z = np.full((54, 3), 0.5)
         pub.publish(landmarks_to_cloud(z, 123_000_000_000, "camera_optical_frame"))
         spin_until(executor, lambda: bool(answers), 10.0, what="the answer of the installed ukf_node")

@@ -14,7 +14,7 @@ from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_env import launch, ros_env, spin_until, wait_until_heard_by  # noqa: F401 (fixtures)
+from ros_env import launch, ros_env, spin_until, wait_until_matched_by  # noqa: F401 (fixtures)
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.cli import main
@@ -98,7 +98,7 @@ def _play(context: Context, measurements: list[bytes]) -> dict[str, list[bytes]]
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(client)
     spin_until(executor, lambda: publisher.get_subscription_count() >= 1, timeout_s=30.0, what="ukf_node")
-    wait_until_heard_by(executor, client, "ukf_node")
+    wait_until_matched_by(executor, client, "ukf_node")
     for data in measurements:
         publisher.publish(data)
     assert publisher.wait_for_all_acked(Duration(seconds=20)), "measurements not acknowledged"
