@@ -43,6 +43,7 @@ from ros_env import executable, isolated_environment, reserved_domain_id  # noqa
 N_LANDMARKS = 54
 STOP_GRACE_S = 5.0
 MATCH_TIMEOUT_S = 30.0
+HANDSHAKE_PERIOD_S = 0.05  # how often wait_matched re-sends a frame to a target that has not answered
 FILTER_KINDS = ("ukf", "ekf")
 # target name -> (command, extra ROS arguments); every target runs in namespace /<target>.
 TARGETS: dict[str, tuple[list[str], list[str]]] = {
@@ -331,14 +332,26 @@ class Probe:
         record.replies.append((read_stamp_ns(data), received_ns))
 
     def wait_matched(self, session: Session, timeout_s: float = MATCH_TIMEOUT_S) -> float:
-        """Spin until every publisher and subscription is matched; seconds it took."""
+        """Spin until every target has answered a frame, then forget those frames; seconds it took.
+
+        Our subscription counting the target's publisher is not enough: the target's writer may
+        match our reader later (each side discovers the other on its own), and what it publishes
+        before is lost to us, which would count as lost messages. So frames go out every
+        ``HANDSHAKE_PERIOD_S`` until each target has answered one."""
         start_s = time.monotonic()
-        while not all(self.pubs[t].get_subscription_count() >= 1 and self.subs[t].get_publisher_count() >= 1
-                      for t in self.targets):
+        next_send_s = start_s
+        while not all(self.records[t].replies for t in self.targets):
             session.check_alive()
             if time.monotonic() - start_s > timeout_s:
-                raise RuntimeError(f"targets not matched after {timeout_s} s")
+                raise RuntimeError(f"targets did not answer within {timeout_s} s")
+            if time.monotonic() >= next_send_s and all(p.get_subscription_count() >= 1 for p in self.pubs.values()):
+                for target in self.targets:
+                    if not self.records[target].replies:
+                        self.send(target)
+                next_send_s = time.monotonic() + HANDSHAKE_PERIOD_S
             self.executor.spin_once(timeout_sec=0.02)
+        self.drain(quiet_s=0.2)
+        self.clear()
         return time.monotonic() - start_s
 
     def send(self, target: str) -> None:
