@@ -37,7 +37,7 @@ RECONVERGE_FRAMES = 10  # the stated bound: measured 4–6 (docs/RELIABILITY.md)
 
 
 def test_filter_node_killed_and_restarted_mid_stream(ros_env, tmp_path):
-    report = filter_restart(ros_env, tmp_path)
+    report = filter_restart(ros_env, tmp_path, rate_scale=1.0)  # 7 s left after the kill: room for a slow restart
     assert report.evaluator_alive_throughout and report.evaluator_exit_code == 0
     assert report.frames == 300
     assert report.filtered_before_kill >= 60 and report.filtered_after_restart >= 30  # restart: 0.7–4 s of frames

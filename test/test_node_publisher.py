@@ -36,7 +36,9 @@ class Listener:
         self.executor.add_node(self.node)
 
     def subscribe(self) -> None:
-        qos = landmark_qos("reliable", 100)
+        # Deeper than any test's frame count: at rate_scale 0 the publisher goes on as soon as our
+        # reader has *stored* a frame, so a starved test process would otherwise lose the oldest.
+        qos = landmark_qos("reliable", 1000)
         for key, topic in (("truth", "landmarks/ground_truth"), ("measured", "landmarks/measured")):
             self.node.create_subscription(PointCloud2, topic, lambda msg, key=key: self._on(key, msg), qos)
 
