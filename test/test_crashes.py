@@ -30,7 +30,8 @@ def test_evaluator_sigkill_bag_is_recovered_with_under_a_second_lost(ros_env, tm
         assert run.recovered and run.prefix_ok, run
         assert run.lost_s <= 1.0, run
         assert run.lost_frames <= 100, run  # 1 s at 100 Hz
-        assert run.recovered_truth_frames > 0 or run.killed_after_s < 0.6, run
+        # A kill within the first second may lose everything (the bound); a later one must not.
+        assert run.recovered_truth_frames > 0 or run.killed_after_s < 1.0, run
 
 
 RECONVERGE_FRAMES = 10  # the stated bound: measured 4–6 (docs/RELIABILITY.md)

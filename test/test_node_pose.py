@@ -39,7 +39,10 @@ class Probe:
     """Records the publisher's truth and the input topic, and the filter's outputs, by stamp."""
 
     def __init__(self, context, model: str, **params) -> None:
-        overrides = [Parameter("model", value=model), Parameter("diagnostics_period_s", value=0.2)]
+        # qos_depth 1000: a rate_scale-0 publisher goes on once a frame is stored, so a starved test
+        # process must not overflow the in-process node's history.
+        overrides = [Parameter("model", value=model), Parameter("diagnostics_period_s", value=0.2),
+                     Parameter("qos_depth", value=1000)]
         overrides += [Parameter(name.replace("__", "."), value=value) for name, value in params.items()]
         self.node = FilterNode(None, "filter_node", context=context, parameter_overrides=overrides)
         self.probe = Node("pose_probe", context=context)
