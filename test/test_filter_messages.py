@@ -1,6 +1,7 @@
 """The shared measurement → tracker → estimate step of the filter node and replay."""
 import numpy as np
 import pytest
+from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
@@ -84,7 +85,7 @@ def test_make_tracker_applies_every_tracker_parameter():
 
 
 def test_the_cdr_path_gives_the_typed_path_s_estimates_and_errors():
-    from rclpy.serialization import serialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
 
     from face_filter.io.filter_messages import filter_measurement_cdr
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
@@ -102,7 +103,39 @@ def test_the_cdr_path_gives_the_typed_path_s_estimates_and_errors():
         assert (parsed.header.stamp.sec, parsed.header.stamp.nanosec, parsed.header.frame_id) == \
             (typed_estimate.header.stamp.sec, typed_estimate.header.stamp.nanosec, "cam")
         np.testing.assert_array_equal(cloud_to_points(parsed, FIELDS), cloud_to_points(typed_estimate, FIELDS))
+        assert deserialize_message(raw_estimate, PointCloud2) == typed_estimate   # every field, data bytes
     before = raw.filter.x.copy()
     with pytest.raises(MalformedCloudError):
         filter_measurement_cdr(raw, serialize_message(_measurement(9, 2 * 10**9))[:-5], N)
     np.testing.assert_array_equal(raw.filter.x, before)
+
+
+@pytest.mark.parametrize("hidden", [(), (0,), (0, 3, 6)])
+def test_estimate_cdr_equals_the_typed_estimate_with_unknown_landmarks(hidden):
+    """NaN positions (never seen) clear is_dense on both paths; the bytes decode to the same message."""
+    from rclpy.serialization import deserialize_message
+
+    from face_filter.io.filter_messages import estimate_cdr, estimate_cloud
+
+    tracker = _tracker()
+    z = _measurement(0, 10**9)
+    points = cloud_to_points(z)
+    points[list(hidden)] = np.nan
+    tracker.process(points, 10**9)
+    typed = estimate_cloud(tracker.filter, z.header)
+    assert typed.is_dense == (not hidden)
+    assert deserialize_message(estimate_cdr(tracker.filter, z.header), PointCloud2) == typed
+
+
+def test_estimate_cdr_refuses_infinite_positions_like_the_typed_path():
+    from types import SimpleNamespace
+
+    from face_filter.io.filter_messages import estimate_cdr, estimate_cloud
+
+    positions = np.zeros((N, 3))
+    positions[2, 1] = np.inf
+    landmark_filter = SimpleNamespace(positions=positions, position_variances=np.ones((N, 3)))
+    header = _measurement(0, 10**9).header
+    for encode in (estimate_cdr, estimate_cloud):
+        with pytest.raises(ValueError, match="Inf"):
+            encode(landmark_filter, header)

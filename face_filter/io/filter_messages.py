@@ -26,6 +26,7 @@ import re
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.filters import FILTER_TYPES, LandmarkFilter, make_filter
@@ -35,9 +36,10 @@ from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
 from face_filter.core.robust import RobustFilter, RobustOptions, sigmas_to_probability
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
-from face_filter.io.pointcloud_cdr import parse_pointcloud2, pointcloud2_cdr
+from face_filter.io.pointcloud_cdr import float32_cloud_cdr, parse_pointcloud2
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
+ESTIMATE_FIELDS = ("x", "y", "z", *VARIANCE_FIELDS)
 # Filter node parameter -> FilterConfig field, for the parameters that shape the filter.
 CONFIG_FIELDS = {
     "model": "model",
@@ -209,9 +211,13 @@ def estimate_cloud(landmark_filter: LandmarkFilter, header: Any) -> PointCloud2:
 
 
 def estimate_cdr(landmark_filter: LandmarkFilter, header: Any) -> bytes:
-    """:func:`estimate_cloud` as CDR bytes, written directly (no rclpy message)."""
-    return pointcloud2_cdr(landmark_filter.positions, header.stamp.sec, header.stamp.nanosec, header.frame_id,
-                           _variance_fields(landmark_filter))
+    """:func:`estimate_cloud` as CDR bytes, written directly (no rclpy message): positions and
+    variances go into one float32 buffer by two block copies."""
+    positions = landmark_filter.positions
+    buffer = np.empty((positions.shape[0], len(ESTIMATE_FIELDS)), dtype="<f4")
+    buffer[:, :3] = positions
+    buffer[:, 3:] = landmark_filter.position_variances
+    return float32_cloud_cdr(buffer, ESTIMATE_FIELDS, header.stamp.sec, header.stamp.nanosec, header.frame_id)
 
 
 def _variance_fields(landmark_filter: LandmarkFilter) -> dict[str, Any]:

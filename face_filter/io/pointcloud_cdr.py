@@ -14,6 +14,7 @@ Wire format: :mod:`face_filter.io.cdr`.
 from __future__ import annotations
 
 import functools
+import math
 import struct
 from collections.abc import Mapping, Sequence
 from typing import NamedTuple
@@ -135,17 +136,38 @@ def pointcloud2_cdr(points_m: np.ndarray, stamp_sec: int, stamp_nanosec: int, fr
     height 1, width N, FLOAT32 x, y, z at 0, 4, 8, then the extra fields; ``is_dense`` iff x, y, z
     are all finite; ValueError for ±Inf, as there."""
     names, buffer = pack_float32_points(points_m, dict(extra_fields or {}))
-    is_dense = bool(np.isfinite(buffer[:, :3]).all())
-    if not is_dense and np.isinf(buffer[:, :3]).any():
-        raise ValueError("points contain ±Inf or overflow float32; NaN marks an unknown landmark")
-    count, point_step = buffer.shape[0], buffer.itemsize * buffer.shape[1]
+    return float32_cloud_cdr(buffer, names, stamp_sec, stamp_nanosec, frame_id)
+
+
+def float32_cloud_cdr(buffer: np.ndarray, names: tuple[str, ...], stamp_sec: int, stamp_nanosec: int,
+                      frame_id: str) -> bytes:
+    """:func:`pointcloud2_cdr` of an already packed (N, len(names)) little-endian float32
+    ``buffer`` whose first three columns are x, y, z (``names`` starts with them)."""
+    is_dense = _xyz_dense(buffer)
     frame = frame_id.encode("utf-8") + b"\x00"
     head = struct.pack("<iII", stamp_sec, stamp_nanosec, len(frame)) + frame
-    head += b"\x00" * (-len(head) % 4)
-    data = buffer.tobytes()
-    return b"".join((ENCAPSULATION_LE, head, struct.pack("<II", 1, count), _fields_block(names),
-                     struct.pack("<B3xIII", 0, point_step, point_step * count, len(data)), data,
-                     b"\x01" if is_dense else b"\x00"))
+    return b"".join((ENCAPSULATION_LE, head, b"\x00" * (-len(head) % 4), _layout_block(names, buffer.shape[0]),
+                     buffer.tobytes(), b"\x01" if is_dense else b"\x00"))
+
+
+def _xyz_dense(buffer: np.ndarray) -> bool:
+    """True iff x, y, z are all finite; ValueError for ±Inf (NaN marks an unknown landmark).
+    One reduction in the usual case: a float64 sum of finite float32 values is finite."""
+    xyz = buffer[:, :3]
+    if math.isfinite(xyz.sum(dtype=np.float64)):
+        return True
+    if np.isinf(xyz).any():
+        raise ValueError("points contain ±Inf or overflow float32; NaN marks an unknown landmark")
+    return False
+
+
+@functools.lru_cache(maxsize=64)
+def _layout_block(names: tuple[str, ...], count: int) -> bytes:
+    """Everything from ``height`` to the ``data`` length of a height-1 cloud of ``count`` points of
+    consecutive FLOAT32 fields ``names`` (starts 4-aligned)."""
+    point_step = 4 * len(names)
+    return (struct.pack("<II", 1, count) + _fields_block(names)
+            + struct.pack("<B3xIII", 0, point_step, point_step * count, point_step * count))
 
 
 @functools.lru_cache(maxsize=64)
