@@ -97,7 +97,8 @@ class Client:
     def publisher(self, topic: str, depth: int = 100):
         return self.node.create_publisher(PointCloud2, topic, landmark_qos("reliable", depth))
 
-    def collect(self, topic: str, depth: int = 100) -> list[bytes]:
+    def collect(self, topic: str, depth: int = 1000) -> list[bytes]:
+        """Every message on ``topic``, raw; a deep history, so a starved test process loses none."""
         received: list[bytes] = []
         self.node.create_subscription(PointCloud2, topic, received.append, landmark_qos("reliable", depth),
                                       raw=True)
