@@ -38,7 +38,7 @@ REPO_ROOT = BENCH_DIR.parent
 if str(REPO_ROOT / "test") not in sys.path:
     sys.path.insert(0, str(REPO_ROOT / "test"))
 
-from ros_env import executable, isolated_environment, reserved_domain_id  # noqa: E402
+from ros_env import clean_shared_memory_zombies, executable, isolated_environment, reserved_domain_id  # noqa: E402
 
 N_LANDMARKS = 54
 STOP_GRACE_S = 5.0
@@ -120,6 +120,7 @@ class BenchProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+                clean_shared_memory_zombies()
         return self.proc.returncode
 
     def cpu_s(self) -> float:
