@@ -88,11 +88,13 @@ class Client:
         for status in msg.status:
             self.diagnostics[status.name.split(":")[0]] = {kv.key: kv.value for kv in status.values}
 
-    def filtered_subscribers(self, node_name: str) -> int:
-        """The subscriptions ``node_name``'s landmarks/filtered writer has matched, by its last
-        /diagnostics (-1 before any): the writer's view, which can lag our readers' (ros_env ›
-        wait_until_matched_by)."""
-        return int(self.diagnostics.get(node_name, {}).get("filtered_subscribers", -1))
+    def matched_by(self, node_name: str, topic: str) -> bool:
+        """Whether ``node_name``'s ``topic`` writer has matched, by its last /diagnostics
+        (``filtered_subscribers``), every subscription of ``topic`` this client sees: the writer's
+        view, which can lag the readers' (ros_env › wait_until_matched_by)."""
+        matched = int(self.diagnostics.get(node_name, {}).get("filtered_subscribers", -1))
+        seen = self.node.count_subscribers(topic)
+        return seen >= 1 and matched >= seen
 
     def publisher(self, topic: str, depth: int = 100):
         return self.node.create_publisher(PointCloud2, topic, landmark_qos("reliable", depth))
@@ -177,8 +179,8 @@ def fuzz_filter_node(env: dict[str, str], log_dir: Path, n_malformed: int, n_fra
         client.spin_until(lambda: pub.get_subscription_count() and clean_pub.get_subscription_count()
                           and client.node.count_publishers("/landmarks/filtered")
                           and client.node.count_publishers("/clean/filtered"), 30.0, "the filter nodes", procs)
-        client.spin_until(lambda: client.filtered_subscribers("/ukf_node") >= 1
-                          and client.filtered_subscribers("/ukf_clean") >= 1, 10.0,
+        client.spin_until(lambda: client.matched_by("/ukf_node", "/landmarks/filtered")
+                          and client.matched_by("/ukf_clean", "/clean/filtered"), 10.0,
                           "both nodes' writers to match our subscriptions", procs)
         for k, (frame, burst) in enumerate(zip(frames, bursts)):
             for _ in range(burst):
@@ -436,7 +438,7 @@ def filter_restart(env: dict[str, str], log_dir: Path, rate_scale: float = 2.0, 
         node = client.node
         client.spin_until(lambda: node.count_subscribers(MEASURED) >= 3 and node.count_subscribers(FILTERED) >= 1
                           and node.count_publishers(FILTERED) >= 1, 30.0, "evaluator and ukf_node", (evaluator, ukf))
-        client.spin_until(lambda: client.filtered_subscribers("/ukf_node") >= 1, 10.0,
+        client.spin_until(lambda: client.matched_by("/ukf_node", FILTERED), 10.0,
                           "ukf_node's writer to match the evaluator", (evaluator, ukf))
         publisher = NodeProcess("publisher_node", ros_args(rate_scale=rate_scale, wait_for_subscribers=1,
                                                            wait_for_measured_subscribers=3), env, log_dir)
@@ -517,7 +519,7 @@ def publisher_restart(env: dict[str, str], log_dir: Path, max_gap_s: float = 0.3
         measured, filtered = client.collect(MEASURED), client.collect(FILTERED)
         client.collect(TRUTH)
         client.spin_until(lambda: client.node.count_subscribers(MEASURED) >= 2, 30.0, "ukf_node", (ukf,))
-        client.spin_until(lambda: client.filtered_subscribers("/ukf_node") >= 1, 10.0,
+        client.spin_until(lambda: client.matched_by("/ukf_node", FILTERED), 10.0,
                           "ukf_node's writer to match our subscription", (ukf,))
         for rate, frames, stop_signal in ((1.0, 30, signal.SIGKILL), (20.0, 240, signal.SIGINT),
                                           (1.0, 30, signal.SIGINT)):

@@ -174,17 +174,19 @@ def spin_until(executor: SingleThreadedExecutor, condition: Callable[[], bool], 
 
 
 def wait_until_matched_by(executor: SingleThreadedExecutor, client: Node, node_name: str,
-                          filtered_subscribers: int = 1, timeout_s: float = 30.0) -> None:
+                          topic: str = "/landmarks/filtered", timeout_s: float = 30.0) -> None:
     """Spin until ``/diagnostics`` from filter node ``node_name`` reaches a subscription created
-    now, after every other subscription of ``client``, saying that its ``landmarks/filtered``
-    writer has matched ``filtered_subscribers`` subscriptions.
+    now, after every other subscription of ``client``, saying that its ``topic`` writer has matched
+    (``filtered_subscribers``) every subscription of ``topic`` that ``client`` sees in the graph.
 
     ``subscription.get_publisher_count()`` only says that *our* reader knows the remote writer;
     the remote writer learns of our reader separately, possibly seconds later, and a volatile
-    writer never resends what it published before. The node's own count is the writer's view. Its
-    other outputs are covered by the order: the remote participant learns of our readers in the
-    order we created them (DDS's reliable, ordered discovery stream), so once the reader created
-    last hears from it, it has matched the earlier ones too."""
+    writer never resends what it published before. The node's own count is the writer's view;
+    comparing it with the graph's count (not with 1) also holds when a participant SIGKILLed by an
+    earlier test in a reused domain is still in both. The node's other outputs are covered by the
+    order: the remote participant learns of our readers in the order we created them (DDS's
+    reliable, ordered discovery stream), so once the reader created last hears from it, it has
+    matched the earlier ones too."""
     heard: list[int] = []
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
@@ -193,10 +195,13 @@ def wait_until_matched_by(executor: SingleThreadedExecutor, client: Node, node_n
                 values = {kv.key: kv.value for kv in status.values}
                 heard.append(int(values.get("filtered_subscribers", -1)))
 
+    def matched_all() -> bool:
+        seen = client.count_subscribers(topic)
+        return bool(heard) and seen >= 1 and heard[-1] >= seen
+
     subscription = client.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
     try:
-        spin_until(executor, lambda: bool(heard) and heard[-1] >= filtered_subscribers, timeout_s,
-                   what=f"{node_name}'s writer to match {filtered_subscribers} subscription(s)")
+        spin_until(executor, matched_all, timeout_s, what=f"{node_name}'s {topic} writer to match our subscriptions")
     finally:
         client.destroy_subscription(subscription)
 

@@ -342,19 +342,28 @@ def test_diagnostics_report_rates_latency_and_identity(harness):
                 "dropped_stale", "reset", "updated", "initialized", "rejected"):
         assert key in values, key
     assert int(values["updated"]) == 4
-    assert values["filtered_subscribers"] == "1"                 # the harness's client
+    assert int(values["filtered_subscribers"]) >= 1              # the harness's client (and see below)
 
 
 def test_diagnostics_count_the_subscribers_our_filtered_writer_matched(harness):
+    """Counted relative to the start: a participant SIGKILLed by an earlier test in a reused domain
+    stays matched until its lease runs out."""
     h = harness("ekf")
+    publisher = h.node.estimate_pub
+    before = publisher.get_subscription_count()
+
+    def reported(k: int) -> str:
+        h.diagnostics.clear()
+        h.send_points(landmarks(k), stamp(k))
+        return h.wait_diagnostics(received=k + 1)["filtered_subscribers"]
+
     extra = [h.client.create_subscription(PointCloud2, "landmarks/filtered", lambda _: None, 10) for _ in range(2)]
-    h.send_points(landmarks(0), stamp(0))
-    assert h.wait_diagnostics(received=1)["filtered_subscribers"] == "3"
+    spin_until(h.executor, lambda: publisher.get_subscription_count() == before + 2, what="matching")
+    assert reported(0) == str(before + 2)
     for subscription in extra:
         h.client.destroy_subscription(subscription)
-    spin_until(h.executor, lambda: h.node.estimate_pub.get_subscription_count() == 1, what="unmatching")
-    h.diagnostics.clear()
-    assert h.wait_diagnostics(received=1)["filtered_subscribers"] == "1"
+    spin_until(h.executor, lambda: publisher.get_subscription_count() == before, what="unmatching")
+    assert reported(1) == str(before)
 
 
 def test_startup_error_exits_nonzero_with_one_line(launch):
