@@ -278,7 +278,8 @@ class _Monitor:
 
     def wait_for_graph(self, procs: _Processes, timeout_s: float) -> None:
         """Until every subscription of the pipeline is in the graph, evaluation/mse is matched and
-        both filter nodes report that their writer matched the evaluator."""
+        each filter node reports that its writer matched every subscription of its output that
+        the graph shows (the evaluator's, and any stale one a killed process left in both)."""
         node = self.node
 
         def incomplete() -> bool:
@@ -287,7 +288,8 @@ class _Monitor:
                     or any(node.count_subscribers("/" + t) < 1 or node.count_publishers("/" + t) < 1
                            for t in FILTER_TOPICS.values())
                     or self.subscription.get_publisher_count() < 1
-                    or any(self.filtered_subscribers.get(f"/{label.lower()}_node", 0) < 1 for label in FILTER_TOPICS))
+                    or any(self.filtered_subscribers.get(f"/{label.lower()}_node", 0) < node.count_subscribers("/" + t)
+                           for label, t in FILTER_TOPICS.items()))
 
         self._spin_while(procs, incomplete, time.monotonic() + timeout_s, "the nodes to discover each other")
 
