@@ -74,7 +74,7 @@
       sigmas: 0.0               # the same gate in robot_localization's sigmas, [0.0, 5.0]: d^2 > n^2, i.e.
                                 # p = P(chi2_3 <= n^2) (3 -> 0.971, 2 -> 0.739); 0 = off; not with probability
       reacquire_frames: 3       # frames, [1, 1000]; rejected this many in a row -> restart from the measurement
-      max_fraction: 0.5         # [0.001, 1.0]; no gating in a frame where more of the landmarks fail (a manoeuvre)
+      max_fraction: 0.2         # [0.001, 1.0]; no gating in a frame where more of the landmarks (and > 1) fail: a manoeuvre
     robust:
       huber_k: 0.0              # Huber IRLS threshold in sigmas (RMS per-axis residual / sigma_m), [0.0, 100.0];
                                 # 0 = off (1.5 in docs/ROBUSTNESS.md)

@@ -68,6 +68,25 @@ def primed_gate(p=0.997, reacquire=3):
     return f
 
 
+@pytest.mark.parametrize("n_landmarks, spiked, gated", [
+    (10, 2, True),    # 2 of 10 fail: at most gate_max_fraction 0.2, outliers: rejected
+    (10, 3, False),   # 3 of 10: a manoeuvre the model cannot follow: the frame is not gated
+    (2, 1, True),     # one landmark is never a manoeuvre, whatever the fraction
+    (2, 2, False),
+])
+def test_gate_leaves_a_frame_ungated_when_more_than_max_fraction_fail(n_landmarks, spiked, gated):
+    f = RobustFilter(make_filter("ekf", FilterConfig(), n_landmarks), RobustOptions(gate_probability=0.9999))
+    assert f.options.gate_max_fraction == 0.2
+    f.initialize(np.full((n_landmarks, 3), 0.6))
+    f.predict(DT_S)
+    z = np.full((n_landmarks, 3), 0.6)
+    z[:spiked] += 0.02                                     # 20 mm per axis: far outside the gate
+    f.update(z)
+    assert list(f.last_gated) == [gated] * spiked + [False] * (n_landmarks - spiked)
+    moved = f.positions[:spiked, 0] > 0.6 + 1e-3
+    assert list(moved) == [not gated] * spiked
+
+
 def test_gate_rejects_beyond_the_chi2_threshold_only():
     f = primed_gate()
     S = f.position_variances[0, 0] + 1e-6

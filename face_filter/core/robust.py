@@ -22,8 +22,8 @@ Gating, ``gate_probability`` p ∈ (0, 1) — a χ² **probability**, not sigmas
     ``reacquire_frames`` times in a row (a real jump) restarts from the measurement
     (x = [z, 0], P = P0), so no landmark is lost for good. Outliers hit landmarks independently,
     a manoeuvre that the motion model cannot follow moves them all: when more than
-    ``gate_max_fraction`` of a face's tracked landmarks fail the gate in one frame, that frame is
-    not gated (without this rule a fast head turn was rejected landmark by landmark, and the
+    ``gate_max_fraction`` of a face's tracked landmarks, and more than one, fail the gate in one
+    frame, that frame is not gated (without this rule a fast head turn was rejected landmark by landmark, and the
     gated filter's error grew to 100+ mm, measured on 60-frame synthetic videos).
 Huber update, ``huber_k`` k > 0 (in sigmas)
     iteratively reweighted least squares on the landmark's posterior residual
@@ -89,7 +89,7 @@ class RobustOptions:
 
     gate_probability: float = 0.0
     reacquire_frames: int = 3
-    gate_max_fraction: float = 0.5
+    gate_max_fraction: float = 0.2  # 0.5 → 0.2: better in every scenario on held-out users (ROBUSTNESS.md)
     huber_k: float = 0.0
     robust_iterations: int = 3
     adaptive_forgetting: float = 0.0
@@ -190,9 +190,8 @@ class RobustFilter:
         NaN d² (occluded or new) is accepted, for the inner filter's own bookkeeping."""
         with np.errstate(invalid="ignore"):
             outside = (d2 > self._gate_d2) & ~self.was_hidden
-        tracked = np.isfinite(d2)
-        fraction = outside.sum(axis=-1) / np.maximum(tracked.sum(axis=-1), 1)
-        outside &= (fraction <= self.options.gate_max_fraction)[..., None]
+        allowed = np.maximum(1.0, self.options.gate_max_fraction * np.isfinite(d2).sum(axis=-1))
+        outside &= (outside.sum(axis=-1) <= allowed)[..., None]  # more failing: a manoeuvre, not gated
         restart = outside & (self.rejected_run >= self.options.reacquire_frames)
         reject = outside & ~restart
         self.rejected_run = np.where(reject, self.rejected_run + 1, np.where(np.isfinite(d2), 0, self.rejected_run))

@@ -175,8 +175,9 @@ def robust_param_specs() -> tuple[ParamSpec, ...]:
                   "A landmark rejected this many frames in a row restarts from the measurement, frames",
                   low=1, high=1000, read_only=True),
         ParamSpec("gating.max_fraction", r.gate_max_fraction,
-                  "No gating in a frame where more than this fraction of the tracked landmarks fail "
-                  "(a manoeuvre, not outliers), in (0, 1]", low=1.0e-3, high=1.0, read_only=True),
+                  "No gating in a frame where more than this fraction of the tracked landmarks, and "
+                  "more than one, fail (a manoeuvre, not outliers), in (0, 1]", low=1.0e-3, high=1.0,
+                  read_only=True),
         ParamSpec("robust.huber_k", r.huber_k,
                   "Huber IRLS update: landmarks whose RMS per-axis residual exceeds k sigma_m get "
                   "R/w, w = k/e; k in sigmas; 0 = off (1.5 measured in docs/ROBUSTNESS.md)",
