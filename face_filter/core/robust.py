@@ -23,8 +23,9 @@ Gating, ``gate_probability`` p ∈ (0, 1) — a χ² **probability**, not sigmas
     (x = [z, 0], P = P0), so no landmark is lost for good. Outliers hit landmarks independently,
     a manoeuvre that the motion model cannot follow moves them all: when more than
     ``gate_max_fraction`` of a face's tracked landmarks, and more than one, fail the gate in one
-    frame, that frame is not gated (without this rule a fast head turn was rejected landmark by landmark, and the
-    gated filter's error grew to 100+ mm, measured on 60-frame synthetic videos).
+    frame, that frame is not gated (without this rule a fast head turn was rejected landmark by
+    landmark, and the gated filter's error grew to 100+ mm, measured on 60-frame synthetic
+    videos; 0.2 rather than 0.5: docs/ROBUSTNESS.md › The manoeuvre rule).
 Huber update, ``huber_k`` k > 0 (in sigmas)
     iteratively reweighted least squares on the landmark's posterior residual
     e_j = √(Σ_a (z − x̂(w))²_a / (3 r)) (RMS per axis, in σ_m): w_j = min(1, k/e_j), R_j = r/w_j,
@@ -89,7 +90,7 @@ class RobustOptions:
 
     gate_probability: float = 0.0
     reacquire_frames: int = 3
-    gate_max_fraction: float = 0.2  # 0.5 → 0.2: better in every scenario on held-out users (ROBUSTNESS.md)
+    gate_max_fraction: float = 0.2
     huber_k: float = 0.0
     robust_iterations: int = 3
     adaptive_forgetting: float = 0.0
