@@ -21,7 +21,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
-from ros_env import NodeProcess, ros_args
+from ros_env import DEEP_HISTORY, NodeProcess, ros_args
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.filters import make_filter
@@ -29,7 +29,7 @@ from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.filter_messages import filter_measurement
 from face_filter.io.pointcloud import landmarks_to_cloud
-from face_filter.nodes.common import landmark_qos
+from face_filter.nodes.common import FILTERED_SUBSCRIBERS_KEY, landmark_qos, writer_matched_all
 
 N = 54
 T0_NS = 1_700_000_000_000_000_000
@@ -89,18 +89,16 @@ class Client:
             self.diagnostics[status.name.split(":")[0]] = {kv.key: kv.value for kv in status.values}
 
     def matched_by(self, node_name: str, topic: str) -> bool:
-        """Whether ``node_name``'s ``topic`` writer has matched, by its last /diagnostics
-        (``filtered_subscribers``), every subscription of ``topic`` this client sees: the writer's
-        view, which can lag the readers' (ros_env › wait_until_matched_by)."""
-        matched = int(self.diagnostics.get(node_name, {}).get("filtered_subscribers", -1))
-        seen = self.node.count_subscribers(topic)
-        return seen >= 1 and matched >= seen
+        """Whether ``node_name``'s ``topic`` writer has matched, by its last /diagnostics, every
+        subscription of ``topic`` this client sees (``nodes.common.writer_matched_all``)."""
+        matched = self.diagnostics.get(node_name, {}).get(FILTERED_SUBSCRIBERS_KEY)
+        return writer_matched_all(None if matched is None else int(matched), self.node, topic)
 
     def publisher(self, topic: str, depth: int = 100):
         return self.node.create_publisher(PointCloud2, topic, landmark_qos("reliable", depth))
 
-    def collect(self, topic: str, depth: int = 1000) -> list[bytes]:
-        """Every message on ``topic``, raw; a deep history, so a starved test process loses none."""
+    def collect(self, topic: str, depth: int = DEEP_HISTORY) -> list[bytes]:
+        """Every message on ``topic``, raw."""
         received: list[bytes] = []
         self.node.create_subscription(PointCloud2, topic, received.append, landmark_qos("reliable", depth),
                                       raw=True)

@@ -25,14 +25,19 @@ from pathlib import Path
 
 import pytest
 import rclpy
-from rclpy.context import Context
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+
+from face_filter.nodes.common import filtered_subscribers, writer_matched_all
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "face_filter_test_domains"
 STOP_GRACE_S = 5.0
+# History depth of test readers (and of nodes run in the test process): a rate_scale-0 publisher
+# goes on once a frame is *stored*, so a test process starved by load must not overflow it.
+DEEP_HISTORY = 1000
 
 
 def executable(name: str) -> str:
@@ -177,31 +182,17 @@ def wait_until_matched_by(executor: SingleThreadedExecutor, client: Node, node_n
                           topic: str = "/landmarks/filtered", timeout_s: float = 30.0) -> None:
     """Spin until ``/diagnostics`` from filter node ``node_name`` reaches a subscription created
     now, after every other subscription of ``client``, saying that its ``topic`` writer has matched
-    (``filtered_subscribers``) every subscription of ``topic`` that ``client`` sees in the graph.
+    every subscription of ``topic`` that ``client`` sees (``nodes.common.writer_matched_all``).
 
-    ``subscription.get_publisher_count()`` only says that *our* reader knows the remote writer;
-    the remote writer learns of our reader separately, possibly seconds later, and a volatile
-    writer never resends what it published before. The node's own count is the writer's view;
-    comparing it with the graph's count (not with 1) also holds when a participant SIGKILLed by an
-    earlier test in a reused domain is still in both. The node's other outputs are covered by the
-    order: the remote participant learns of our readers in the order we created them (DDS's
-    reliable, ordered discovery stream), so once the reader created last hears from it, it has
-    matched the earlier ones too."""
-    heard: list[int] = []
-
-    def on_diagnostics(msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name.split(":", 1)[0] == f"/{node_name}":
-                values = {kv.key: kv.value for kv in status.values}
-                heard.append(int(values.get("filtered_subscribers", -1)))
-
-    def matched_all() -> bool:
-        seen = client.count_subscribers(topic)
-        return bool(heard) and seen >= 1 and heard[-1] >= seen
-
-    subscription = client.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, 10)
+    The node's other outputs are covered by the order: the remote participant learns of our
+    readers in the order we created them (DDS's reliable, ordered discovery stream), so once the
+    reader created last hears from it, it has matched the earlier ones too."""
+    heard: dict[str, int] = {}
+    subscription = client.create_subscription(DiagnosticArray, "/diagnostics",
+                                              lambda msg: heard.update(filtered_subscribers(msg)), 10)
     try:
-        spin_until(executor, matched_all, timeout_s, what=f"{node_name}'s {topic} writer to match our subscriptions")
+        spin_until(executor, lambda: writer_matched_all(heard.get(f"/{node_name}"), client, topic), timeout_s,
+                   what=f"{node_name}'s {topic} writer to match our subscriptions")
     finally:
         client.destroy_subscription(subscription)
 

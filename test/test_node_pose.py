@@ -14,7 +14,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from ros_env import launch, ros_args, ros_context, ros_env, spin_until  # noqa: F401 (fixtures)
+from ros_env import DEEP_HISTORY, launch, ros_args, ros_context, ros_env, spin_until  # noqa: F401 (fixtures)
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.geometry import rotation_matrices
@@ -39,15 +39,13 @@ class Probe:
     """Records the publisher's truth and the input topic, and the filter's outputs, by stamp."""
 
     def __init__(self, context, model: str, **params) -> None:
-        # qos_depth 1000: a rate_scale-0 publisher goes on once a frame is stored, so a starved test
-        # process must not overflow the in-process node's history.
         overrides = [Parameter("model", value=model), Parameter("diagnostics_period_s", value=0.2),
-                     Parameter("qos_depth", value=1000)]
+                     Parameter("qos_depth", value=DEEP_HISTORY)]
         overrides += [Parameter(name.replace("__", "."), value=value) for name, value in params.items()]
         self.node = FilterNode(None, "filter_node", context=context, parameter_overrides=overrides)
         self.probe = Node("pose_probe", context=context)
         self.model = model
-        qos = landmark_qos("reliable", 1000)
+        qos = landmark_qos("reliable", DEEP_HISTORY)
         self.inputs: dict[int, np.ndarray] = {}
         self.truth: dict[int, np.ndarray] = {}
         self.poses: dict[int, PoseWithCovarianceStamped] = {}

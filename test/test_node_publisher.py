@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from ros_env import launch, ros_args, ros_context, ros_env, spin_until  # noqa: F401 (fixtures)
+from ros_env import DEEP_HISTORY, launch, ros_args, ros_context, ros_env, spin_until  # noqa: F401 (fixtures)
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.tracker import frame_stamps_ns
@@ -36,9 +36,7 @@ class Listener:
         self.executor.add_node(self.node)
 
     def subscribe(self) -> None:
-        # Deeper than any test's frame count: at rate_scale 0 the publisher goes on as soon as our
-        # reader has *stored* a frame, so a starved test process would otherwise lose the oldest.
-        qos = landmark_qos("reliable", 1000)
+        qos = landmark_qos("reliable", DEEP_HISTORY)
         for key, topic in (("truth", "landmarks/ground_truth"), ("measured", "landmarks/measured")):
             self.node.create_subscription(PointCloud2, topic, lambda msg, key=key: self._on(key, msg), qos)
 

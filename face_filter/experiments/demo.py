@@ -262,11 +262,9 @@ class _Monitor:
 
     def _on_diagnostics(self, msg: Any) -> None:
         """Keep each filter node's last ``filtered_subscribers``."""
-        for status in msg.status:
-            node_name = status.name.split(":", 1)[0]
-            for pair in status.values:
-                if pair.key == "filtered_subscribers":
-                    self.filtered_subscribers[node_name] = int(pair.value)
+        from face_filter.nodes.common import filtered_subscribers
+
+        self.filtered_subscribers.update(filtered_subscribers(msg))
 
     def _spin_while(self, procs: _Processes, condition: Callable[[], bool], deadline_s: float, what: str) -> None:
         """Spin while ``condition()`` holds; DemoError on a dead node or at ``deadline_s``."""
@@ -280,16 +278,16 @@ class _Monitor:
         """Until every subscription of the pipeline is in the graph, evaluation/mse is matched and
         each filter node reports that its writer matched every subscription of its output that
         the graph shows (the evaluator's, and any stale one a killed process left in both)."""
+        from face_filter.nodes.common import writer_matched_all
+
         node = self.node
 
         def incomplete() -> bool:
             return (node.count_subscribers("/" + MEASURED_TOPIC) < 3
                     or node.count_subscribers("/" + TRUTH_TOPIC) < 1
-                    or any(node.count_subscribers("/" + t) < 1 or node.count_publishers("/" + t) < 1
-                           for t in FILTER_TOPICS.values())
                     or self.subscription.get_publisher_count() < 1
-                    or any(self.filtered_subscribers.get(f"/{label.lower()}_node", 0) < node.count_subscribers("/" + t)
-                           for label, t in FILTER_TOPICS.items()))
+                    or not all(writer_matched_all(self.filtered_subscribers.get(f"/{label.lower()}_node"), node,
+                                                  "/" + topic) for label, topic in FILTER_TOPICS.items()))
 
         self._spin_while(procs, incomplete, time.monotonic() + timeout_s, "the nodes to discover each other")
 

@@ -26,6 +26,7 @@ RELIABILITY = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": Reliabilit
 MAX_QOS_DEPTH = 100_000
 STARTUP_ERROR_EXIT_CODE = 2
 DRAIN_LIMIT = 64
+FILTERED_SUBSCRIBERS_KEY = "filtered_subscribers"  # filter nodes' /diagnostics: their output writer's matches
 
 
 class StartupError(Exception):
@@ -114,6 +115,26 @@ def declare_all(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
         spec.check(value)
         values[spec.name] = value
     return values
+
+
+def filtered_subscribers(diagnostics: Any) -> dict[str, int]:
+    """``{node name: filtered_subscribers}`` of the filter-node statuses in one /diagnostics
+    message (status name ``<node>: landmark filter``)."""
+    return {status.name.split(":", 1)[0]: int(pair.value)
+            for status in diagnostics.status for pair in status.values if pair.key == FILTERED_SUBSCRIBERS_KEY}
+
+
+def writer_matched_all(matched: int | None, graph: Node, topic: str) -> bool:
+    """Whether a writer reporting ``matched`` subscriptions has matched every subscription of
+    ``topic`` that ``graph`` (a node of ours) sees, and there is one.
+
+    A subscription's own count of publishers, or the graph, can show a match that the remote
+    writer has not made yet (each side discovers the other on its own), and a volatile writer
+    never resends what it published before. The writer's count is its own view; comparing it with
+    the graph's count, not with 1, also holds while a SIGKILLed participant, still within its lease,
+    is in both."""
+    seen = graph.count_subscribers(topic)
+    return matched is not None and seen >= 1 and matched >= seen
 
 
 def drain_queued(subscription: Subscription, handle: Callable[[Any], None], limit: int = DRAIN_LIMIT) -> int:

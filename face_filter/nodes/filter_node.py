@@ -73,8 +73,8 @@ from face_filter.io.pointcloud_cdr import CdrPointCloud2, parse_pointcloud2
 from face_filter.io.pose_messages import (POSE_CONFIG_FIELDS, camera_from_parameters, check_pose_parameters,
                                           face_model_from_parameters, filter_pose_measurement,
                                           make_pose_face_tracker, pose_config_from_parameters)
-from face_filter.nodes.common import (ParamSpec, StartupError, create_draining_subscription, declare_all, landmark_qos,
-                                     qos_specs, run_node)
+from face_filter.nodes.common import (FILTERED_SUBSCRIBERS_KEY, ParamSpec, StartupError, create_draining_subscription,
+                                     declare_all, landmark_qos, qos_specs, run_node)
 from face_filter.nodes.faces import FACE_PARAM_SPECS, FaceOutputs, create_outputs, tf_broadcaster
 from face_filter.nodes.pose_params import POSE_DEFAULTS, POSE_PARAM_SPECS
 
@@ -557,7 +557,7 @@ class FilterNode(Node):
         matched. A subscriber's own count of publishers can say 1 before this does (each side
         discovers the other on its own), and whatever is published before reaches it never."""
         publisher = self.estimate_pub
-        return {} if publisher is None else {"filtered_subscribers": str(publisher.get_subscription_count())}
+        return {} if publisher is None else {FILTERED_SUBSCRIBERS_KEY: str(publisher.get_subscription_count())}
 
     def _face_values(self) -> dict[str, str]:
         """Several faces and pose models: face counts, and each face's roll/yaw/pitch (deg, UPNA
