@@ -9,10 +9,11 @@ never reach an ``on_set_parameters`` callback.
 from __future__ import annotations
 
 import gc
+import os
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NoReturn
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -179,8 +180,9 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
 
     Returns the exit code: 0 after SIGINT/SIGTERM or when the node finishes its job (a node may
     expose ``done``, an ``rclpy.task.Future`` whose result is the exit code), and
-    ``STARTUP_ERROR_EXIT_CODE`` with a one-line message on stderr when a parameter is invalid or
-    the ``--ros-args`` (``-p`` rule, params file) cannot be parsed.
+    ``STARTUP_ERROR_EXIT_CODE`` with a one-line message on stderr when the ``--ros-args`` (``-p``
+    rule, params file) cannot be parsed. An invalid parameter prints its one line and ends the
+    process with that code at once (:func:`_exit_at_once`).
     """
     try:
         rclpy.init(args=args)
@@ -204,7 +206,7 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
         return done.result() if done.done() else 0
     except StartupError as err:
         print(f"{_program_name()}: error: {_one_line(err)}", file=sys.stderr)
-        return STARTUP_ERROR_EXIT_CODE
+        _exit_at_once(STARTUP_ERROR_EXIT_CODE)
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0
     except RuntimeError:
@@ -218,6 +220,18 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _exit_at_once(code: int) -> NoReturn:
+    """End the process now with ``code``, stdio flushed, skipping rclpy's and the interpreter's
+    teardown. A node that failed to start has nothing to save, and tearing down its half-used DDS
+    participant hung twice in about 20 full test runs (a ukf_node and an evaluator_node still
+    alive 60 s after their error line; not reproduced in 440 starts outside the suite). The cost:
+    other participants drop it when its lease runs out rather than at once, and its shared-memory
+    files wait for ``fastdds shm clean`` (docs/RELIABILITY.md › Shared memory after SIGKILL)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def _program_name() -> str:
