@@ -39,12 +39,13 @@ from face_filter.core.pose_models import (
     RigidHeadModel,
     make_pose_model,
 )
-from face_filter.core.rotations import quat_from_matrix, weighted_quat_mean
+from face_filter.core.rotations import quat_from_matrix, weighted_quat_mean_and_residuals
 
 POSE_FILTER_KINDS = ("ekf", "ukf")
 POSE_IMPLEMENTATIONS = ("fast", "reference")
 #: Placeholder pose of a head not yet initialised: 1 m in front of the camera (keeps π defined).
 _PLACEHOLDER_POSITION_M = np.array([0.0, 0.0, 1.0])
+_EYE6 = np.eye(6)
 
 
 def symmetric(A: np.ndarray) -> np.ndarray:
@@ -246,10 +247,13 @@ class PoseEKF(PoseFilter):
     """Error-state EKF (paper, EKF steps 1–5, with ⊞ in place of +).
 
     predict  x⁻ = f(x),  P⁻ = F P Fᵀ + Q                       (F, Q of ``pose_models``)
-    update   y = z − h(x⁻);  in information form, equal to K = P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹, P = (I − KH)P⁻:
-             P = (P⁻⁻¹ + Hᵀ W H)⁻¹,  δx = P Hᵀ W y,  x = x⁻ ⊞ δx,
-             NIS = yᵀ S⁻¹ y = yᵀ W y − bᵀ P b,  b = Hᵀ W y    (S⁻¹ = W − W H P Hᵀ W)
-    Only 12×12 matrices are inverted, whatever the number of landmarks.
+    update   y = z − h(x⁻), H = [J, 0] with J = ∂h/∂(δT, δθ); the model's information terms
+             Λ = Jᵀ W J, b = Jᵀ W y (``RigidHeadModel.information``) give, with U = [I₆; 0],
+             P = (P⁻⁻¹ + U Λ Uᵀ)⁻¹ = P⁻ − P⁻U (I + Λ P⁻₆₆)⁻¹ Λ Uᵀ P⁻   (push-through identity),
+             δx = P U b = P⁻U (I + Λ P⁻₆₆)⁻¹ b (the second form has no cancellation),
+             x = x⁻ ⊞ δx,  NIS = yᵀ S⁻¹ y = yᵀ W y − bᵀ δx₆   (S⁻¹ = W − W H P Hᵀ W)
+    equal to K = P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹, P = (I − KH)P⁻ on the visible rows. One 6 × 6 solve per
+    update, whatever the number of landmarks, and valid for a singular Λ (few landmarks).
     """
 
     kind = "ekf"
@@ -260,17 +264,13 @@ class PoseEKF(PoseFilter):
         self._commit(self.model.propagate(self.state, dt_s), P)
 
     def _correct(self, z: np.ndarray) -> np.ndarray:
-        z_flat, w = flat_measurement(self.model, z)
-        y = np.where(
-            w > 0, z_flat - self.model.measure(self.state, self.face_model_m).reshape(w.shape), 0.0
-        )
-        H = self.model.measurement_jacobian(self.state, self.face_model_m)
-        Ht = np.swapaxes(H, -1, -2)
-        P = symmetric(np.linalg.inv(np.linalg.inv(self.P) + Ht @ (w[..., None] * H)))
-        b = (Ht @ (w * y)[..., None])[..., 0]
-        delta = (P @ b[..., None])[..., 0]
-        self._commit(self.state.boxplus(delta), P)
-        return np.sum(w * y * y, axis=-1) - np.sum(b * delta, axis=-1)
+        Lam, b, yWy = self.model.information(self.state, self.face_model_m, z)
+        P, P_u = self.P, self.P[..., :, :6]
+        rhs = np.concatenate([Lam @ P[..., :6, :], b[..., None]], axis=-1)
+        solved = np.linalg.solve(_EYE6 + Lam @ P[..., :6, :6], rhs)
+        delta = (P_u @ solved[..., 12:])[..., 0]
+        self._commit(self.state.boxplus(delta), symmetric(P - P_u @ solved[..., :12]))
+        return yWy - np.sum(b * delta[..., :6], axis=-1)
 
 
 class PoseUKF(PoseFilter):
@@ -299,22 +299,32 @@ class PoseUKF(PoseFilter):
         return np.concatenate([np.zeros_like(columns[..., :1, :]), columns, -columns], axis=-2)
 
     @staticmethod
-    def state_mean(sigmas: HeadState, Wm: np.ndarray) -> HeadState:
-        """Weighted mean of sigma states (..., 2n+1): centred sums for T, v, ω; Karcher mean
-        for q."""
-        return HeadState(
+    def state_mean(sigmas: HeadState, Wm: np.ndarray) -> tuple[HeadState, np.ndarray]:
+        """Weighted mean x̄ of sigma states (..., 2n+1) (centred sums for T, v, ω; Karcher mean
+        for q) and their deviations χ ⊟ x̄ (..., 2n+1, 12), whose rotation part the Karcher
+        iteration has already computed."""
+        quat, rotation_residuals = weighted_quat_mean_and_residuals(sigmas.quat, Wm)
+        mean = HeadState(
             centred_mean(sigmas.position_m, Wm),
-            weighted_quat_mean(sigmas.quat, Wm),
+            quat,
             centred_mean(sigmas.velocity_m_s, Wm),
             centred_mean(sigmas.angular_velocity_rad_s, Wm),
         )
+        deviations = np.concatenate(
+            [
+                sigmas.position_m - mean.position_m[..., None, :],
+                rotation_residuals,
+                sigmas.velocity_m_s - mean.velocity_m_s[..., None, :],
+                sigmas.angular_velocity_rad_s - mean.angular_velocity_rad_s[..., None, :],
+            ],
+            axis=-1,
+        )
+        return mean, deviations
 
     def predict(self, dt_s: float) -> None:
         Wm, Wc, spread = self._weights()
         sigmas = self.state.expand().boxplus(self.sigma_deviations(self.P, spread))
-        propagated = self.model.propagate(sigmas, dt_s)
-        mean = self.state_mean(propagated, Wm)
-        dev = propagated.boxminus(mean.expand())
+        mean, dev = self.state_mean(self.model.propagate(sigmas, dt_s), Wm)
         P = weighted_outer(Wc, dev, dev) + self.model.process_covariance(dt_s)
         self._commit(mean, symmetric(P))
 
@@ -368,7 +378,7 @@ def _residual_x(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _state_mean_fn(sigmas: np.ndarray, Wm: np.ndarray) -> np.ndarray:
     """filterpy ``x_mean_fn``: ``PoseUKF.state_mean`` of the sigma vectors (2n+1, 12)."""
-    return PoseUKF.state_mean(HeadState.from_vector(sigmas), Wm).to_vector()
+    return PoseUKF.state_mean(HeadState.from_vector(sigmas), Wm)[0].to_vector()
 
 
 class ReferencePoseUKF(PoseFilter):

@@ -35,9 +35,9 @@ import numpy as np
 from face_filter.core.config_checks import require_choice, require_finite, require_sigma_alpha
 from face_filter.core.rotations import (
     cross,
+    exp_and_left_jacobian,
     exp_quat,
     hat,
-    left_jacobian,
     log_quat,
     matrix_from_quat,
     quat_conjugate,
@@ -262,8 +262,9 @@ class RigidHeadModel:
         F = np.empty(phi.shape[:-1] + (12, 12))
         F[...] = _EYE12
         F[..., POSITION, VELOCITY] = dt_s * _EYE3
-        F[..., ROTATION, ROTATION] = matrix_from_quat(exp_quat(phi))
-        F[..., ROTATION, ANGULAR_VELOCITY] = dt_s * left_jacobian(phi)
+        rotation, jacobian = exp_and_left_jacobian(phi)
+        F[..., ROTATION, ROTATION] = rotation
+        F[..., ROTATION, ANGULAR_VELOCITY] = dt_s * jacobian
         return F
 
     def process_covariance(self, dt_s: float) -> np.ndarray:
@@ -320,6 +321,26 @@ class RigidHeadModel:
         """r, the variance of one measured coordinate (m² or px²)."""
         raise NotImplementedError
 
+    def landmark_weights(self, z: np.ndarray) -> np.ndarray:
+        """w (..., N): 1/r for a visible landmark, 0 for an occluded one (W = w I per landmark)."""
+        return np.where(self.visible(z), 1.0 / self.measurement_variance(), 0.0)
+
+    def information(
+        self, state: HeadState, face_model_m: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What a measurement z (..., N, d) tells about (δT, δθ) at ``state``, with y = z − h(x)
+        (0 on occluded rows), J = ∂h/∂(δT, δθ) and W of ``landmark_weights``:
+        Λ = Jᵀ W J (..., 6, 6),  b = Jᵀ W y (..., 6),  yᵀ W y (...,).
+        This form: from the stacked J; ``RigidHead3DModel`` has a closed form."""
+        w = self.landmark_weights(z)
+        y = np.where(w[..., None] > 0, z - self.measure(state, face_model_m), 0.0)
+        J = self.pose_jacobian(state, face_model_m)  # (..., N, d, 6)
+        J = J.reshape(J.shape[:-3] + (-1, 6))
+        wJt = np.swapaxes(J, -1, -2) * np.repeat(w, self.measurement_dim, axis=-1)[..., None, :]
+        yWy = np.sum(w * np.sum(y * y, axis=-1), axis=-1)
+        y = y.reshape(y.shape[:-2] + (-1,))
+        return wJt @ J, (wJt @ y[..., None])[..., 0], yWy
+
     def visible(self, z: np.ndarray) -> np.ndarray:
         """Landmarks whose coordinates are all finite, (..., N)."""
         return np.all(np.isfinite(z), axis=-1)
@@ -340,6 +361,31 @@ class RigidHead3DModel(RigidHeadModel):
 
     def measurement_variance(self) -> float:
         return self.config.measurement_noise_std**2
+
+    def information(
+        self, state: HeadState, face_model_m: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``RigidHeadModel.information`` in closed form from weighted moments of a_i = R m_i
+        (J_i = [I, −[a_i]×], so no (N·3) × 6 Jacobian is formed):
+        Λ = [[s I, −[c]×], [[c]×, tr(M) I − M]],  b = (Σ w_i y_i, Σ w_i a_i × y_i),
+        with s = Σ w_i, c = Σ w_i a_i, M = Σ w_i a_i a_iᵀ ([a]×ᵀ[a]× = |a|² I − a aᵀ)."""
+        w = self.landmark_weights(z)
+        a = face_model_m @ np.swapaxes(state.rotation, -1, -2)
+        y = np.where(w[..., None] > 0, z - (a + state.position_m[..., None, :]), 0.0)
+        wa_t = np.swapaxes(a * w[..., None], -1, -2)  # (..., 3, N)
+        M, C = wa_t @ a, wa_t @ y  # Σ w a aᵀ, Σ w a yᵀ
+        c = np.sum(wa_t, axis=-1)
+        Lam = np.zeros(w.shape[:-1] + (6, 6))
+        Lam[..., :3, :3] = np.sum(w, axis=-1)[..., None, None] * _EYE3
+        Lam[..., 3:, :3] = hat(c)
+        Lam[..., :3, 3:] = -Lam[..., 3:, :3]
+        Lam[..., 3:, 3:] = np.trace(M, axis1=-2, axis2=-1)[..., None, None] * _EYE3 - M
+        b = np.empty(w.shape[:-1] + (6,))
+        b[..., :3] = (w[..., None, :] @ y)[..., 0, :]
+        b[..., 3] = C[..., 1, 2] - C[..., 2, 1]
+        b[..., 4] = C[..., 2, 0] - C[..., 0, 2]
+        b[..., 5] = C[..., 0, 1] - C[..., 1, 0]
+        return Lam, b, np.sum(w * np.sum(y * y, axis=-1), axis=-1)
 
 
 class RigidHead2DModel(RigidHeadModel):

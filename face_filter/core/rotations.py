@@ -16,6 +16,8 @@ Conventions
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Below this angle (rad), Taylor series replace sin θ/θ and its kin (their relative error <
@@ -42,6 +44,8 @@ def _sinc_terms(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cancels, so c uses its Taylor series 1/6 − θ²/120 + θ⁴/5040 − θ⁶/362880 below
     ``C_SERIES_RAD`` (truncation and cancellation errors both ≈ 1e-15 relative there).
     """
+    if np.ndim(theta) == 0:
+        return _scalar_sinc_terms(float(theta))
     tiny = theta < SMALL_ANGLE_RAD
     t = np.where(tiny, 1.0, theta)
     t2 = theta**2
@@ -55,6 +59,22 @@ def _sinc_terms(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         (tc - np.sin(tc)) / tc**3,
     )
     return a, b, c
+
+
+def _scalar_sinc_terms(theta: float) -> tuple[float, float, float]:
+    """``_sinc_terms`` of one angle with ``math`` (one head's filter step: the array form's dozen
+    numpy calls on a 0-d array cost ≈ 10× these few float operations); same branches, same
+    formulas."""
+    t2 = theta * theta
+    if theta < SMALL_ANGLE_RAD:
+        a, b = 1.0 - t2 / 6.0, 0.5 - t2 / 24.0
+    else:
+        a, b = math.sin(theta) / theta, 2.0 * math.sin(theta / 2.0) ** 2 / theta**2
+    if theta < C_SERIES_RAD:
+        c = 1.0 / 6.0 - t2 / 120.0 + t2**2 / 5040.0 - t2**3 / 362880.0
+    else:
+        c = (theta - math.sin(theta)) / theta**3
+    return np.float64(a), np.float64(b), np.float64(c)
 
 
 def exp_rotvec(rotvec: np.ndarray) -> np.ndarray:
@@ -80,6 +100,20 @@ def left_jacobian(rotvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
 
 
+def exp_and_left_jacobian(rotvec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Exp(φ), J_l(φ)) of ``exp_rotvec`` and ``left_jacobian`` from one θ, one [φ]× and one
+    [φ]×² (a pose EKF's predict needs both for the same φ); (..., 3) → two (..., 3, 3)."""
+    rotvec = np.asarray(rotvec, dtype=float)
+    a, b, c = _sinc_terms(last_axis_norm(rotvec))
+    K = hat(rotvec)
+    K2 = K @ K
+    b = b[..., None, None]
+    return _EYE3 + a[..., None, None] * K + b * K2, _EYE3 + b * K + c[..., None, None] * K2
+
+
+_EYE3 = np.eye(3)
+
+
 # -- quaternions -------------------------------------------------------------------------------
 
 
@@ -87,6 +121,15 @@ def exp_quat(rotvec: np.ndarray) -> np.ndarray:
     """q = (cos θ/2, (sin(θ/2)/θ) φ), θ = |φ|; (..., 3) → (..., 4)."""
     rotvec = np.asarray(rotvec, dtype=float)
     theta = last_axis_norm(rotvec)
+    if theta.ndim == 0:  # one rotation vector: ``math`` on the angle (``_scalar_sinc_terms``)
+        angle = float(theta)
+        half_sinc = (
+            0.5 - angle**2 / 48.0 if angle < SMALL_ANGLE_RAD else math.sin(angle / 2.0) / angle
+        )
+        out = np.empty(4)
+        out[0] = math.cos(angle / 2.0)
+        np.multiply(half_sinc, rotvec, out=out[1:])
+        return out
     small = theta < SMALL_ANGLE_RAD
     half = theta / 2.0
     if small.any():  # (each branch is evaluated only where some element needs it)
@@ -266,15 +309,28 @@ def weighted_quat_mean(
     tol_rad: float = 1e-13,
 ) -> np.ndarray:
     """Weighted Karcher (geodesic) mean q̄ of rotations q_i, (..., K, 4) with weights (K,), Σ w_i =
-    1.
+    1: the mean of ``weighted_quat_mean_and_residuals``."""
+    return weighted_quat_mean_and_residuals(quats, weights, start, iterations, tol_rad)[0]
 
-    Fixed point of Σ_i w_i Log(q_i ⊗ q̄⁻¹) = 0, by the Gauss–Newton iteration
-    q̄ ← Exp(Σ_i w_i Log(q_i ⊗ q̄⁻¹)) ⊗ q̄, from ``start`` (default q_0, the UKF's central point).
-    Weights may be negative (Merwe's W_0 at small α): with Σ w_i = 1 the iteration then still
-    converges for sigma points, whose spread shrinks as the weights grow (spread² · max|w| stays
-    ≈ n σ²), but it would diverge for widely spread points under huge weights, so it stops as soon
-    as a step is not smaller than the one before. It also stops when the step is below ``tol_rad``
-    everywhere or after ``iterations``; for two points one step is exact.
+
+def weighted_quat_mean_and_residuals(
+    quats: np.ndarray,
+    weights: np.ndarray,
+    start: np.ndarray | None = None,
+    iterations: int = 20,
+    tol_rad: float = 1e-13,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(q̄, r) with q̄ the weighted Karcher mean of q_i (..., K, 4), weights (K,), Σ w_i = 1, and
+    r_i = Log(q_i ⊗ q̄⁻¹) (..., K, 3), the residuals at q̄ (a UKF's rotation deviations q_i ⊟ q̄).
+
+    Fixed point of Σ_i w_i r_i = 0, by the Gauss–Newton iteration q̄ ← Exp(Σ_i w_i r_i) ⊗ q̄ from
+    ``start`` (default q_0, the UKF's central point). It stops at the first q̄ whose step Σ w_i r_i
+    is below ``tol_rad`` everywhere (q̄ is then returned without that step, with its residuals),
+    after ``iterations`` steps, or, keeping the q̄ before it, at a step not smaller than the one
+    before: weights may be negative (Merwe's W_0 at small α), and with Σ w_i = 1 the iteration
+    still converges for sigma points, whose spread shrinks as the weights grow (spread² · max|w|
+    stays ≈ n σ²), but it would diverge for widely spread points under huge weights. For two
+    points one step is exact.
     """
     quats = np.asarray(quats, dtype=float)
     weights = np.asarray(weights, dtype=float)
@@ -284,10 +340,8 @@ def weighted_quat_mean(
         residuals = log_quat(quat_multiply(quats, quat_conjugate(mean)[..., None, :]))
         step = weights @ residuals
         size = np.max(np.abs(step), initial=0.0)
-        if size >= previous:
-            break
+        if size < tol_rad or size >= previous:
+            return mean, residuals
         mean = quat_normalize(quat_multiply(exp_quat(step), mean))
-        if size < tol_rad:
-            break
         previous = size
-    return mean
+    return mean, log_quat(quat_multiply(quats, quat_conjugate(mean)[..., None, :]))

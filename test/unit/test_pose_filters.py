@@ -162,6 +162,24 @@ def measurement(name, R, T, rng, std):
     return z + rng.normal(size=z.shape) * std
 
 
+def test_closed_form_3d_information_equals_the_stacked_jacobian_form():
+    """RigidHead3DModel.information (moments of R m_i) = RigidHeadModel.information (Jᵀ W J from
+    the stacked Jacobian) for a batch of heads with occluded landmarks, to rounding."""
+    from face_filter.core.pose_models import RigidHeadModel
+
+    model = make_pose_model(CONFIG["rigid_head_3d"], CAMERA)
+    states = [random_state() for _ in range(3)]
+    batch = HeadState(*(np.stack(f) for f in zip(*(s.fields() for s in states))))
+    z = model.measure(batch, MODEL_M) + RNG.normal(scale=1e-3, size=(3, len(MODEL_M), 3))
+    z[0, [2, 9]] = np.nan
+    z[2, :] = np.nan
+    closed = model.information(batch, MODEL_M, z)
+    stacked = RigidHeadModel.information(model, batch, MODEL_M, z)
+    for got, want in zip(closed, stacked):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+    assert np.all(closed[0][2] == 0) and closed[2][2] == 0  # no visible landmark: no information
+
+
 def test_ekf_update_equals_the_textbook_update_without_occluded_rows():
     """Information form (P⁻⁻¹ + HᵀWH)⁻¹ with W = 0 on occluded rows = K = P⁻Hᵀ(HP⁻Hᵀ + R)⁻¹ on
     visible rows."""

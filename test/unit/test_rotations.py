@@ -49,6 +49,14 @@ def test_quat_from_matrix_near_pi_picks_the_stable_branch():
         np.testing.assert_allclose(rot.matrix_from_quat(q), R, atol=1e-15)
 
 
+def test_exp_and_left_jacobian_equal_the_separate_functions_bit_for_bit():
+    """Same θ, [φ]× and [φ]×², same operations: identical to exp_rotvec and left_jacobian at every
+    angle of ROTVECS (every branch of the series)."""
+    rotation, jacobian = rot.exp_and_left_jacobian(ROTVECS)
+    np.testing.assert_array_equal(rotation, rot.exp_rotvec(ROTVECS))
+    np.testing.assert_array_equal(jacobian, rot.left_jacobian(ROTVECS))
+
+
 def test_left_jacobian_against_finite_differences():
     """Exp(φ + δ) Exp(φ)ᵀ = Exp(J_l(φ) δ + O(δ²)): central differences of Log, to 1e-6 relative."""
     eps = 1e-6
