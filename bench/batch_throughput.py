@@ -70,7 +70,18 @@ def line_fit(small: dict, large: dict) -> dict:
     }
 
 
-def run(n: int, n_small: int, work: Path, frames: int = 30) -> dict:
+def run(quick: bool = False, items: int = 8, small: int = 3, frames: int = 150) -> dict:
+    """``make bench``'s part: ``items`` items of ``frames`` frames (the line fit's smaller batch
+    ``small``), big enough that two workers can show a speed-up; ``quick``: 4 and 2 of 30."""
+    if quick:
+        items, small, frames = 4, 2, 30
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    with tempfile.TemporaryDirectory(prefix="batch_bench_") as work:
+        return measure(items, small, Path(work), frames)
+
+
+def measure(n: int, n_small: int, work: Path, frames: int = 30) -> dict:
+    """Every engine and worker count of the module docstring on ``n`` items in ``work``."""
     items = make_items(work / "in", n, frames)
     out = work / "out"
     load_before = os.getloadavg()
@@ -155,7 +166,7 @@ def main() -> None:
         parser.error("--small must be >= 1 and below --items")
     logging.getLogger("distributed").setLevel(logging.ERROR)
     with tempfile.TemporaryDirectory(prefix="batch_bench_") as work:
-        report = run(args.items, args.small, Path(work), args.frames)
+        report = measure(args.items, args.small, Path(work), args.frames)
     print(json.dumps(report, indent=2))
     print(table(report))
     if args.json:

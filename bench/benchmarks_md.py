@@ -35,23 +35,41 @@ def _verdict(ok: bool | None) -> str:
     return "—" if ok is None else ("met" if ok else "**missed**")
 
 
-def targets_rows(report: dict) -> list[tuple[str, str, str, str, bool | None]]:
-    """(what, target, before, measured, met) for every target of the report's parts."""
+#: The per-frame Kabsch baseline (``filter_step``'s rigid-head rows) when the speed targets were
+# set (main ca207b7, load ≈ 0.5): the unit by which an absolute target is carried to this run's
+# machine speed (``speed_factor``).
+KABSCH_WHEN_SET_US = 59.0
+
+Row = tuple[str, str, str, str, bool | None, str, bool | None]
+
+
+def speed_factor(report: dict) -> float | None:
+    """This run's Kabsch step over its 59 µs when the targets were set (> 1: a slower machine)."""
+    rows = _get(report.get("filter_step"), "rigid_head") or []
+    kabsch = next((r.get("kabsch") for r in rows if r.get("case") == "pose3d"), None)
+    return None if kabsch is None else kabsch / KABSCH_WHEN_SET_US
+
+
+def _absolute(what: str, limit_us: float, before: str, us: float | None, k: float | None) -> Row:
+    """A row with an absolute µs target, judged as set and at this run's speed (× k)."""
+    scaled = "—" if k is None else f"≤ {limit_us * k:,.0f} µs"
+    return (
+        what,
+        f"≤ {limit_us:.0f} µs",
+        before,
+        "—" if us is None else f"{us:,.1f} µs",
+        None if us is None else us <= limit_us,
+        scaled,
+        None if us is None or k is None else us <= limit_us * k,
+    )
+
+
+def targets_rows(report: dict) -> list[Row]:
+    """(what, target, before, measured, met, target at this run's speed, met at it) for the speed
+    issue's targets, then the earlier ones."""
     fs, ps, lat = report.get("filter_step"), report.get("pose_step"), report.get("node_latency")
-    rows: list[tuple[str, str, str, str, bool | None]] = []
-    for kind, limit in (("ukf", 50.0), ("ekf", 30.0)):
-        us = _row_us(fs, "random_walk", kind, 54)
-        rows.append(
-            (
-                f"fast {kind.upper()} step (random walk), N = 54",
-                f"≤ {limit:.0f} µs",
-                "",
-                _num(us) + " µs" if us else "—",
-                None if us is None else us <= limit,
-            )
-        )
-    # Timings move with the shared machine's load, so the step rows are judged by ratios taken
-    # in one run: constant velocity over random walk, the pose filters over Kabsch.
+    k = speed_factor(report)
+    rows: list[Row] = []
     for kind, before, before_rw in (("ukf", 313.0, 36.0), ("ekf", 122.0, 14.0)):
         cv = _get(fs, "interleaved", "N=54", f"constant_velocity/{kind}", "median_us")
         rw = _get(fs, "interleaved", "N=54", f"random_walk/{kind}", "median_us")
@@ -60,26 +78,38 @@ def targets_rows(report: dict) -> list[tuple[str, str, str, str, bool | None]]:
         )
         rows.append(
             (
-                f"constant-velocity {kind.upper()} step, N = 54, over random walk's",
-                f"ratio below before's {before / before_rw:.1f} ×",
+                f"constant-velocity {kind.upper()} step over random walk's, N = 54",
+                "≤ 2 ×",
                 f"{before:.0f} µs / {before_rw:.0f} µs = {before / before_rw:.1f} ×",
                 "—"
                 if cv is None
-                else f"{cv:,.1f} µs / {rw:,.1f} µs = {ratio:.1f} × (interleaved rounds)",
-                None if ratio is None else ratio < before / before_rw,
+                else f"{cv:,.1f} µs / {rw:,.1f} µs = {ratio:.2f} × (interleaved rounds)",
+                None if ratio is None else ratio <= 2.0,
+                "(a ratio)",
+                None if ratio is None else ratio <= 2.0,
             )
         )
-    kabsch = _get(ps, "rigid_head_3d N=54", "kabsch", "median_us")
-    for name, before in (("ekf", 345.0), ("ukf", 752.0)):
+    rows.append(
+        _absolute(
+            "constant-velocity UKF step, N = 54",
+            40.0,
+            "313 µs",
+            _row_us(fs, "constant_velocity", "ukf", 54),
+            k,
+        )
+    )
+    for name, limit, before in (("ekf", 150.0, 345.0), ("ukf", 300.0, 752.0)):
         us = _get(ps, "rigid_head_3d N=54", name, "median_us")
         ratio = _get(ps, "rigid_head_3d N=54", f"{name} / kabsch", "median")
         rows.append(
             (
-                f"pose {name.upper()} step, rigid_head_3d, N = 54, over Kabsch's",
-                f"ratio below before's {before / 59.0:.1f} ×",
-                f"{before:.0f} µs / 59 µs = {before / 59.0:.1f} ×",
-                "—" if us is None else f"{us:,.1f} µs / {kabsch:,.1f} µs = {ratio:.1f} ×",
-                None if ratio is None else ratio < before / 59.0,
+                f"pose {name.upper()} step, rigid_head_3d, N = 54",
+                f"≤ {limit:.0f} µs",
+                f"{before:.0f} µs ({before / KABSCH_WHEN_SET_US:.1f} × Kabsch's 59 µs)",
+                "—" if us is None else f"{us:,.1f} µs ({ratio:.2f} × Kabsch in the same rounds)",
+                None if us is None else us <= limit,
+                f"≤ {limit / KABSCH_WHEN_SET_US:.2f} × Kabsch",
+                None if ratio is None else ratio <= limit / KABSCH_WHEN_SET_US,
             )
         )
     for key, added in (_get(lat, "summary") or {}).items():
@@ -89,11 +119,14 @@ def targets_rows(report: dict) -> list[tuple[str, str, str, str, bool | None]]:
         executor = "events" if key.split("@")[0].endswith("_ev") else "single-threaded"
         rows.append(
             (
-                f"{key.split('@')[0]} p99 over the relay at 30 Hz ({executor} executor)",
-                "≤ +0.3 ms (upper end of the 90 % interval)",
+                f"{key.split('@')[0]} p99 over the relay's at 30 Hz ({executor} executor)",
+                "≤ +0.2 ms (upper end of the 90 % interval)",
                 "+0.5–0.7 ms",
-                f"{added['added_p99_ms']:+.2f} ms [{low:+.2f}, {high:+.2f}]",
-                high <= 0.3,
+                f"{added['added_p99_ms']:+.2f} ms [{low:+.2f}, {high:+.2f}] (relay p99 "
+                f"{added['relay_p99_ms']:.1f} ms)",
+                high <= 0.2,
+                "(not scalable)",
+                None,
             )
         )
     mf = _get(report.get("many_faces"), "target")
@@ -105,39 +138,8 @@ def targets_rows(report: dict) -> list[tuple[str, str, str, str, bool | None]]:
                 "",
                 f"{mf['lost']} lost, {100 * mf['cpu_fraction']:.1f} % of a core",
                 mf["met"],
-            )
-        )
-    wall = _get(report.get("reproduction"), "total_wall_s")
-    rows.append(
-        (
-            "full offline reproduction",
-            "≤ 60 s",
-            "",
-            "—" if wall is None else f"{wall} s",
-            None if wall is None else wall <= 60.0,
-        )
-    )
-    for name, met in (_get(report.get("node_throughput"), "meets_target") or {}).items():
-        ratio = _get(report, "node_throughput", "ratio_to_relay", name)
-        rows.append(
-            (
-                f"{name} lossless rate",
-                "≥ 90 % of the relay's",
-                "",
-                "—" if ratio is None else f"{ratio:.2f} × the relay",
-                met,
-            )
-        )
-    for name, met in (_get(report.get("node_rss"), "meets_target") or {}).items():
-        drift = _get(report, "node_rss", "nodes", name, "drift_percent")
-        minutes = (_get(report, "node_rss", "duration_s") or 0) / 60
-        rows.append(
-            (
-                f"{name} RSS drift over {minutes:.0f} min at 30 Hz",
-                "< 5 %",
-                "",
-                "—" if drift is None else f"{drift:+.2f} %",
-                met,
+                "(a share: see the relay's CPU per message in node latency)",
+                None,
             )
         )
     if report.get("wall_s") is not None and not report.get("quick"):
@@ -148,6 +150,64 @@ def targets_rows(report: dict) -> list[tuple[str, str, str, str, bool | None]]:
                 "≈ 11 min",
                 f"{report['wall_s'] / 60:.1f} min",
                 report["wall_s"] < TARGET_WALL_S,
+                "(as set)",
+                report["wall_s"] < TARGET_WALL_S,
+            )
+        )
+    rows += earlier_target_rows(report, k)
+    return rows
+
+
+def earlier_target_rows(report: dict, k: float | None) -> list[Row]:
+    """The targets of earlier work that `make bench` keeps measuring."""
+    fs = report.get("filter_step")
+    rows: list[Row] = [
+        _absolute(
+            f"(earlier) fast {kind.upper()} step (random walk), N = 54",
+            limit,
+            "",
+            _row_us(fs, "random_walk", kind, 54),
+            k,
+        )
+        for kind, limit in (("ukf", 50.0), ("ekf", 30.0))
+    ]
+    wall = _get(report.get("reproduction"), "total_wall_s")
+    rows.append(
+        (
+            "(earlier) full offline reproduction",
+            "≤ 60 s",
+            "",
+            "—" if wall is None else f"{wall} s",
+            None if wall is None else wall <= 60.0,
+            "—" if k is None else f"≤ {60 * k:.0f} s",
+            None if wall is None or k is None else wall <= 60.0 * k,
+        )
+    )
+    for name, met in (_get(report.get("node_throughput"), "meets_target") or {}).items():
+        ratio = _get(report, "node_throughput", "ratio_to_relay", name)
+        rows.append(
+            (
+                f"(earlier) {name} lossless rate",
+                "≥ 90 % of the relay's",
+                "",
+                "—" if ratio is None else f"{ratio:.2f} × the relay",
+                met,
+                "(a ratio)",
+                met,
+            )
+        )
+    for name, met in (_get(report.get("node_rss"), "meets_target") or {}).items():
+        drift = _get(report, "node_rss", "nodes", name, "drift_percent")
+        minutes = (_get(report, "node_rss", "duration_s") or 0) / 60
+        rows.append(
+            (
+                f"(earlier) {name} RSS drift over {minutes:.0f} min at 30 Hz",
+                "< 5 %",
+                "",
+                "—" if drift is None else f"{drift:+.2f} %",
+                met,
+                "(a ratio)",
+                met,
             )
         )
     return rows
@@ -443,6 +503,21 @@ def executor_table(part: dict) -> list[str]:
     return lines
 
 
+def batch_table(part: dict) -> list[str]:
+    """``face-filter annotate`` over many items per engine and worker count
+    (bench/batch_throughput.py's own table)."""
+    from batch_throughput import table
+
+    return [
+        "Items are synthetic UPNA-layout datasets (1 user, 1 video); serial runs in the bench's "
+        "process with the modules imported. Overhead per item = the engine's wall time minus "
+        "serial's, per item (start included); marginal = from the line through the 1-worker "
+        "batches of two sizes.",
+        "",
+        *table(part).split("\n"),
+    ]
+
+
 RENDERERS = {
     "filter_step": ("Filter step (µs, median)", filter_step_table),
     "pose_step": ("Rigid-head pose step against the per-frame baselines", pose_step_table),
@@ -454,6 +529,7 @@ RENDERERS = {
         throughput_table,
     ),
     "node_rss": ("Node memory (RSS) at 30 Hz", rss_table),
+    "batch_throughput": ("Batch annotation: serial, process pool and Dask", batch_table),
 }
 
 
@@ -478,14 +554,23 @@ def render(report: dict) -> str:
         "",
         "## Targets",
         "",
-        "Before = the figures this work started from; measured = this run.",
+        "Before = the figures the speed issue started from (main ca207b7, load ≈ 0.5); measured "
+        "= this run. An absolute target was set on the machine of that time; the last two "
+        "columns carry it to this run's speed by the per-frame Kabsch step, "
+        + (
+            f"{speed_factor(report) * KABSCH_WHEN_SET_US:,.0f} µs here against "
+            f"{KABSCH_WHEN_SET_US:.0f} µs then (× {speed_factor(report):.1f})."
+            if speed_factor(report)
+            else "not measured in this run."
+        ),
         "",
-        "| what | target | before | measured | |",
-        "|---|---|---|---|---|",
+        "| what | target as set | before | measured | met | target at this run's speed | met |",
+        "|---|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {what} | {target} | {before} | {measured} | {_verdict(met)} |"
-        for what, target, before, measured, met in targets_rows(report)
+        f"| {what} | {target} | {before} | {measured} | {_verdict(met)} | {scaled} | "
+        f"{_verdict(met_scaled)} |"
+        for what, target, before, measured, met, scaled, met_scaled in targets_rows(report)
     ]
     for name, (title, renderer) in RENDERERS.items():
         if name not in report:

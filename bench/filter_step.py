@@ -195,6 +195,11 @@ INTERLEAVED = (
 )
 
 
+#: The general 2 × 2 path (the "before" of the closed form) is timed up to this N only: at N = 478
+# its 5–15 ms steps took 40 s of `make bench`, and its ratio at N = 54 already makes the point.
+GENERAL_2X2_MAX_N = 54
+
+
 def _interleaved_filter(model: str, kind: str, n_landmarks: int):
     """``make_filter``'s fast filter, or (``constant_velocity_2x2``) the general m × m filter the
     closed-form constant-velocity path replaced."""
@@ -212,9 +217,12 @@ def interleaved_ratios(sizes=(54, 478), repeats: int = 7, steps: int = 200) -> d
     median and min–max of those ratios."""
     out = {}
     for n in sizes:
-        times = {f"{m}/{k}": [] for m, k in INTERLEAVED}
+        filters = [
+            (m, k) for m, k in INTERLEAVED if n <= GENERAL_2X2_MAX_N or not m.endswith("2x2")
+        ]
+        times = {f"{m}/{k}": [] for m, k in filters}
         for r in range(repeats):
-            order = INTERLEAVED[r % len(INTERLEAVED) :] + INTERLEAVED[: r % len(INTERLEAVED)]
+            order = filters[r % len(filters) :] + filters[: r % len(filters)]
             for model, kind in order:
                 filt = _interleaved_filter(model, kind, n)
                 z = measurement(n)
@@ -227,6 +235,8 @@ def interleaved_ratios(sizes=(54, 478), repeats: int = 7, steps: int = 200) -> d
         }
         for kind in ("ekf", "ukf"):
             for model in ("constant_velocity", "constant_velocity_2x2"):
+                if f"{model}/{kind}" not in times:
+                    continue
                 ratio = np.array(times[f"{model}/{kind}"]) / np.array(times[f"random_walk/{kind}"])
                 summary[f"{model}/{kind} / random_walk/{kind}"] = {
                     "median": float(np.median(ratio)),

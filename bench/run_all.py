@@ -32,6 +32,7 @@ PARTS = (
     "node_latency",
     "node_throughput",
     "many_faces",
+    "batch_throughput",
     "node_rss",
 )
 BACKGROUND = ("node_rss",)
@@ -142,6 +143,7 @@ def main() -> int:
     text = json.dumps(report, indent=2)
     print(text)
     if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(text + "\n")
     from benchmarks_md import render
 
