@@ -279,13 +279,22 @@ class RigidHeadModel:
         return Q
 
     def _build_process_covariance(self, dt_s: float) -> np.ndarray:
-        c = self.config
-        G = np.array([dt_s**2 / 2.0, dt_s])
-        GG = np.outer(G, G)
-        Q = np.zeros((4, 4))
-        Q[np.ix_([0, 2], [0, 2])] = c.acceleration_noise_std**2 * GG  # (δT, δv)
-        Q[np.ix_([1, 3], [1, 3])] = c.angular_acceleration_noise_std**2 * GG  # (δθ, δω)
-        return np.kron(Q, np.eye(3))
+        """Q = σ² G Gᵀ per block (module docstring) as (Δt⁴/4) A + (Δt³/2) B + Δt² C, with the
+        constant A, B, C (the σ² on the (δT, δv) and (δθ, δω) pairs) built once: stamps in
+        nanoseconds make Δt differ by a nanosecond from message to message, so the cache above
+        misses often and this runs at the message rate."""
+        bases = getattr(self, "_process_bases", None)
+        if bases is None:
+            c = self.config
+            sigma2 = np.diag([c.acceleration_noise_std**2, c.angular_acceleration_noise_std**2])
+            blocks = []
+            for i, j in ((0, 0), (0, 1), (1, 1)):  # G Gᵀ entries: Δt⁴/4, Δt³/2, Δt²
+                E = np.zeros((2, 2))
+                E[i, j] = E[j, i] = 1.0
+                blocks.append(np.kron(np.kron(E, sigma2), np.eye(3)))  # order (δT, δθ, δv, δω)
+            bases = self._process_bases = tuple(blocks)
+        A, B, C = bases
+        return (dt_s**4 / 4.0) * A + (dt_s**3 / 2.0) * B + dt_s**2 * C
 
     def velocity_prior_variances(self) -> np.ndarray:
         """Diagonal prior (6,) of (δv, δω) at initialisation: σ_v², σ_ω²."""

@@ -237,6 +237,8 @@ def quat_from_matrix(rot: np.ndarray) -> np.ndarray:
     sums/differences.
     """
     m = np.asarray(rot, dtype=float)
+    if m.shape == (3, 3):
+        return _quat_from_one_matrix(m)
     trace = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
     # Rows: candidate quaternions scaled by 4·(chosen component); pick the best-conditioned one.
     cands = np.stack(
@@ -284,6 +286,24 @@ def quat_from_matrix(rot: np.ndarray) -> np.ndarray:
     best = np.take_along_axis(cands, choice[..., None, None], axis=-2)[..., 0, :]
     best = quat_normalize(best)
     return np.where(best[..., :1] < 0.0, -best, best)
+
+
+def _quat_from_one_matrix(m: np.ndarray) -> np.ndarray:
+    """``quat_from_matrix`` of one matrix on Python floats (a head-pose message converts two per
+    face: the array form's ~60 numpy calls on 3 × 3 cost ≈ 30× these float operations); the same
+    candidates, choice, normalisation and sign."""
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = m.tolist()
+    trace = m00 + m11 + m22
+    candidates = (
+        (1 + trace, m21 - m12, m02 - m20, m10 - m01),
+        (m21 - m12, 1 + 2 * m00 - trace, m01 + m10, m02 + m20),
+        (m02 - m20, m01 + m10, 1 + 2 * m11 - trace, m12 + m21),
+        (m10 - m01, m02 + m20, m12 + m21, 1 + 2 * m22 - trace),
+    )
+    keys = (trace, m00, m11, m22)
+    best = np.array(candidates[keys.index(max(keys))])
+    best = quat_normalize(best)
+    return -best if best[0] < 0.0 else best
 
 
 def rotation_angle_rad(quat: np.ndarray) -> np.ndarray:

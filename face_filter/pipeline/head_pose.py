@@ -69,7 +69,7 @@ from face_filter.pipeline.hri import (
     rep155_frames,
     rep155_pose,
 )
-from face_filter.pipeline.landmarks import estimate_cdr
+from face_filter.pipeline.landmarks import estimate_cdr_of
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 
 FACE_MODEL_SOURCES = ("dataset", "estimated", "mean70")
@@ -543,13 +543,13 @@ def _copy_header(target: Any, header: Any) -> None:
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
-def _representable(pose_filter: PoseFilter) -> bool:
-    """True when the landmarks and their variances fit float32 (NaN or beyond: the filter
-    diverged)."""
+def _representable(positions: np.ndarray, variances: np.ndarray, P: np.ndarray) -> bool:
+    """True when a filter's landmarks and their variances fit float32 and its P is finite (NaN or
+    beyond: the filter diverged)."""
     return bool(
-        np.all(np.abs(pose_filter.positions) < _FLOAT32_MAX)
-        and np.all(np.abs(pose_filter.position_variances) < _FLOAT32_MAX)
-        and np.all(np.isfinite(pose_filter.P))
+        np.all(np.abs(positions) < _FLOAT32_MAX)
+        and np.all(np.abs(variances) < _FLOAT32_MAX)
+        and np.all(np.isfinite(P))
     )
 
 
@@ -664,7 +664,8 @@ class HeadPoseStep:
         if not outcome.has_estimate:
             return PoseOutput(outcome, frame_mismatch=frame_mismatch)
         pose_filter = tracker.filter
-        if pose_filter.initialized and not _representable(pose_filter):
+        positions, variances = pose_filter.positions, pose_filter.position_variances
+        if pose_filter.initialized and not _representable(positions, variances, pose_filter.P):
             tracker.reset()
             return PoseOutput(
                 None,
@@ -672,7 +673,7 @@ class HeadPoseStep:
                 "float32)",
                 frame_mismatch=frame_mismatch,
             )
-        landmarks = estimate_cdr(pose_filter, header)
+        landmarks = estimate_cdr_of(positions, variances, header)
         if not pose_filter.initialized:
             return PoseOutput(outcome, landmarks, frame_mismatch=frame_mismatch)
         hri = self.settings.hri
@@ -686,9 +687,7 @@ class HeadPoseStep:
             transform = pose_transform(pose_filter, header, self.child_frame_id)
         hri_landmarks = None
         if self.with_70 and self.image_size is not None and self.camera is not None:
-            hri_landmarks = facial_landmarks(
-                pose_filter.positions, self.camera, self.image_size, header
-            )
+            hri_landmarks = facial_landmarks(positions, self.camera, self.image_size, header)
         return PoseOutput(
             outcome,
             landmarks,

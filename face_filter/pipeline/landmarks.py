@@ -483,10 +483,14 @@ def estimate_cdr(landmark_filter: LandmarkFilter, header: Any) -> bytes:
     """The filter's positions (m) and position variances (m²) as PointCloud2 CDR bytes with
     ``header``'s stamp and frame_id (an rclpy Header or a parsed ``CdrHeader``), written directly:
     positions and variances go into one float32 buffer by two block copies."""
-    positions = landmark_filter.positions
+    return estimate_cdr_of(landmark_filter.positions, landmark_filter.position_variances, header)
+
+
+def estimate_cdr_of(positions: np.ndarray, variances: np.ndarray, header: Any) -> bytes:
+    """``estimate_cdr`` of positions (N, 3) m and their variances (N, 3) m² already computed."""
     buffer = np.empty((positions.shape[0], len(ESTIMATE_FIELDS)), dtype="<f4")
     buffer[:, :3] = positions
-    buffer[:, 3:] = landmark_filter.position_variances
+    buffer[:, 3:] = variances
     return float32_cloud_cdr(
         buffer, ESTIMATE_FIELDS, header.stamp.sec, header.stamp.nanosec, header.frame_id
     )

@@ -57,6 +57,21 @@ def test_exp_and_left_jacobian_equal_the_separate_functions_bit_for_bit():
     np.testing.assert_array_equal(jacobian, rot.left_jacobian(ROTVECS))
 
 
+def test_quat_from_one_matrix_equals_the_batched_form_bit_for_bit():
+    """The float path for a single 3 × 3 (a head-pose message's frames) against the array path, on
+    random rotations and the four diagonal ones where Shepperd's choice changes."""
+    q = RNG.normal(size=(500, 4))
+    matrices = np.concatenate(
+        [
+            rot.matrix_from_quat(q / np.linalg.norm(q, axis=-1, keepdims=True)),
+            [np.eye(3), np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1])],
+        ]
+    )
+    one_by_one = np.array([rot.quat_from_matrix(m) for m in matrices])
+    np.testing.assert_array_equal(one_by_one, rot.quat_from_matrix(matrices))
+    assert np.isnan(rot.quat_from_matrix(np.full((3, 3), np.nan))).all()
+
+
 def test_left_jacobian_against_finite_differences():
     """Exp(φ + δ) Exp(φ)ᵀ = Exp(J_l(φ) δ + O(δ²)): central differences of Log, to 1e-6 relative."""
     eps = 1e-6
