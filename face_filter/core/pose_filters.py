@@ -331,9 +331,7 @@ class PoseUKF(PoseFilter):
     def _correct(self, z: np.ndarray) -> np.ndarray:
         Wm, Wc, spread = self._weights()
         D = self.sigma_deviations(self.P, spread)
-        Z = self.model.measure(
-            self.state.expand().boxplus(D), np.expand_dims(self.face_model_m, -3)
-        )
+        Z = self.model.measure(self.state.expand().boxplus(D), self.face_model_m)
         Z = Z.reshape(Z.shape[:-2] + (-1,))  # (..., 2n+1, M)
         z_hat = centred_mean(Z, Wm)
         Zc = Z - z_hat[..., None, :]

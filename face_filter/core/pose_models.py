@@ -187,7 +187,14 @@ class HeadState:
 def camera_landmarks_m(
     rotation: np.ndarray, position_m: np.ndarray, face_model_m: np.ndarray
 ) -> np.ndarray:
-    """p_i = R m_i + T for R (..., 3, 3), T (..., 3) and a face model (..., N, 3) → (..., N, 3)."""
+    """p_i = R m_i + T for R (..., 3, 3), T (..., 3) and a face model (..., N, 3) → (..., N, 3).
+
+    One face model (N, 3) for many rotations (a UKF's sigma points) goes through one matrix
+    product (``tensordot``): the broadcast ``m @ Rᵀ`` runs a 3 × 3 product per rotation outside
+    BLAS, 1.2 ms for 25 rotations of 478 points here."""
+    if face_model_m.ndim == 2 and rotation.ndim > 2:
+        rotated = np.swapaxes(np.tensordot(rotation, face_model_m, axes=([-1], [-1])), -1, -2)
+        return rotated + position_m[..., None, :]
     return face_model_m @ np.swapaxes(rotation, -1, -2) + position_m[..., None, :]
 
 
