@@ -20,7 +20,7 @@ each filter is compared with the relay of its own executor, and each events-exec
 the same target under the single-threaded one (``vs_single``). ``--repeats`` repeats every phase
 in the same session, in turn, for the spread between repeats.
 
-Target: the filter node adds ≤ 0.3 ms to p99 at 30 Hz; ``meets_target`` asks the upper
+Target: the filter node adds ≤ 0.2 ms to p99 at 30 Hz; ``meets_target`` asks the upper
 end of the 90 % interval to be within it (a p99 difference alone can come out negative by chance).
 
     .venv/bin/python bench/node_latency.py [--quick] [--rates 30 300] [--duration-s 60 20]
@@ -49,7 +49,7 @@ from ros_bench import (
     ros_context,
 )
 
-TARGET_P99_ADDED_MS_AT_30HZ = 0.3
+TARGET_P99_ADDED_MS_AT_30HZ = 0.2
 DEFAULT_RATES = (30.0, 300.0)
 FULL_DURATION_S = {30.0: 40.0, 300.0: 15.0}  # per phase (one phase per filter)
 QUICK_DURATION_S = {30.0: 8.0, 300.0: 4.0}
