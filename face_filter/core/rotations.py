@@ -321,16 +321,10 @@ def geodesic_distance_deg(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
 # -- averaging ---------------------------------------------------------------------------------
 
 
-def weighted_quat_mean(
-    quats: np.ndarray,
-    weights: np.ndarray,
-    start: np.ndarray | None = None,
-    iterations: int = 20,
-    tol_rad: float = 1e-13,
-) -> np.ndarray:
+def weighted_quat_mean(quats: np.ndarray, weights: np.ndarray, start=None) -> np.ndarray:
     """Weighted Karcher (geodesic) mean q̄ of rotations q_i, (..., K, 4) with weights (K,), Σ w_i =
-    1: the mean of ``weighted_quat_mean_and_residuals``."""
-    return weighted_quat_mean_and_residuals(quats, weights, start, iterations, tol_rad)[0]
+    1: the mean of ``weighted_quat_mean_and_residuals`` at its default tolerances."""
+    return weighted_quat_mean_and_residuals(quats, weights, start)[0]
 
 
 def weighted_quat_mean_and_residuals(
