@@ -246,6 +246,7 @@ class LandmarkDetectorNode(Node):
         self._ended: queue.Queue[tuple[subprocess.Popen, int, str]] = queue.Queue()
         self._images: queue.Queue[bytes] | None = None
         self._child: subprocess.Popen | None = None
+        self._reader: threading.Thread | None = None
         self._stderr_tail: deque[str] = deque(maxlen=1)
         self._base_ns: int | None = None
         self._stopping = False
@@ -279,7 +280,8 @@ class LandmarkDetectorNode(Node):
         self._child, self._base_ns = child, None
         errors = threading.Thread(target=self._read_stderr, args=(child,), daemon=True)
         errors.start()
-        threading.Thread(target=self._read_faces, args=(child, errors), daemon=True).start()
+        self._reader = threading.Thread(target=self._read_faces, args=(child, errors), daemon=True)
+        self._reader.start()
         if self.source == "topic":
             self._images = queue.Queue(maxsize=IMAGES_IN_FLIGHT)
             threading.Thread(
@@ -311,7 +313,8 @@ class LandmarkDetectorNode(Node):
         code = child.wait()
         errors.join(CHILD_STOP_S)  # its last stderr line goes into the report
         self._ended.put((child, code, reason))
-        self._wake.trigger()
+        if not self._stopping:  # destroy_node waits for this thread before the guard goes
+            self._wake.trigger()
 
     def _write_images(self, child: subprocess.Popen, images: queue.Queue) -> None:
         while child.poll() is None:
@@ -382,7 +385,11 @@ class LandmarkDetectorNode(Node):
             child.wait()
 
     def destroy_node(self) -> None:
+        """Stop the child, then wait for its reader thread (it ends at the child's end of stream
+        and its stderr reader's join), so that it never triggers a destroyed guard condition."""
         self.stop_child()
+        if self._reader is not None:
+            self._reader.join(2 * CHILD_STOP_S)
         super().destroy_node()
 
     # -- images in (topic source) ----------------------------------------------------------

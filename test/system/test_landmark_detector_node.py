@@ -228,7 +228,13 @@ def test_topic_source_skips_bad_images_and_lists_tracked_ids(ros_context, tmp_pa
             images.publish(image("bgr8", bgr.tobytes(), stamp))
             stamp += 1
             spin_until(executor, lambda: node.counts["frames"] >= stamp - 10, timeout_s=120)
-        spin_until(executor, lambda: len(tracked) >= len(measured), what="the tracked ids")
+        # every frame published so far (an image sent before the first cloud came back is one
+        # more) arrives on both topics, in either order
+        spin_until(
+            executor,
+            lambda: len(tracked) == len(measured) == node.counts["frames"],
+            what="the tracked ids and clouds of every frame",
+        )
         assert [list(t.ids) for t in tracked] == [["f00000"]] * len(tracked)
         assert [_stamp(t) for t in tracked] == [_stamp(m) for m in measured]
         assert _stamp(measured[0]) >= 10 * 10**9  # the image's stamp, not the clock's
