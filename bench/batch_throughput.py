@@ -164,9 +164,7 @@ def main() -> None:
     args = parser.parse_args()
     if not 1 <= args.small < args.items:
         parser.error("--small must be >= 1 and below --items")
-    logging.getLogger("distributed").setLevel(logging.ERROR)
-    with tempfile.TemporaryDirectory(prefix="batch_bench_") as work:
-        report = measure(args.items, args.small, Path(work), args.frames)
+    report = run(items=args.items, small=args.small, frames=args.frames)
     print(json.dumps(report, indent=2))
     print(table(report))
     if args.json:

@@ -534,7 +534,7 @@ RENDERERS = {
 
 
 def render(report: dict) -> str:
-    m = report["machine"]
+    m, k = report["machine"], speed_factor(report)
     lines = [
         "# Benchmarks",
         "",
@@ -558,9 +558,9 @@ def render(report: dict) -> str:
         "= this run. An absolute target was set on the machine of that time; the last two "
         "columns carry it to this run's speed by the per-frame Kabsch step, "
         + (
-            f"{speed_factor(report) * KABSCH_WHEN_SET_US:,.0f} µs here against "
-            f"{KABSCH_WHEN_SET_US:.0f} µs then (× {speed_factor(report):.1f})."
-            if speed_factor(report)
+            f"{k * KABSCH_WHEN_SET_US:,.0f} µs here against {KABSCH_WHEN_SET_US:.0f} µs then "
+            f"(× {k:.1f})."
+            if k
             else "not measured in this run."
         ),
         "",

@@ -69,10 +69,9 @@ def weighted_outer(W: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
 def flat_measurement(model: RigidHeadModel, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """z (..., N, d) → (z with NaN rows set to 0, W = w (..., N·d) with w = 1/r visible, 0
     occluded)."""
-    visible = model.visible(z)
-    w = np.where(visible, 1.0 / model.measurement_variance(), 0.0)
-    w = np.repeat(w[..., None], z.shape[-1], axis=-1).reshape(z.shape[:-2] + (-1,))
-    return np.where(visible[..., None], z, 0.0).reshape(w.shape), w
+    w = model.landmark_weights(z)
+    z_flat = np.where(w[..., None] > 0, z, 0.0).reshape(z.shape[:-2] + (-1,))
+    return z_flat, np.repeat(w, z.shape[-1], axis=-1)
 
 
 class PoseFilter:
@@ -163,9 +162,7 @@ class PoseFilter:
     def _laplace_covariance(self, state: HeadState, z: np.ndarray) -> np.ndarray:
         """(Jᵀ W J)⁻¹ on (δT, δθ) at ``state``: the covariance of the per-frame least-squares
         pose."""
-        _, w = flat_measurement(self.model, z)
-        J = self.model.measurement_jacobian(state, self.face_model_m)[..., :6]
-        information = np.einsum("...mi,...m,...mj->...ij", J, w, J)
+        information = self.model.information(state, self.face_model_m, z)[0]
         return symmetric(np.linalg.inv(information))
 
     def _checked(self, z: np.ndarray) -> np.ndarray:

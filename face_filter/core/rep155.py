@@ -43,6 +43,7 @@ Re-expressed in another parent frame B (R_B: optical-frame vectors to B), both b
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -80,14 +81,14 @@ def quat_xyzw_from_matrix(rotation: np.ndarray) -> np.ndarray:
 class FrameTransform:
     """A child frame in its parent: p_parent = rotation · p_child + translation_m.
 
-    ``quat_xyzw`` is ``rotation`` as a ROS quaternion (x, y, z, w); shapes (..., 3), (..., 4),
-    (..., 3, 3) for a batch of poses.
+    ``quat_xyzw`` is ``rotation`` as a ROS quaternion (x, y, z, w), computed once (the fields are
+    not changed in place); shapes (..., 3), (..., 4), (..., 3, 3) for a batch of poses.
     """
 
     translation_m: np.ndarray
     rotation: np.ndarray
 
-    @property
+    @cached_property
     def quat_xyzw(self) -> np.ndarray:
         return quat_xyzw_from_matrix(self.rotation)
 

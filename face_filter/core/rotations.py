@@ -94,10 +94,7 @@ def log_matrix(rot: np.ndarray) -> np.ndarray:
 
 def left_jacobian(rotvec: np.ndarray) -> np.ndarray:
     """J_l(φ) = I + b[φ]× + c[φ]×², with Exp(φ + δ) ≈ Exp(J_l(φ) δ) Exp(φ) to first order in δ."""
-    rotvec = np.asarray(rotvec, dtype=float)
-    _, b, c = _sinc_terms(last_axis_norm(rotvec))
-    K = hat(rotvec)
-    return np.eye(3) + b[..., None, None] * K + c[..., None, None] * (K @ K)
+    return exp_and_left_jacobian(rotvec)[1]
 
 
 def exp_and_left_jacobian(rotvec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -181,6 +181,10 @@ def _transform(header: Any, parent: str, child: str, frame: rep155.FrameTransfor
     return msg
 
 
+#: ``gaze_<id>`` in ``face_<id>`` is the same for every face and message.
+_GAZE_IN_FACE = rep155.gaze_in_face()
+
+
 def rep155_frames(
     rotation: np.ndarray,
     translation_m: np.ndarray,
@@ -206,9 +210,7 @@ def rep155_frames(
     face = rep155.face_frame(rotation, translation_m, sellion_m)
     return (
         _transform(header, header.frame_id, face_frame, face),
-        _transform(
-            header, face_frame, prefix + rep155.gaze_frame_id(face_id), rep155.gaze_in_face()
-        ),
+        _transform(header, face_frame, prefix + rep155.gaze_frame_id(face_id), _GAZE_IN_FACE),
     )
 
 
