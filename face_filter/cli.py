@@ -540,10 +540,15 @@ def _add_annotate(sub) -> None:
         "datasets",
         type=Path,
         nargs="*",
-        metavar="DATASET",
-        help="batch: UPNA-layout roots or folders of them, one OUT/NAME each and OUT/batch.json",
+        metavar="VIDEO|BAG|DATASET",
+        help="videos, bags (face-filter detect, recorded streams) or UPNA-layout roots, or "
+        "folders of them: one OUT/NAME each (labels.csv, overlay.mp4, bag/, summary.json for a "
+        "video or bag) and OUT/batch.json",
     )
     _add_batch_arguments(p)
+    from face_filter.tools.annotate_video import add_arguments
+
+    add_arguments(p)
 
 
 def run_annotate_command(args) -> int:

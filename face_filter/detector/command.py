@@ -114,8 +114,6 @@ def add_detect_parser(subparsers) -> None:
 
 def run_detect_command(args) -> int:
     """Check the options, run the detector child, write the bag; print one summary per video."""
-    from face_filter.detector.mesh import load_detections
-
     if args.out.exists():
         raise FileExistsError(f"--out {args.out} exists; detect writes a new rosbag2 folder")
     if not args.ipd > 0:
@@ -136,22 +134,11 @@ def run_detect_command(args) -> int:
             f"no detector environment ({python} is missing): run `make detector` first, "
             f"or pass --detector-python"
         )
-    with tempfile.TemporaryDirectory(prefix="face_filter_detect_") as tmp:
-        command = [str(python), "-m", "face_filter.detector", *args.videos, "--out-dir", tmp]
-        command += ["--max-faces", str(args.max_faces)]
-        command += ["--static"] if args.static else []
-        command += ["--max-frames", str(args.max_frames)] if args.max_frames else []
-        child = subprocess.run(
-            command, stdout=sys.stdout, stderr=sys.stderr, env=child_environment(), check=False
-        )
-        if child.returncode != 0:
-            print(
-                f"face-filter detect: the detector exited with status {child.returncode}; "
-                f"no bag written",
-                file=sys.stderr,
-            )
-            return 2
-        videos = [load_detections(Path(tmp) / f"{k}.npz") for k in range(len(args.videos))]
+    try:
+        videos = run_detector(python, args.videos, args.max_faces, args.static, args.max_frames)
+    except DetectorFailed as err:
+        print(f"face-filter detect: {err}; no bag written", file=sys.stderr)
+        return 2
     settings = BagSettings(
         LAYOUTS[args.layout], args.frame_id, args.ipd, args.gate, args.max_missed
     )
@@ -164,6 +151,31 @@ def run_detect_command(args) -> int:
         print(summary.line())
     print(f"wrote {args.out}")
     return 0
+
+
+class DetectorFailed(RuntimeError):
+    """The detector child exited with a non-zero status (it printed its reason on stderr)."""
+
+
+def run_detector(
+    python: Path, videos: list[str], max_faces: int, static: bool, max_frames: int | None
+) -> list:
+    """Run the face mesh child ``python -m face_filter.detector`` on ``videos`` (its progress bar
+    and errors on this process's stderr) and return their ``Detections`` in order;
+    DetectorFailed if it exits with an error."""
+    from face_filter.detector.mesh import load_detections
+
+    with tempfile.TemporaryDirectory(prefix="face_filter_detect_") as tmp:
+        command = [str(python), "-m", "face_filter.detector", *videos, "--out-dir", tmp]
+        command += ["--max-faces", str(max_faces)]
+        command += ["--static"] if static else []
+        command += ["--max-frames", str(max_frames)] if max_frames else []
+        child = subprocess.run(
+            command, stdout=sys.stdout, stderr=sys.stderr, env=child_environment(), check=False
+        )
+        if child.returncode != 0:
+            raise DetectorFailed(f"the detector exited with status {child.returncode}")
+        return [load_detections(Path(tmp) / f"{k}.npz") for k in range(len(videos))]
 
 
 def read_camera_info(path: Path) -> dict:

@@ -5,11 +5,13 @@ A corpus is a list of inputs; each input is an item itself or a folder searched 
 - ``analyze``: a bag, as :mod:`face_filter.io.bag` reads it: a bare ``.mcap`` file, or a folder
   holding ``metadata.yaml`` or ``.mcap`` files (one bag, its files read together: to batch
   bare ``.mcap`` files of one folder, pass them, ``DIR/*.mcap``);
-- ``annotate``: a UPNA-layout dataset root, a folder holding ``User_XX`` folders.
+- ``annotate``: a UPNA-layout dataset root (a folder holding ``User_XX`` folders), a video file
+  or a bag (``tools.annotate_video``).
 
 Folders that are not items are searched recursively (sorted, hidden entries and the ``--out``
 folder skipped); an item found is not searched further. Each item's outputs, exactly those of the
-single-input command, go to ``OUT/NAME``, NAME being the item's name without ``.mcap``, made
+single-input command, go to ``OUT/NAME``, NAME being the item's name without ``.mcap`` or a video
+suffix, made
 unique with ``-2``, ``-3``… in input order. An item writes into ``OUT/.NAME.partial-…`` and the
 folder is renamed into place when it is complete, so ``OUT/NAME`` holds a whole result or the
 previous one (replaced) or nothing.
@@ -71,10 +73,17 @@ def is_dataset(path: Path) -> bool:
     )
 
 
-ACCEPTS: dict[str, Callable[[Path], bool]] = {"analyze": is_bag, "annotate": is_dataset}
+def is_annotate_item(path: Path) -> bool:
+    """What ``annotate`` takes: a UPNA-layout dataset, a video file or a bag."""
+    from face_filter.tools.annotate_input import is_video
+
+    return is_dataset(path) or is_video(path) or is_bag(path)
+
+
+ACCEPTS: dict[str, Callable[[Path], bool]] = {"analyze": is_bag, "annotate": is_annotate_item}
 ITEM_KIND = {
     "analyze": "bag (rosbag2 folder or .mcap file)",
-    "annotate": "UPNA-layout dataset (a folder with User_XX folders)",
+    "annotate": "video, bag or UPNA-layout dataset (a folder with User_XX folders)",
 }
 
 
@@ -142,18 +151,21 @@ def _search(folder: Path, accepts: Callable[[Path], bool], exclude: Path | None)
 
 
 def item_names(items: Sequence[Path]) -> list[str]:
-    """One output folder name per item: the name without a ``.mcap`` suffix, made unique in
-    order with ``-2``, ``-3``…; never the summary file's name.
+    """One output folder name per item: the name without a ``.mcap`` or video suffix, made unique
+    in order with ``-2``, ``-3``…; never the summary file's name.
 
     Examples
     --------
     >>> item_names([Path("a/run"), Path("b/run"), Path("c/run.mcap"), Path("take")])
     ['run', 'run-2', 'run-3', 'take']
     """
+    from face_filter.tools.annotate_input import VIDEO_SUFFIXES
+
     used = {SUMMARY_FILE}
     names = []
     for item in items:
-        base = (item.stem if item.suffix == ".mcap" else item.name) or "item"
+        stem = item.suffix == ".mcap" or item.suffix.lower() in VIDEO_SUFFIXES
+        base = (item.stem if stem else item.name) or "item"
         name, k = base, 1
         while name in used:
             k += 1
@@ -175,10 +187,16 @@ def _analyze(source: Path, out: Path, options: dict[str, Any]) -> list[str]:
 
 
 def _annotate(source: Path, out: Path, options: dict[str, Any]) -> list[str]:
+    from face_filter.tools.annotate_video import VIDEO_OPTIONS, annotate_item
+
+    if not is_dataset(source):
+        summary = annotate_item(source, out, **{k: options[k] for k in VIDEO_OPTIONS})
+        return list(summary["notes"])
     from face_filter.data.sequence import open_database
     from face_filter.tools.annotate import annotate_dataset
 
-    annotate_dataset(open_database(source), out, **options)
+    dataset_options = {k: v for k, v in options.items() if k not in VIDEO_OPTIONS}
+    annotate_dataset(open_database(source), out, **dataset_options)
     return []
 
 
@@ -531,13 +549,17 @@ def analyze_options(args) -> dict[str, Any]:
 
 
 def annotate_options(args) -> dict[str, Any]:
-    """``annotate_dataset``'s keyword arguments from the ``annotate`` command line."""
+    """``annotate_dataset``'s and ``annotate_item``'s keyword arguments from the ``annotate``
+    command line (each item takes its own)."""
+    from face_filter.tools.annotate_video import video_options
+
     return {
         "users": args.users,
         "videos": args.videos,
         "scenario": args.scenario,
         "seed": args.seed,
         "fps": args.fps,
+        **video_options(args),
     }
 
 
@@ -549,6 +571,10 @@ def run_batch_command(command: str, inputs: Sequence[Path], args) -> int:
     0 when every item succeeded, 1 when any failed; input errors raise ValueError."""
     check_workers(args.workers)
     items = expand_inputs(command, inputs, exclude=args.out)
+    if command == "annotate":
+        from face_filter.tools.annotate_video import check_video_options
+
+        check_video_options(args, items)
     progress = Progress(command, len(items))
     try:
         result = run_batch(
