@@ -79,8 +79,8 @@ Files
 - labels.csv: one row per frame and face with a label (a face id from its first to its last
   detection; detected = 1 where the face mesh saw it in that frame, 0 where the smoother filled
   a gap). Empty cells: no value (e.g. the head pose of a face the pose filter could not follow).
-- overlay.mp4: every input frame ({frames} frames) with the raw landmarks (red), the smoothed
-  landmarks (green), the head axes (x red, y green, z blue, 5 cm) and the face id.
+- overlay.mp4: every input frame ({frames} frames) with the raw landmarks (red rings), the smoothed
+  landmarks (green dots), the head axes (x red, y green, z blue, 5 cm) and the face id.
 - bag/: rosbag2 MCAP: the input's messages, and per face {ns}/<id>/{smoothed} (PointCloud2 x, y,
   z m with var_x, var_y, var_z m^2) and {ns}/<id>/{head_pose} (PoseWithCovarianceStamped).
 - summary.json: per face its frames, and jitter and lag of the smoothed landmarks against raw.

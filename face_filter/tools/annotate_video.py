@@ -21,6 +21,7 @@ from __future__ import annotations
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from face_filter.tools.annotate_smoothing import DEFAULT_LAG_FRAMES, SMOOTHERS
@@ -76,16 +77,22 @@ def _annotate_recording(recording, out, smoother, lag_frames, show_progress, sec
         if estimate is not None:
             estimates[face_id] = estimate
     seconds["smooth"] = time.perf_counter() - tick
-    tick = time.perf_counter()
-    rows = write_labels(out / "labels.csv", recording, estimates)
-    write_readme(out / "README.txt", recording, estimates, smoother)
-    write_bag(out / "bag", recording, estimates)
-    seconds["labels_and_bag"] = time.perf_counter() - tick
-    tick = time.perf_counter()
+    # The overlay (mostly FFmpeg and Pillow, which release the GIL) renders in a thread while
+    # this one writes the labels and the bag.
     stream = sys.stderr if show_progress else _Null()
-    with Progress(recording.n_frames, f"annotate {recording.name}", "frames", stream) as bar:
-        overlay_frames = render_overlay(out / "overlay.mp4", recording, estimates, bar.update)
-    seconds["overlay"] = time.perf_counter() - tick
+    with (
+        Progress(recording.n_frames, f"annotate {recording.name}", "frames", stream) as bar,
+        ThreadPoolExecutor(1, thread_name_prefix="overlay") as pool,
+    ):
+        tick = time.perf_counter()
+        overlay = pool.submit(
+            _timed, render_overlay, out / "overlay.mp4", recording, estimates, bar.update
+        )
+        rows = write_labels(out / "labels.csv", recording, estimates)
+        write_readme(out / "README.txt", recording, estimates, smoother)
+        write_bag(out / "bag", recording, estimates)
+        seconds["labels_and_bag"] = time.perf_counter() - tick
+        overlay_frames, seconds["overlay"] = overlay.result()
     faces = [
         face_summary(recording.faces[i], e, recording.stamps_ns) for i, e in estimates.items()
     ]
@@ -99,6 +106,11 @@ def _annotate_recording(recording, out, smoother, lag_frames, show_progress, sec
         "seconds": seconds,
     }
     return write_summary(out / "summary.json", recording, faces, extra)
+
+
+def _timed(function, *args):
+    start = time.perf_counter()
+    return function(*args), time.perf_counter() - start
 
 
 class _Null:

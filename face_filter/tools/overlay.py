@@ -2,11 +2,11 @@
 
 Rendered with PyAV (FFmpeg's decoders and libx264, in the main environment) and Pillow's
 ImageDraw: decode frame k of the input video, draw on it, encode it as frame k of the output
-(H.264, yuv420p, the input's frame rate; one output frame per decoded input frame, so the
-overlay has exactly the input's frame count). Without a video (a bag input) the background is
-grey, one frame per frame of the recording, at the recording's frame rate.
+(H.264 ``ultrafast``, yuv420p, the input's frame rate; one output frame per decoded input frame,
+so the overlay has exactly the input's frame count). Without a video (a bag input) the background
+is grey, one frame per frame of the recording, at the recording's frame rate.
 
-Drawn per face with a label in the frame: raw landmarks (red dots, where detected), smoothed
+Drawn per face with a label in the frame: raw landmarks (red rings, where detected), smoothed
 landmarks (green dots), the head axes (x red, y green, z blue, ``AXIS_M`` long, from the head
 frame's origin; projected with the recording's pinhole intrinsics), and the face id above the
 face. A frame of the video beyond the recording's frames (or with no face) is copied with only
@@ -26,6 +26,9 @@ AXIS_M = 0.05
 RAW, SMOOTH = (235, 64, 52), (60, 220, 90)
 AXES = ((235, 64, 52), (60, 220, 90), (70, 120, 255))
 CANVAS_GREY = 96
+#: libx264's fastest preset: 4-6x less time a frame than ``veryfast`` here (512 × 512, measured
+#: interleaved under load), for a larger file at the same quality (crf).
+PRESET = "ultrafast"
 
 
 def _frame_rate(recording: Recording) -> Fraction:
@@ -50,9 +53,10 @@ def draw_frame(image, recording: Recording, estimates: dict, frame: int):
             continue
         raw = recording.faces[face_id].z_px[frame]
         smooth = project(est.landmarks_m[frame], recording.intrinsics)
-        for points, colour in ((raw, RAW), (smooth, SMOOTH)):
-            for u, v in points[np.isfinite(points).all(axis=-1)]:
-                draw.ellipse((u - r, v - r, u + r, v + r), fill=colour)
+        for u, v in raw[np.isfinite(raw).all(axis=-1)]:
+            draw.ellipse((u - r - 1, v - r - 1, u + r + 1, v + r + 1), outline=RAW)
+        for u, v in smooth[np.isfinite(smooth).all(axis=-1)]:
+            draw.ellipse((u - r, v - r, u + r, v + r), fill=SMOOTH)
         position = est.pose.position_m[frame]
         if np.isfinite(est.pose.quat[frame]).all():
             R = est.pose.rotation[frame]
@@ -110,7 +114,7 @@ def _video_stream(output, rate, width: int, height: int, crf: int):
     stream = output.add_stream("libx264", rate=rate)
     stream.width, stream.height = width - width % 2, height - height % 2  # yuv420p needs even
     stream.pix_fmt = "yuv420p"
-    stream.options = {"crf": str(crf), "preset": "veryfast"}
+    stream.options = {"crf": str(crf), "preset": PRESET}
     stream.codec_context.time_base = Fraction(1, 1) / Fraction(rate)
     return stream
 
