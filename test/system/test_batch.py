@@ -207,7 +207,7 @@ def test_inputs_expand_to_unique_items_without_hidden_folders_or_the_output(tmp_
     ]
     with pytest.raises(ValueError, match="no such input"):
         batch.expand_inputs("annotate", [tmp_path / "missing"])
-    with pytest.raises(ValueError, match="no UPNA-layout dataset"):
+    with pytest.raises(ValueError, match="no video, bag or UPNA-layout dataset"):
         batch.expand_inputs("annotate", [corpus / "notes"])
     with pytest.raises(ValueError, match="no bag"):
         batch.expand_inputs("analyze", [corpus])
