@@ -47,7 +47,7 @@ def draw_frame(image, recording: Recording, estimates: dict, frame: int):
     draw.text((6, 4), f"frame {frame}", fill=(255, 255, 255))
     if frame >= recording.n_frames:
         return image
-    r = max(1.5, image.width / 320)
+    r = max(2.0, image.width / 200)
     for face_id, est in estimates.items():
         if not est.labelled[frame]:
             continue
