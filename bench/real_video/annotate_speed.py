@@ -104,15 +104,15 @@ def time_annotate(clip: Path, work: Path, k: int) -> dict:
     }
 
 
-def pyav_overlay(clip: Path, target: Path) -> tuple[int, float]:
-    """The overlay's work with PyAV + Pillow (module docstring); (frames, seconds)."""
+def pyav_overlay(clip: Path, target: Path) -> tuple[int, float, float]:
+    """The overlay's work with PyAV + Pillow (module docstring); (frames, wall s, CPU s)."""
     import av
     import numpy as np
     from PIL import ImageDraw
 
     from face_filter.tools.overlay import _encode, _video_stream
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     rng = np.random.default_rng(0)
     n = 0
     with av.open(str(clip)) as source, av.open(str(target), "w") as output:
@@ -136,12 +136,13 @@ def pyav_overlay(clip: Path, target: Path) -> tuple[int, float]:
             n += 1
         for packet in stream.encode(None):
             output.mux(packet)
-    return n, time.perf_counter() - start
+    return n, time.perf_counter() - start, time.process_time() - cpu
 
 
-def opencv_overlay(clip: Path, target: Path) -> tuple[int, float]:
+def opencv_overlay(clip: Path, target: Path) -> tuple[int, float, float]:
     from face_filter.detector.command import default_detector_python
 
+    cpu = _children_cpu_s()
     done = subprocess.run(
         [str(default_detector_python()), "-c", OPENCV_OVERLAY, str(clip), str(target)],
         check=True,
@@ -149,7 +150,7 @@ def opencv_overlay(clip: Path, target: Path) -> tuple[int, float]:
         text=True,
     )
     frames, seconds = done.stdout.split()
-    return int(frames), float(seconds)
+    return int(frames), float(seconds), _children_cpu_s() - cpu  # CPU includes the start-up
 
 
 def main(argv=None) -> int:
@@ -177,7 +178,10 @@ def main(argv=None) -> int:
             libraries["pyav_pillow_libx264"].append(pyav_overlay(args.clip, work / f"a{k}.mp4"))
             libraries["opencv_mp4v"].append(opencv_overlay(args.clip, work / f"b{k}.mp4"))
         result["overlay_ms_per_frame"] = {
-            name: [1000 * s / n for n, s in values] for name, values in libraries.items()
+            name: [1000 * s / n for n, s, _ in values] for name, values in libraries.items()
+        }
+        result["overlay_cpu_ms_per_frame"] = {
+            name: [1000 * c / n for n, _, c in values] for name, values in libraries.items()
         }
         result["overlay_bytes"] = {
             "pyav_pillow_libx264": (work / "a0.mp4").stat().st_size,
@@ -193,7 +197,11 @@ def main(argv=None) -> int:
             f"{run['overlay_frames']} frames"
         )
     for name, values in result["overlay_ms_per_frame"].items():
-        print(f"overlay work with {name}: {', '.join(f'{v:.1f}' for v in values)} ms/frame")
+        cpu = result["overlay_cpu_ms_per_frame"][name]
+        print(
+            f"overlay work with {name}: wall {', '.join(f'{v:.1f}' for v in values)} ms/frame, "
+            f"CPU {', '.join(f'{v:.1f}' for v in cpu)} ms/frame"
+        )
     print(f"load average before {result['load_before']}, after {result['load_after']}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

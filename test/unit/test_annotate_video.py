@@ -230,3 +230,40 @@ def test_a_bad_item_leaves_no_folder_and_bad_options_one_line(head_bag, tmp_path
     bad = run(str(video), "--out", str(tmp_path / "y"), "--detector-python", "/nope/python")
     assert bad.returncode == 2 and "no detector environment (/nope/python" in bad.stderr
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def test_a_stream_without_camera_info_takes_its_frames_from_the_faces(tmp_path):
+    """A recorded live stream: a face publishes only while its id is open, no CameraInfo."""
+    from face_filter.detector.command import pixels_cdr
+    from face_filter.io.bag import Rosbag2Writer
+    from face_filter.io.pointcloud_cdr import pointcloud2_cdr
+    from face_filter.tools.annotate_input import read_recording
+
+    points, _ = truth()
+    bag = tmp_path / "stream"
+    open_frames = {"a": range(5, 25), "b": range(15, 40)}
+    with Rosbag2Writer(bag) as writer:
+        for face_id in open_frames:
+            for name in ("measured", "measured_2d"):
+                writer.add_topic(
+                    f"/humans/faces/{face_id}/landmarks/{name}", "sensor_msgs/msg/PointCloud2"
+                )
+        for k in range(40):
+            stamp = 10**9 + round(k * 1e9 / FPS)
+            sec, nanosec = divmod(stamp, 10**9)
+            for face_id, frames in open_frames.items():
+                if k in frames:
+                    base = f"/humans/faces/{face_id}/landmarks"
+                    cloud = pointcloud2_cdr(points[k], sec, nanosec, "cam")
+                    writer.write(f"{base}/measured", cloud, stamp + 5_000_000)  # received later
+                    writer.write(
+                        f"{base}/measured_2d", pixels_cdr(project(points[k]), stamp, "cam"), stamp
+                    )
+    recording = read_recording(bag, "stream")
+    assert recording.n_frames == 35 and recording.stamps_ns[0] == 10**9 + round(5e9 / FPS)
+    assert recording.faces["a"].detected.sum() == 20 and recording.faces["b"].detected.sum() == 25
+    assert recording.intrinsics.width == 640 and "no CameraInfo" in recording.notes[0]
+    out = tmp_path / "out"
+    assert main(["annotate", str(bag), "--out", str(out), "--workers", "1"]) == 0
+    summary = json.loads((out / "stream" / "summary.json").read_text())
+    assert summary["coverage_of_frames"] == 1.0 and summary["overlay_frames"] == 35
