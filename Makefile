@@ -49,13 +49,13 @@ experiment: $(READY)
 	$(BIN)/face-filter experiment --case stochastic --users 1-8 --realizations 20 --out out/stochastic
 
 bench: $(READY)
-	$(BIN)/python bench/run_all.py --json out/bench.json
+	$(BIN)/python -m bench.run_all --json out/bench.json
 
 # The reliability scenarios at full size (fuzz 10 000, 20 kills, 1 kHz x 60 s load, 1e6-step
 # numerics, nodes in network namespaces: needs root and iproute2): out/reliability/*.json, quoted
 # in docs/results/RELIABILITY.md.
 reliability: $(READY)
-	$(BIN)/python bench/reliability.py all --out out/reliability
+	$(BIN)/python -m bench.reliability all --out out/reliability
 
 # The face detector front end (MediaPipe face mesh) in its own environment: mediapipe needs
 # numpy<2. `face-filter detect` runs its python as a child process. Optional: demo and test

@@ -1,5 +1,10 @@
 """Render `make bench`'s JSON report as BENCHMARKS.md: generated tables, then the hand-written
-analysis of bench/analysis.md (where the time goes, from the profiles), which a re-run keeps."""
+analysis of bench/analysis.md (where the time goes, from the profiles), which a re-run keeps.
+
+    .venv/bin/python -m bench.benchmarks_md REPORT.json [--out BENCHMARKS.md]
+
+re-renders a saved report (``make bench`` writes out/bench.json) without re-running it.
+"""
 
 from __future__ import annotations
 
@@ -415,8 +420,8 @@ def _load(value: Any) -> str:
 def pose_step_table(part: dict) -> list[str]:
     """Pose filters beside the per-frame baseline, interleaved rounds."""
     lines = [
-        f"One head, synthetic face model of N points (bench/pose_step.py); {part['repeats']} "
-        f"rounds of {part['steps']} messages, rotated order; load "
+        "One head, synthetic face model of N points (bench/filters/pose_step.py); "
+        f"{part['repeats']} rounds of {part['steps']} messages, rotated order; load "
         f"{_load(part.get('load_average_start'))} → {_load(part.get('load_average_end'))}. "
         "Median µs per message [min–max over rounds]:",
         "",
@@ -505,8 +510,8 @@ def executor_table(part: dict) -> list[str]:
 
 def batch_table(part: dict) -> list[str]:
     """``face-filter annotate`` over many items per engine and worker count
-    (bench/batch_throughput.py's own table)."""
-    from batch_throughput import table
+    (bench/tools/batch_throughput.py's own table)."""
+    from bench.tools.batch_throughput import table
 
     return [
         "Items are synthetic UPNA-layout datasets (1 user, 1 video); serial runs in the bench's "
@@ -542,7 +547,7 @@ def render(report: dict) -> str:
         f"(`bench/run_all.py`{' --quick' if report.get('quick') else ''}) on "
         f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, {m['date']}; load average at the "
         "start "
-        f"{m['load_average_1_5_15']}. The machine is shared: read ratios taken in one run, not "
+        f"{m['load_avg_1_5_15']}. The machine is shared: read ratios taken in one run, not "
         "absolute "
         "figures. Re-run: `make bench`."
         + (
@@ -586,3 +591,26 @@ def render(report: dict) -> str:
     notes = BENCH_DIR_NOTES.read_text() if BENCH_DIR_NOTES.exists() else ""
     lines += ["", notes.rstrip()] if notes else []
     return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Render the JSON report named on the command line; exit code."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("report", type=Path, help="JSON report of `make bench` (--json)")
+    parser.add_argument("--out", type=Path, default=BENCH_DIR_NOTES.parents[1] / "BENCHMARKS.md")
+    args = parser.parse_args(argv)
+    try:
+        report = json.loads(args.report.read_text())
+    except (OSError, ValueError) as exc:
+        parser.error(f"report {args.report}: {exc}")
+    args.out.write_text(render(report))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,9 +1,10 @@
 """`make bench`: every benchmark in one run; prints one JSON object and writes BENCHMARKS.md.
 
-    .venv/bin/python bench/run_all.py [--quick] [--out BENCHMARKS.md] [--json bench.json]
+    .venv/bin/python -m bench.run_all [--quick] [--out BENCHMARKS.md] [--json bench.json]
 
-Each part is a module beside this file with ``run(quick) -> dict``. A part that fails is reported
-with its error instead of silently missing.
+Each part is a module of bench/ (``MODULES``: group.name) with ``run(quick) -> dict``. A part
+that fails is reported with its error instead of silently missing. Run it from the repository root
+(``-m``: bench/ is a package).
 """
 
 from __future__ import annotations
@@ -14,32 +15,34 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # see filter_step.py: multi-threaded BLAS under load misleads
 
 import argparse  # noqa: E402
-import datetime  # noqa: E402
 import importlib  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import traceback  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+from bench.common import machine  # noqa: E402
+
 BENCH_DIR = Path(__file__).resolve().parent
-PARTS = (
-    "filter_step",
-    "pose_step",
-    "reproduction",
-    "node_latency",
-    "node_throughput",
-    "many_faces",
-    "batch_throughput",
-    "node_rss",
-)
+# part -> its module under bench/ (grouped by what it measures)
+MODULES = {
+    "filter_step": "filters.filter_step",
+    "pose_step": "filters.pose_step",
+    "reproduction": "reproduction.reproduction",
+    "node_latency": "nodes.node_latency",
+    "node_throughput": "nodes.node_throughput",
+    "many_faces": "nodes.many_faces",
+    "batch_throughput": "tools.batch_throughput",
+    "node_rss": "nodes.node_rss",
+}
+PARTS = tuple(MODULES)
 BACKGROUND = ("node_rss",)
 # What `make bench` asks of a part beyond run(quick), so that the whole run stays under 10
 # minutes on the shared 2-core machine: both executors side by side in shorter latency phases;
 # 2 s throughput trials at 10 % resolution; many faces on the corners of its grid (1 and 8 faces,
-# 54 and 478 landmarks; the full grid: bench/many_faces.py); an RSS soak of 5 minutes in the
+# 54 and 478 landmarks; the full grid: bench/nodes/many_faces.py); an RSS soak of 5 minutes in the
 # background (the script's own default is 10).
 PART_KWARGS: dict[str, dict] = {
     "node_latency": {"executors": ("single_threaded", "events"), "duration_s": (25.0, 8.0)},
@@ -51,10 +54,10 @@ BACKGROUND_ARGS: dict[str, list[str]] = {"node_rss": ["--duration-s", "300"]}
 
 
 def run_part(name: str, quick: bool) -> dict:
-    """Import bench/<name>.py and call its run(quick); time it; catch and report failures."""
+    """Import the part's module, call its run(quick); time it; catch and report failures."""
     started = time.perf_counter()
     try:
-        module = importlib.import_module(name)
+        module = importlib.import_module(f"bench.{MODULES[name]}")
         kwargs = {
             k: v for k, v in PART_KWARGS.get(name, {}).items() if not quick or k not in FULL_ONLY
         }
@@ -83,10 +86,13 @@ def run_parts(parts: list[str], quick: bool) -> dict[str, dict]:
 
 
 def _start_in_background(name: str, quick: bool) -> tuple[subprocess.Popen, float]:
-    """bench/<name>.py as a process that prints its JSON result on stdout."""
+    """bench/<group>/<name>.py as a process that prints its JSON result on stdout."""
     extra = [] if quick else BACKGROUND_ARGS.get(name, [])
-    command = [sys.executable, str(BENCH_DIR / f"{name}.py"), *(["--quick"] if quick else extra)]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, text=True), time.perf_counter()
+    command = [sys.executable, "-m", f"bench.{MODULES[name]}", *(["--quick"] if quick else extra)]
+    return (
+        subprocess.Popen(command, stdout=subprocess.PIPE, text=True, cwd=BENCH_DIR.parent),
+        time.perf_counter(),
+    )
 
 
 def _background_result(proc: subprocess.Popen, started: float) -> dict:
@@ -105,23 +111,6 @@ def _background_result(proc: subprocess.Popen, started: float) -> dict:
     return result
 
 
-def machine() -> dict:
-    """What the figures were measured on."""
-    with open("/proc/cpuinfo") as f:
-        model = next(
-            (line.split(":", 1)[1].strip() for line in f if line.startswith("model name")),
-            platform.machine(),
-        )
-    load = os.getloadavg()
-    return {
-        "cpu": model,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "load_average_1_5_15": [round(x, 2) for x in load],
-    }
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -133,7 +122,6 @@ def main() -> int:
     parser.add_argument("--json", type=Path, default=None, help="also write the JSON here")
     parser.add_argument("--parts", nargs="*", default=list(PARTS), choices=PARTS)
     args = parser.parse_args()
-    sys.path.insert(0, str(BENCH_DIR))
     report = {"machine": machine(), "quick": args.quick}
     started = time.perf_counter()
     results = run_parts(args.parts, args.quick)
@@ -145,7 +133,7 @@ def main() -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(text + "\n")
-    from benchmarks_md import render
+    from bench.benchmarks_md import render
 
     args.out.write_text(render(report))
     print(f"bench: wrote {args.out}", file=sys.stderr)

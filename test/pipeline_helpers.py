@@ -1,24 +1,13 @@
-"""Test-side helpers around the pipeline steps."""
+"""Test-side helpers around the pipeline steps (``filter_measurement`` lives in bench/common.py:
+the reliability scenarios use it too)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import PointCloud2
 
-from face_filter.pipeline.landmarks import track_cloud
-
-
-def filter_measurement(tracker, msg: Any, n_landmarks: int):
-    """``(outcome, estimate PointCloud2 or None)`` of one rclpy measurement message through a
-    bare tracker, as the filter node's step computes it (``pipeline.landmarks.track_cloud``)."""
-    output = track_cloud(tracker, msg, n_landmarks)
-    estimate = (
-        None if output.estimate is None else deserialize_message(output.estimate, PointCloud2)
-    )
-    return output.outcome, estimate
+from bench.common import filter_measurement  # noqa: F401 (re-exported for the tests)
 
 
 def pose_from_message(msg: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -17,9 +17,6 @@ The fixtures are a conftest plugin (``pytest_plugins``): take them as test argum
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -31,6 +28,12 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
+from bench.common import (  # noqa: F401 (re-exported for the tests)
+    DEEP_HISTORY,
+    VenvNodeProcess,
+    ros_args,
+    venv_executable,
+)
 from face_filter.nodes.common import filtered_subscribers, writer_matched_all
 from face_filter.tools import processes
 from face_filter.tools.processes import (  # noqa: F401 (re-exported for tests and bench/)
@@ -43,18 +46,7 @@ from face_filter.tools.processes import (  # noqa: F401 (re-exported for conftes
 )
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-# History depth of test readers (and of nodes run in the test process): a rate_scale-0 publisher
-# goes on once a frame is *stored*, so a test process starved by load must not overflow it.
-DEEP_HISTORY = 1000
-
-
-def executable(name: str) -> str:
-    """Path of a console script installed next to this interpreter (the venv's bin/): the tests
-    exercise this checkout's install, never another one on PATH."""
-    path = Path(sys.prefix) / "bin" / name
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} not found: run `pip install -e .` in the venv")
-    return str(path)
+executable = venv_executable
 
 
 class NodeTracker:
@@ -131,30 +123,9 @@ def ros_context(ros_env: dict[str, str]) -> Iterator[Context]:
         context.try_shutdown()
 
 
-class NodeProcess(processes.NodeProcess):
-    """A node executable of this venv as a subprocess, its stdout and stderr in files of their
-    own (unique names, so a test may start the same node twice); :meth:`wait` fails the test."""
-
-    def __init__(self, name: str, args: list[str], env: dict[str, str], log_dir: Path) -> None:
-        super().__init__(
-            name,
-            args,
-            env,
-            log_dir,
-            command=[executable(name)],
-            log_name=f"{name}.{os.getpid()}.{time.monotonic_ns()}",
-        )
-
-    def wait(self, timeout_s: float | None = None) -> int:
-        """Exit code; fails the test (with the process's stderr) if it does not exit in time."""
-        try:
-            return super().wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"{self.name} still running after {timeout_s} s; stderr:\n{self.stderr()}")
-
-    def stop(self, sig: int = signal.SIGINT, timeout_s: float = STOP_GRACE_S) -> int:
-        """Send ``sig``, escalate to SIGTERM and SIGKILL after ``timeout_s`` each; exit code."""
-        return super().stop(sig, timeout_s)
+# A node executable of this venv as a subprocess; its wait fails the test (AssertionError, with the
+# process's stderr) on timeout.
+NodeProcess = VenvNodeProcess
 
 
 @pytest.fixture
@@ -214,12 +185,3 @@ def wait_until_matched_by(
         )
     finally:
         client.destroy_subscription(subscription)
-
-
-def ros_args(**params: object) -> list[str]:
-    """``--ros-args -p name:=value ...`` for keyword parameters (dots written as ``__``)."""
-    args = ["--ros-args"]
-    for name, value in params.items():
-        text = str(value).lower() if isinstance(value, bool) else str(value)
-        args += ["-p", f"{name.replace('__', '.')}:={text}"]
-    return args

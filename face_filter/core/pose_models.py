@@ -63,7 +63,8 @@ class PoseFilterConfig:
     the landmark filters' 1e-3: at n = 12 it places the sigma points at ±√12 σ, where they sample
     the nonlinearity; as α → 0 the UKF tends to a central-difference EKF (docs/results/POSE.md).
     σ_a = 0.3 m/s² and σ_α = 1 rad/s² were chosen on held-out synthetic users 9–10 (30 fps, σ_m = 1
-    mm, EKF; ``bench/pose_study.py``), the best of σ_a ∈ {0.1, 0.3, 1}, σ_α ∈ {0.25, 0.5, 1, 2, 4}.
+    mm, EKF; ``bench/reproduction/pose_study.py``), the best of σ_a ∈ {0.1, 0.3, 1}, σ_α ∈ {0.25,
+    0.5, 1, 2, 4}.
     """
 
     model: str = "rigid_head_3d"

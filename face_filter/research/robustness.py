@@ -59,7 +59,8 @@ SCENARIOS = {
         drop_probability=0.02,
     ),
 }
-# Tuned on the held-out users 9-10 only (bench/robustness_tuning.py, ROBUSTNESS.md › Tuning).
+# Tuned on the held-out users 9-10 only (bench/reproduction/robustness_tuning.py,
+# ROBUSTNESS.md › Tuning).
 KALMAN = FilterConfig(model="constant_velocity", acceleration_noise_std=0.25)
 GATE_PROBABILITY = 0.999999
 ONE_EURO = OneEuroConfig(min_cutoff_hz=0.5, beta=60.0, d_cutoff_hz=1.0, scale_by_face_size=True)

@@ -1,17 +1,17 @@
 """Numerics of the fast filters: P stays finite, symmetric and positive
 definite over Q/R from 1e-12 to 1e6 for every model and both filters (``covariance_stress``;
-CI runs STEPS steps per ratio, ``bench/reliability.py numerics`` 10^6 landmark steps per ratio and
-10^6 sequential steps at the extremes); the deterministic case R = 0 stays positive semidefinite
-and publishes no negative variance; the UKF's square-root fallback is counted and reported in
-/diagnostics."""
+CI runs STEPS steps per ratio, ``python -m bench.reliability numerics`` 10^6 landmark steps per
+ratio and 10^6 sequential steps at the extremes); the deterministic case R = 0 stays positive
+semidefinite and publishes no negative variance; the UKF's square-root fallback is counted and
+reported in /diagnostics."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from covariance_stress import RATIOS, axis_metrics, stress, stress_over_ratios
 from test_node_filter import Harness, landmarks, stamp
 
+from bench.reliability.covariance_stress import RATIOS, axis_metrics, stress, stress_over_ratios
 from face_filter.core.filters import make_filter
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 
@@ -36,7 +36,8 @@ def test_covariance_stays_symmetric_positive_definite_over_extreme_noise_ratios(
 @pytest.mark.parametrize("model", MODEL_NAMES)
 @pytest.mark.parametrize("kind", ["ekf", "ukf"])
 def test_one_long_run_holds_every_noise_ratio_through_the_measurement_scale(kind, model):
-    """The batched form of the 10⁶-step run (bench/reliability.py numerics), 1000 steps here."""
+    """The batched form of the 10⁶-step run (``python -m bench.reliability numerics``), 1000 steps
+    here."""
     results = stress_over_ratios(kind, model, 1000, seed=3)
     assert [r.ratio for r in results] == list(RATIOS)
     assert all(r.first_bad_step is None for r in results), [

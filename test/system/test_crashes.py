@@ -1,14 +1,15 @@
 """Crashes: the evaluator's bag is complete after SIGINT/SIGTERM and
-recoverable after SIGKILL with at most 1 s lost (CI: KILL_RUNS kills; ``bench/reliability.py kill``
-makes 20); a filter node killed mid-stream is restarted and re-converges; a restarted publisher
-resets the filter through the time rules."""
+recoverable after SIGKILL with at most 1 s lost (CI: KILL_RUNS kills;
+``python -m bench.reliability kill`` makes 20); a filter node killed mid-stream is restarted and
+re-converges; a restarted publisher resets the filter through the time rules."""
 
 from __future__ import annotations
 
 import signal
 
 import pytest
-from reliability_scenarios import (
+
+from bench.reliability.crashes import (
     CLOUD_TOPICS,
     MSE,
     evaluator_sigkill,
@@ -80,11 +81,12 @@ def test_a_score_computed_while_the_context_shuts_down_is_recorded_not_raised(
 ):
     """SIGINT/SIGTERM shut the context down while a callback runs: publishing evaluation/mse then
     raised RCLError, the node exited with 1 and the bag had one score fewer than summary.json
-    (2 of 10 stops in ``bench/reliability.py kill``)."""
+    (2 of 10 stops in ``python -m bench.reliability kill``)."""
     from rclpy.parameter import Parameter
     from rclpy.serialization import serialize_message
-    from reliability_scenarios import metadata_counts, valid_frames
 
+    from bench.reliability.crashes import metadata_counts
+    from bench.reliability.scenarios import valid_frames
     from face_filter.nodes.evaluator import EvaluatorNode
 
     node = EvaluatorNode(

@@ -14,7 +14,7 @@ import json
 import subprocess
 import sys
 
-from reliability_scenarios import bag_counts_rosbags, metadata_counts
+from bench.reliability.crashes import bag_counts_rosbags, metadata_counts
 
 MSE = "/evaluation/mse"
 TRUTH = "/landmarks/ground_truth"

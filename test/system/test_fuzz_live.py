@@ -2,11 +2,11 @@
 with a valid sequence. The node stays alive, its estimates for the valid messages are
 byte-identical to a clean run (a second ukf_node fed only the valid frames) and to the offline
 step, and its /diagnostics reject counter equals the number of malformed messages sent. CI sends
-``FUZZ_MESSAGES``; ``bench/reliability.py fuzz`` sends the issue's 10 000."""
+``FUZZ_MESSAGES``; ``python -m bench.reliability fuzz`` sends the issue's 10 000."""
 
 from __future__ import annotations
 
-from reliability_scenarios import fuzz_filter_node
+from bench.reliability.scenarios import fuzz_filter_node
 
 FUZZ_MESSAGES = 2000
 FRAMES = 120

@@ -1,0 +1,1 @@
+"""Filter step costs (landmark and pose filters, RANSAC) and pose errors, offline."""

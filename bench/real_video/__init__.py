@@ -1,0 +1,1 @@
+"""The detector and the filters on real video clips (needs `make detector`)."""

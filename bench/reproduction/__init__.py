@@ -1,0 +1,1 @@
+"""The paper's offline reproduction and the studies behind docs/results/."""
