@@ -1,7 +1,7 @@
 """``head_pose_node``: landmarks → rigid-head pose filter → head pose, transform, landmarks.
 
 ``model`` ``rigid_head_3d`` (input ``landmarks/measured``, x, y, z m) or ``rigid_head_2d``
-(``landmarks/measured_2d``, u, v px), ``filter_type`` ekf or ukf (docs/POSE.md). Parameters: the
+(``landmarks/measured_2d``, u v px), ``filter_type`` ekf or ukf (docs/results/POSE.md). Parameters:
 rows of :func:`face_filter.pipeline.head_pose.head_pose_params` (the ``pose.*`` noise and UKF
 parameters change live, the rest is read-only); the face model and camera are read once at
 start-up (a missing file is a one-line start-up error). Each face's messages go through a

@@ -99,7 +99,7 @@ def head_pose_params() -> tuple[Param, ...]:
             "model",
             d.model,
             "rigid_head_3d (input landmarks/measured, m) or rigid_head_2d "
-            "(landmarks/measured_2d, u v px; needs the camera); docs/POSE.md",
+            "(landmarks/measured_2d, u v px; needs the camera); docs/results/POSE.md",
             choices=POSE_MODEL_NAMES,
             read_only=True,
             field="config.model",

@@ -49,7 +49,7 @@ class CaseSetup:
 
 
 def default_case_setup(case: str) -> CaseSetup:
-    """The stated settings of each case (module docstring; docs/REPRODUCTION.md)."""
+    """The stated settings of each case (module docstring; docs/results/REPRODUCTION.md)."""
     if case == "deterministic":
         config = FilterConfig(model="static", measurement_noise_std=0.0, process_noise_std=0.0005)
         return CaseSetup(case, config, data_noise_std_m=0.0)

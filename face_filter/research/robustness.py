@@ -3,8 +3,8 @@
 Scenarios (``SCENARIOS``, data.corruption) × methods (``METHODS``) on UPNA-layout data; each (user,
 video) is run for R realizations as one batch through ``LandmarkTracker`` (the node's semantics).
 The Kalman methods use the ``constant_velocity`` model (σ_m = 1 mm, σ_a = 0.25 m/s² tuned; the only
-model that beats the raw data on every frame class, docs/REPRODUCTION.md); ``ekf_rw`` is the
-paper's random-walk EKF for reference; ``ransac_ekf`` is the paper's proposed RANSAC, as an
+model that beats the raw data on every frame class, docs/results/REPRODUCTION.md); ``ekf_rw`` is
+the paper's random-walk EKF for reference; ``ransac_ekf`` is the paper's proposed RANSAC, as an
 outlier rule beside the χ² gate (``gated_*``) and the Huber update (``robust``): the EKF update
 skips the landmarks that rigid-head RANSAC against the predicted landmarks flags
 (``core.ransac.RansacGate``). Columns (all over frames × landmarks × realizations):

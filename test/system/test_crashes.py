@@ -46,7 +46,7 @@ def test_evaluator_sigkill_bag_is_recovered_with_under_a_second_lost(ros_env, tm
         assert run.recovered_truth_frames > 0 or run.killed_after_s < 1.0, run
 
 
-RECONVERGE_FRAMES = 10  # the stated bound: measured 4–6 (docs/RELIABILITY.md)
+RECONVERGE_FRAMES = 10  # the stated bound: measured 4–6 (docs/results/RELIABILITY.md)
 
 
 def test_filter_node_killed_and_restarted_mid_stream(ros_env, tmp_path):

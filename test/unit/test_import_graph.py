@@ -147,3 +147,19 @@ def test_imports_point_down(layer, forbidden):
         if any(target.startswith(f"face_filter.{name}") for name in forbidden)
     }
     assert upward == set()
+
+
+def test_only_the_entry_points_import_the_detector():
+    """docs/ARCHITECTURE.md: detector/ is a front end that only the face-filter command and the
+    live landmark_detector_node import."""
+    graph = import_graph()
+    importers = {
+        module
+        for module, targets in graph.items()
+        if not module.startswith("face_filter.detector")
+        and any(t.startswith("face_filter.detector") for t in targets)
+    }
+    assert "face_filter.nodes.landmark_detector_node" in importers
+    assert any(m.startswith("face_filter.cli") for m in importers)
+    entry_points = {m for m in importers if m.startswith("face_filter.cli")}
+    assert importers - entry_points == {"face_filter.nodes.landmark_detector_node"}
