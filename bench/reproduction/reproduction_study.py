@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
+from face_filter.core.filters.reference import ReferenceUKF
 from face_filter.core.metrics import mean_confidence_interval, mse_mm2, paired_difference_interval
-from face_filter.core.reference import ReferenceUKF
 from face_filter.core.tracker import frame_stamps_ns
 from face_filter.data.corruption import CorruptionConfig, corrupt_measurements
 from face_filter.data.noise import gaussian_measurements

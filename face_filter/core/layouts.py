@@ -39,7 +39,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-MEDIAPIPE_MESH_POINTS = 468
 MEDIAPIPE_REFINED_POINTS = 478
 RIGHT_IRIS_CENTRE = 468
 LEFT_IRIS_CENTRE = 473

@@ -50,7 +50,7 @@ from face_filter.pipeline.common import (
     face_params,
     shared_groups,
 )
-from face_filter.pipeline.parameters import Param, SettingsError, by_name, grouped, resolve
+from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
 ESTIMATE_FIELDS = ("x", "y", "z", *VARIANCE_FIELDS)
@@ -411,11 +411,6 @@ def _robust_options(table, resolved: Mapping[str, Any]) -> RobustOptions:
     if sigmas:
         options["gate_probability"] = sigmas_to_probability(sigmas)
     return RobustOptions(**options)
-
-
-def landmark_table(preset_type: str | None = None) -> dict[str, Param]:
-    """``{name: row}`` of :func:`landmark_params`."""
-    return by_name(landmark_params(preset_type))
 
 
 def make_landmark_tracker(settings: LandmarkSettings) -> LandmarkTracker:

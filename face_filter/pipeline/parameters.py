@@ -125,8 +125,3 @@ def grouped(table: Iterable[Param], values: Mapping[str, Any], group: str) -> di
         for row in table
         if row.field.startswith(prefix) and row.name in values
     }
-
-
-def by_name(table: Iterable[Param]) -> dict[str, Param]:
-    """``{name: row}``."""
-    return {row.name: row for row in table}

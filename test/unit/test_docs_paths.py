@@ -60,10 +60,11 @@ def test_named_paths_are_read_as_meant():
 
 
 def missing_paths() -> dict[str, list[str]]:
-    """{named path that does not exist: the files that name it}."""
+    """{named path that does not exist: the files that name it} (this file's made-up examples
+    aside)."""
     missing: dict[str, list[str]] = {}
     for file in tracked_files():
-        if file.suffix in BINARY or not file.is_file():
+        if file.suffix in BINARY or not file.is_file() or file == Path(__file__).resolve():
             continue
         try:
             text = file.read_text(encoding="utf-8")
