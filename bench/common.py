@@ -1,7 +1,8 @@
 """The helpers every benchmark shares (one module; nothing is imported from test/).
 
-- :func:`machine`, :func:`percentiles`, :func:`rounded`, :func:`log`, :func:`main_for`: what a
-  figure came from, its summary, human text on stderr, the command line of a part.
+- :func:`machine`, :func:`percentiles`, :func:`ratio_summary`, :func:`rounded`, :func:`log`,
+  :func:`main_for`: what a figure came from, its summary, human text on stderr, the command line
+  of a part.
 - :func:`filter_measurement`, :func:`ros_args`, :class:`VenvNodeProcess`, ``DEEP_HISTORY``: one
   message through the filter step as the node computes it, and node executables of this venv as
   subprocesses (the reliability scenarios, which the CI tests run too).
@@ -117,6 +118,16 @@ def machine() -> dict[str, Any]:
         "rmw": os.environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp (default)",
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "load_avg_1_5_15": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def ratio_summary(numerators: Sequence[float], denominators: Sequence[float]) -> dict[str, float]:
+    """Median, min and max of the ratios of paired timings (same round of one interleaved run)."""
+    ratio = np.asarray(numerators, dtype=float) / np.asarray(denominators, dtype=float)
+    return {
+        "median": float(np.median(ratio)),
+        "min": float(ratio.min()),
+        "max": float(ratio.max()),
     }
 
 

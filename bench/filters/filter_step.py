@@ -38,6 +38,7 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from bench.common import ratio_summary  # noqa: E402
 from face_filter.core.filters import BatchedEKF, BatchedUKF, make_filter  # noqa: E402
 from face_filter.core.models import MODEL_NAMES, FilterConfig, make_model  # noqa: E402
 
@@ -237,12 +238,9 @@ def interleaved_ratios(sizes=(54, 478), repeats: int = 7, steps: int = 200) -> d
             for model in ("constant_velocity", "constant_velocity_2x2"):
                 if f"{model}/{kind}" not in times:
                     continue
-                ratio = np.array(times[f"{model}/{kind}"]) / np.array(times[f"random_walk/{kind}"])
-                summary[f"{model}/{kind} / random_walk/{kind}"] = {
-                    "median": float(np.median(ratio)),
-                    "min": float(ratio.min()),
-                    "max": float(ratio.max()),
-                }
+                summary[f"{model}/{kind} / random_walk/{kind}"] = ratio_summary(
+                    times[f"{model}/{kind}"], times[f"random_walk/{kind}"]
+                )
         out[f"N={n}"] = summary
         for name, v in summary.items():
             print(

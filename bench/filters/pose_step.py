@@ -26,6 +26,7 @@ from types import SimpleNamespace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from bench.common import ratio_summary  # noqa: E402
 from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton  # noqa: E402
 from face_filter.core.pose_filters import make_pose_filter  # noqa: E402
 from face_filter.core.pose_models import HeadState, PoseFilterConfig, make_pose_model  # noqa: E402
@@ -105,12 +106,7 @@ def run(sizes=(54, 478), repeats: int = 5, steps: int = 100, quick: bool = False
                 for name, v in times.items()
             }
             for kind in ("ekf", "ukf"):
-                ratio = np.array(times[kind]) / np.array(times[baseline])
-                row[f"{kind} / {baseline}"] = {
-                    "median": float(np.median(ratio)),
-                    "min": float(ratio.min()),
-                    "max": float(ratio.max()),
-                }
+                row[f"{kind} / {baseline}"] = ratio_summary(times[kind], times[baseline])
             out[f"{model_name} N={n}"] = row
             for name, v in row.items():
                 print(

@@ -174,6 +174,20 @@ def part_restart(work: Path, args) -> dict:
     }
 
 
+def _stress_summary(results) -> dict:
+    """What every numerics row reports of its ``StressResult`` list: landmark steps, the first bad
+    step of each failing ratio, the worst asymmetry, smallest λmin/λmax and variance."""
+    return {
+        "landmark_steps": sum(r.landmark_steps for r in results),
+        "first_bad": [
+            (r.ratio, r.first_bad_step) for r in results if r.first_bad_step is not None
+        ],
+        "max_asymmetry": max(r.max_asymmetry for r in results),
+        "min_relative_eigenvalue": min(r.min_relative_eigenvalue for r in results),
+        "min_variance_m2": min(r.min_variance_m2 for r in results),
+    }
+
+
 def part_numerics(work: Path, args) -> dict:
     from bench.reliability.covariance_stress import RATIOS, stress, stress_over_ratios
 
@@ -192,15 +206,7 @@ def part_numerics(work: Path, args) -> dict:
                     "model": model,
                     "ratios": len(results),
                     "steps_per_ratio": args.numerics_steps,
-                    "landmark_steps": sum(r.landmark_steps for r in results),
-                    "first_bad": [
-                        (r.ratio, r.first_bad_step)
-                        for r in results
-                        if r.first_bad_step is not None
-                    ],
-                    "max_asymmetry": max(r.max_asymmetry for r in results),
-                    "min_relative_eigenvalue": min(r.min_relative_eigenvalue for r in results),
-                    "min_variance_m2": min(r.min_variance_m2 for r in results),
+                    **_stress_summary(results),
                     "sqrt_fallbacks": sum(r.sqrt_fallbacks for r in results),
                     "us_per_step": (time.monotonic() - t0)
                     / (len(results) * args.numerics_steps)
@@ -224,15 +230,7 @@ def part_numerics(work: Path, args) -> dict:
                     "model": model,
                     "steps": args.long_steps,
                     "ratios": [r.ratio for r in results],
-                    "landmark_steps": sum(r.landmark_steps for r in results),
-                    "first_bad": [
-                        (r.ratio, r.first_bad_step)
-                        for r in results
-                        if r.first_bad_step is not None
-                    ],
-                    "max_asymmetry": max(r.max_asymmetry for r in results),
-                    "min_relative_eigenvalue": min(r.min_relative_eigenvalue for r in results),
-                    "min_variance_m2": min(r.min_variance_m2 for r in results),
+                    **_stress_summary(results),
                     "sqrt_fallbacks": results[0].sqrt_fallbacks,
                     "wall_s": time.monotonic() - t0,
                 }
