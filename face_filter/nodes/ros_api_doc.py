@@ -10,9 +10,10 @@ the evaluator's ``EVALUATOR_SPECS``. Topic names come from the modules' constant
 have one. Nothing here starts rclpy.
 
 A block sits between ``<!-- ros-api:NODE:begin -->`` and ``<!-- ros-api:NODE:end -->`` in
-``README.md`` and ``docs/DESIGN.md``; :func:`update_text` rewrites every block of a text, and
-``python -m face_filter.nodes.ros_api_doc`` rewrites both files (``--check``: exit code 1 and the
-names of the files that differ, writing nothing). ``test/unit/test_docs_in_sync.py`` fails when a
+``docs/DESIGN.md``, the one place the tables are kept (the README links to it);
+:func:`update_text` rewrites every block of a text, and ``python -m face_filter.nodes.ros_api_doc``
+rewrites the file (``--check``: exit code 1 and the names of the files that differ, writing
+nothing). ``test/unit/test_docs_in_sync.py`` fails when a
 committed block differs from what this module generates.
 
 Columns of a parameter table: name; ROS type (the default's Python type: ``float`` double,
@@ -51,7 +52,7 @@ from face_filter.pipeline.landmarks import ESTIMATE_FIELDS, INPUT_TOPIC, landmar
 from face_filter.pipeline.parameters import Param
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-DOCUMENTS = ("README.md", "docs/DESIGN.md")
+DOCUMENTS = ("docs/DESIGN.md",)
 CLOUD = "sensor_msgs/PointCloud2"
 DIAGNOSTICS = "diagnostic_msgs/DiagnosticArray"
 POSE = "geometry_msgs/PoseWithCovarianceStamped"
@@ -368,7 +369,7 @@ def update_text(text: str) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Rewrite the blocks of README.md and docs/DESIGN.md (``--check``: compare only)."""
+    """Rewrite the blocks of ``DOCUMENTS`` (``--check``: compare only)."""
     parser = argparse.ArgumentParser(prog="python -m face_filter.nodes.ros_api_doc")
     parser.add_argument(
         "--check", action="store_true", help="report files out of date, write none"

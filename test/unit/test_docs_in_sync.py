@@ -1,5 +1,6 @@
-"""The ROS API tables of README.md and docs/DESIGN.md are what ``face_filter.nodes.ros_api_doc``
-generates from the nodes' parameter tables, so the docs cannot drift from the code. After changing
+"""The ROS API tables of docs/DESIGN.md are what ``face_filter.nodes.ros_api_doc`` generates from
+the nodes' parameter tables, so the docs cannot drift from the code; they are kept there only, and
+the README links to them. After changing
 a parameter, topic or description: ``.venv/bin/python -m face_filter.nodes.ros_api_doc``."""
 
 import re
@@ -37,6 +38,22 @@ def test_every_node_has_its_block(document):
     assert sorted(found) == sorted(BLOCKS)
 
 
+def test_the_tables_are_kept_once_and_the_readme_links_to_each_node():
+    assert ros_api_doc.DOCUMENTS == ("docs/DESIGN.md",)
+    skip = {".venv", ".venv-detector", "build", "install", "log", "out"}
+    elsewhere = [
+        str(path.relative_to(ROOT))
+        for path in ROOT.rglob("*.md")
+        if not skip & set(path.relative_to(ROOT).parts)
+        and str(path.relative_to(ROOT)) not in ros_api_doc.DOCUMENTS
+        and "<!-- ros-api:" in path.read_text()
+    ]
+    assert elsewhere == []
+    readme = (ROOT / "README.md").read_text()
+    for anchor in ("nodes-and-topics", "head_pose_node", "landmark_detector_node"):
+        assert f"(docs/DESIGN.md#{anchor})" in readme
+
+
 def test_every_parameter_of_every_node_has_a_row():
     tables = {name: api.tables for name, api in ros_api_doc.node_apis().items()}
     for block, by_executable in tables.items():
@@ -51,11 +68,12 @@ def test_a_changed_description_makes_the_check_fail(tmp_path, monkeypatch):
         (tmp_path / document).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / document).write_text((ROOT / document).read_text())
     assert ros_api_doc.main(["--check", "--root", str(tmp_path)]) == 0
-    text = (tmp_path / "README.md").read_text()
-    (tmp_path / "README.md").write_text(text.replace("| `ukf.alpha` |", "| `ukf.alfa` |"))
+    (document,) = ros_api_doc.DOCUMENTS
+    text = (tmp_path / document).read_text()
+    (tmp_path / document).write_text(text.replace("| `ukf.alpha` |", "| `ukf.alfa` |"))
     assert ros_api_doc.main(["--check", "--root", str(tmp_path)]) == 1
     assert ros_api_doc.main(["--root", str(tmp_path)]) == 0
-    assert (tmp_path / "README.md").read_text() == text
+    assert (tmp_path / document).read_text() == text
 
 
 def test_defaults_that_differ_between_the_landmark_executables_are_each_shown():

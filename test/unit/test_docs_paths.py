@@ -1,5 +1,6 @@
-"""Docs that cannot drift: every repository path a tracked file names exists, every executable is
-in the README's install section, and bench/ stands on its own.
+"""Docs that cannot drift: every repository path a tracked file names exists, every relative
+Markdown link reaches its file and heading, every executable is in the README's install section,
+and bench/ stands on its own.
 
 A path is a word that starts with ``docs/``, ``bench/``, ``config/`` or ``launch/`` (not inside a
 longer path or URL); trailing punctuation is not part of it, and a word with ``<…>`` or ``{…}`` in
@@ -79,6 +80,50 @@ def missing_paths() -> dict[str, list[str]]:
 
 def test_every_docs_bench_config_and_launch_path_named_in_the_repository_exists():
     assert missing_paths() == {}
+
+
+def heading_anchor(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation other than ``-`` and ``_``
+    dropped, spaces as ``-``."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def anchors(markdown: str) -> set[str]:
+    """The anchors of the headings of ``markdown`` (outside fenced code)."""
+    found, fenced = set(), False
+    for line in markdown.splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+        elif line.startswith("#") and not fenced:
+            found.add(heading_anchor(line.lstrip("#")))
+    return found
+
+
+def test_heading_anchors_are_githubs():
+    assert heading_anchor(" Landmark filter nodes (`filter_node`, `ekf_node`, `ukf_node`)") == (
+        "landmark-filter-nodes-filter_node-ekf_node-ukf_node"
+    )
+    assert anchors("# A b\n```\n# not a heading\n```\n## ROS4HRI frames\n") == {
+        "a-b",
+        "ros4hri-frames",
+    }
+
+
+def test_every_relative_markdown_link_reaches_its_file_and_heading():
+    broken = []
+    for file in tracked_files():
+        if file.suffix != ".md" or not file.is_file():
+            continue
+        for target in re.findall(r"\]\(([^)\s]+)\)", file.read_text(encoding="utf-8")):
+            if re.match(r"[a-z]+:", target):
+                continue  # a URL
+            path, _, anchor = target.partition("#")
+            dest = (file.parent / path) if path else file
+            if not dest.exists():
+                broken.append(f"{file.relative_to(REPO)}: {target} (no such file)")
+            elif anchor and dest.suffix == ".md" and anchor not in anchors(dest.read_text()):
+                broken.append(f"{file.relative_to(REPO)}: {target} (no such heading)")
+    assert broken == []
 
 
 def console_scripts() -> list[str]:
