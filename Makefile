@@ -13,7 +13,7 @@ IFACE_SRC := requirements-interfaces.txt $(shell find interfaces -type f -not -p
 READY := $(STAMP) $(IFACE_STAMP)
 OUT ?= out/demo
 
-.PHONY: venv demo test test-fast lint experiment bench reliability detector clean
+.PHONY: venv demo test test-blas test-fast lint experiment bench reliability detector clean
 
 venv: $(READY)
 
@@ -32,9 +32,22 @@ $(IFACE_STAMP): $(IFACE_SRC) | $(STAMP)
 demo: $(READY)
 	$(BIN)/face-filter demo --out $(OUT)
 
-# The whole suite (CI): lint, then every layer. test-fast is the unit layer alone, well under a minute.
-test: lint $(READY)
+# The whole suite (CI): lint, the unit layer under other CPUs' BLAS kernels, then every layer.
+# test-fast is the unit layer alone, well under a minute.
+test: lint $(READY) test-blas
 	$(BIN)/python -m pytest -q test
+
+# OpenBLAS picks its kernel by CPU, and each sums in its own order: the unit layer must hold under
+# every one (test/numerics.py derives the tolerances), so it runs under three of them here, and
+# SkylakeX's where the CPU has AVX-512. The whole suite above runs under this machine's own.
+BLAS_KERNELS := Prescott Sandybridge Haswell $(if $(shell grep -qw avx512f /proc/cpuinfo 2>/dev/null && echo y),SkylakeX)
+
+test-blas: $(READY)
+	@for kernel in $(BLAS_KERNELS); do \
+		echo "unit layer under OPENBLAS_CORETYPE=$$kernel"; \
+		OPENBLAS_CORETYPE=$$kernel FACE_FILTER_PROPERTY_EXAMPLES=40 \
+			$(BIN)/python -m pytest -q -p no:cacheprovider -m unit test || exit 1; \
+	done
 
 # The development loop: the unit layer, with fewer property-test examples than the full suite.
 test-fast: $(READY)

@@ -318,6 +318,11 @@ def geodesic_distance_deg(rot_a: np.ndarray, rot_b: np.ndarray) -> np.ndarray:
 # -- averaging ---------------------------------------------------------------------------------
 
 
+# The Karcher mean stops once its step is below this angle: two implementations of one UKF may
+# disagree by that much in their rotation means (test/numerics.py).
+KARCHER_TOL_RAD = 1e-13
+
+
 def weighted_quat_mean(quats: np.ndarray, weights: np.ndarray, start=None) -> np.ndarray:
     """Weighted Karcher (geodesic) mean q̄ of rotations q_i, (..., K, 4) with weights (K,), Σ w_i =
     1: the mean of ``weighted_quat_mean_and_residuals`` at its default tolerances."""
@@ -329,7 +334,7 @@ def weighted_quat_mean_and_residuals(
     weights: np.ndarray,
     start: np.ndarray | None = None,
     iterations: int = 20,
-    tol_rad: float = 1e-13,
+    tol_rad: float = KARCHER_TOL_RAD,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(q̄, r) with q̄ the weighted Karcher mean of q_i (..., K, 4), weights (K,), Σ w_i = 1, and
     r_i = Log(q_i ⊗ q̄⁻¹) (..., K, 3), the residuals at q̄ (a UKF's rotation deviations q_i ⊟ q̄).

@@ -5,6 +5,7 @@ import csv
 import json
 import re
 
+import numerics
 import numpy as np
 import pytest
 
@@ -57,7 +58,10 @@ def test_stochastic_filters_agree_and_beat_raw_on_slow_frames(small_db):
     result = run_experiment(setup, small_db, [1], [1, 7], realizations=4, seed=0)
     for video in (1, 7):
         ekf, ukf, raw = (result.frame_mse[(n, 1, video)] for n in ("ekf", "ukf", "raw"))
-        np.testing.assert_allclose(ukf, ekf, rtol=1e-9)
+        # equal on this linear model up to the UKF's cancellation, 1/α² of the digits, twice
+        # (MSE is quadratic in the estimate's error): numerics.ukf_relative_rounding
+        alpha = setup.filter_config.alpha
+        np.testing.assert_allclose(ukf, ekf, rtol=2 * numerics.ukf_relative_rounding(alpha))
         assert 0.5 < raw.mean() < 1.6  # σ_m = 1 mm: raw MSE ≈ 1 mm²
     first = result.frame_mse[("ekf", 1, 1)]
     assert first[0] == pytest.approx(

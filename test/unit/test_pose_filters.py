@@ -2,6 +2,7 @@
 baselines recover known poses, the fast UKF equals filterpy's, the EKF equals the textbook update,
 and both filters beat the per-frame baseline on a synthetic head."""
 
+import numerics
 import numpy as np
 import pytest
 from scipy.optimize import least_squares
@@ -9,8 +10,19 @@ from scipy.optimize import least_squares
 from face_filter.core import pose_baselines as pb
 from face_filter.core.geometry import rotation_matrices
 from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import HeadState, PoseFilterConfig, make_pose_model
-from face_filter.core.rotations import exp_quat, exp_rotvec, geodesic_distance_deg
+from face_filter.core.pose_models import (
+    POSITION,
+    ROTATION,
+    HeadState,
+    PoseFilterConfig,
+    make_pose_model,
+)
+from face_filter.core.rotations import (
+    KARCHER_TOL_RAD,
+    exp_quat,
+    exp_rotvec,
+    geodesic_distance_deg,
+)
 from face_filter.core.tracker import LandmarkTracker, frame_stamps_ns
 from face_filter.data.synthetic import CAMERA, synthetic_sequence, synthetic_user_model
 
@@ -64,9 +76,11 @@ def test_measurement_jacobian_matches_finite_differences(name):
 def test_boxplus_boxminus_round_trip():
     x = random_state()
     delta = RNG.normal(size=12) * 0.1
-    np.testing.assert_allclose(x.boxplus(delta).boxminus(x), delta, atol=1e-15)
+    # elementwise: (T + δ) − T and Log(Exp(δθ) q q⁻¹) round to a few eps of the larger operand
+    tol = numerics.rounding_tolerance(np.abs(x.to_vector()).max() + np.abs(delta).max())
+    np.testing.assert_allclose(x.boxplus(delta).boxminus(x), delta, rtol=0, atol=tol)
     y = HeadState.from_vector(x.to_vector())
-    np.testing.assert_allclose(y.boxminus(x), 0.0, atol=1e-15)
+    np.testing.assert_allclose(y.boxminus(x), 0.0, atol=tol)
 
 
 # -- baselines -----------------------------------------------------------------------------------
@@ -205,6 +219,11 @@ def test_ekf_update_equals_the_textbook_update_without_occluded_rows():
 
 @pytest.mark.parametrize("name", ["rigid_head_3d", "rigid_head_2d"])
 def test_fast_ukf_equals_the_filterpy_ukf(name):
+    """The fast UKF and filterpy's agree to the bound of ``numerics.filter_agreement_bound``: both
+    stop their Karcher means at ``KARCHER_TOL_RAD``, and rounding differs with the BLAS kernel,
+    so states are compared in units of the filter's standard deviations (whitened) against
+    κ(C) · (tol / σ_rot + n eps), P likewise (ΔP_ij / (σ_i σ_j)), and the NIS relative to the same
+    bound. Seen: ≤ 4.3e-9 whitened against a bound of 4e-8 (2D), 2e-9 against 3e-8 (3D)."""
     seq = synthetic_sequence(1, 11, frames=12)
     std = 0.001 if name == "rigid_head_3d" else 1.0
     truth = seq.landmarks_3d_mm / 1000 if name == "rigid_head_3d" else seq.landmarks_2d_px
@@ -220,9 +239,14 @@ def test_fast_ukf_equals_the_filterpy_ukf(name):
     for k in range(1, len(z)):
         for f in (fast, ref):
             f.predict(1 / 30)
-        assert fast.update(z[k]) == pytest.approx(ref.update(z[k]), rel=1e-8)
-        np.testing.assert_allclose(fast.state.boxminus(ref.state), 0.0, atol=1e-10)
-        np.testing.assert_allclose(fast.P, ref.P, rtol=1e-8, atol=1e-18)
+        prior = ref.P.copy()
+        nis_fast, nis_ref = fast.update(z[k]), ref.update(z[k])
+        sd = np.sqrt(np.diagonal(prior))
+        scale = np.abs(ref.state.to_vector())
+        bound = numerics.filter_agreement_bound(prior, scale, KARCHER_TOL_RAD, sd[ROTATION].min())
+        assert nis_fast == pytest.approx(nis_ref, rel=bound)
+        assert numerics.whitened(fast.state.boxminus(ref.state), prior).max() <= bound
+        assert (np.abs(fast.P - ref.P) / np.outer(sd, sd)).max() <= bound
 
 
 def run_sequence(kind, name, z, model_m, batch_shape=()):
@@ -294,9 +318,19 @@ def test_batched_filter_equals_one_filter_per_head():
         )
         assert np.isnan(T_b[:4, 1]).all() and np.isfinite(T_b[4:, 1]).all()
         for head in (0, 2):
-            R_1, T_1, _ = run_sequence(kind, "rigid_head_3d", z[:, head], seq.face_model_mm / 1000)
-            np.testing.assert_allclose(T_b[:, head], T_1, rtol=0, atol=1e-14)
-            np.testing.assert_allclose(R_b[:, head], R_1, rtol=0, atol=1e-13)
+            R_1, T_1, one = run_sequence(
+                kind, "rigid_head_3d", z[:, head], seq.face_model_mm / 1000
+            )
+            # a batch sums in other orders (BLAS): the bound of numerics.filter_agreement_bound,
+            # at the converged P (its σ is the smallest, so the absolute bound the tightest)
+            sd = np.sqrt(np.diagonal(one.P))
+            tol = KARCHER_TOL_RAD if kind == "ukf" else 0.0
+            bound = numerics.filter_agreement_bound(
+                one.P, np.abs(one.state.to_vector()), tol, sd[ROTATION].min()
+            )
+            assert (np.abs(T_b[:, head] - T_1) / sd[POSITION]).max() <= bound
+            angle = np.radians(geodesic_distance_deg(R_b[:, head], R_1))
+            assert angle.max() <= bound * np.linalg.norm(sd[ROTATION])
 
 
 def test_outputs_of_an_initialised_filter():

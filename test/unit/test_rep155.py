@@ -1,5 +1,6 @@
 """REP-155 face_<id> / gaze_<id> frames and the head-pose covariance from a filter's (R, T)."""
 
+import numerics
 import numpy as np
 import pytest
 
@@ -142,5 +143,9 @@ def test_covariance_rotated_into_another_parent():
     np.testing.assert_allclose(in_b[4, 4], optical[3, 3])
     np.testing.assert_allclose(in_b[5, 5], optical[4, 4])  # B's z is −optical y
     np.testing.assert_allclose(in_b[0, 1], -optical[2, 0])
-    np.testing.assert_allclose(np.linalg.eigvalsh(in_b), np.linalg.eigvalsh(optical), rtol=1e-10)
+    # a symmetric eigensolver's eigenvalues carry n·eps·‖A‖ absolute error (Weyl; LAPACK's dsyevd)
+    atol = numerics.rounding_tolerance(np.linalg.norm(optical, 2), n_ops=6 * 16)
+    np.testing.assert_allclose(
+        np.linalg.eigvalsh(in_b), np.linalg.eigvalsh(optical), rtol=0, atol=atol
+    )
     np.testing.assert_allclose(in_b, in_b.T)

@@ -1,5 +1,6 @@
 """The robust filter features: gating, Huber, adaptive R/Q, the hybrid, One Euro, RTS."""
 
+import numerics
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
@@ -222,7 +223,11 @@ def test_robust_hybrid_equals_the_robust_ekf(options):
     hybrid = RobustFilter(HybridFilter(config, 6, (2,)), options)
     ekf = RobustFilter(make_filter("ekf", config, 6, "fast", (2,)), options)
     out_hybrid, out_ekf = run(hybrid, z), run(ekf, z)
-    np.testing.assert_allclose(out_hybrid, out_ekf, rtol=1e-9)  # UKF step = EKF step to ~1e-11
+    # the UKF step = the EKF step to its cancellation (numerics.ukf_relative_rounding) of the
+    # update, which is at most the 50 mm jump: an absolute bound, not one relative to 0.6 m
+    update_m = 0.05
+    atol = numerics.ukf_relative_rounding(config.alpha) * update_m
+    np.testing.assert_allclose(out_hybrid, out_ekf, rtol=0, atol=atol)
     assert hybrid.gated_total == ekf.gated_total and hybrid.restarted_total == ekf.restarted_total
     plain = run(make_filter("ekf", config, 6, "fast", (2,)), z)
     assert not np.allclose(out_ekf, plain, rtol=0, atol=1e-6)  # the option did something
