@@ -51,31 +51,26 @@ from face_filter.tools.processes import (
 
 BENCH_DIR = Path(__file__).resolve().parent
 REPO_ROOT = BENCH_DIR.parent
-NODES_DIR = BENCH_DIR / "nodes"
 
 N_LANDMARKS = 54
 STOP_GRACE_S = 5.0
 MATCH_TIMEOUT_S = 30.0
-HANDSHAKE_PERIOD_S = (
-    0.05  # how often wait_matched re-sends a frame to a target that has not answered
-)
+# how often wait_matched re-sends a frame to a target that has not answered
+HANDSHAKE_PERIOD_S = 0.05
 FILTER_KINDS = ("ukf", "ekf")
+RELAY = [sys.executable, str(BENCH_DIR / "nodes" / "relay_node.py")]
 # target name -> (command, extra ROS arguments); every target runs in namespace /<target>.
 TARGETS: dict[str, tuple[list[str], list[str]]] = {
-    "relay": ([sys.executable, str(NODES_DIR / "relay_node.py")], []),
-    "relay_raw": ([sys.executable, str(NODES_DIR / "relay_node.py")], ["-p", "raw:=true"]),
-    "relay_raw_drain": (
-        [sys.executable, str(NODES_DIR / "relay_node.py")],
-        ["-p", "raw:=true", "-p", "drain:=true"],
-    ),
+    "relay": (RELAY, []),
+    "relay_raw": (RELAY, ["-p", "raw:=true"]),
+    "relay_raw_drain": (RELAY, ["-p", "raw:=true", "-p", "drain:=true"]),
     "ukf": (["@ukf_node"], []),
     "ekf": (["@ekf_node"], []),
 }
 # executor -> target-name suffix; a target's node spins that executor (FACE_FILTER_EXECUTOR)
 EXECUTOR_SUFFIXES = {"single_threaded": "", "events": "_ev"}
-_CDR_STAMP_OFFSET = (
-    4  # after the 4-byte encapsulation header: Header.stamp.sec (int32), .nanosec (uint32)
-)
+# after the 4-byte encapsulation header: Header.stamp.sec (int32), .nanosec (uint32)
+_CDR_STAMP_OFFSET = 4
 _NS_PER_S = 1_000_000_000
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 
