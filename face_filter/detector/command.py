@@ -72,12 +72,13 @@ def child_environment() -> dict[str, str]:
     return env
 
 
-def add_detect_parser(subparsers) -> None:
-    """Add the ``detect`` subcommand to ``face-filter``'s subparsers."""
+def add_parser(subparsers) -> None:
+    """Add the ``detect`` subcommand (``func=run``) to ``face-filter``'s subparsers."""
     p = subparsers.add_parser(
         "detect",
         help="MediaPipe face mesh on video files or cameras into a rosbag2 bag (make detector)",
     )
+    p.set_defaults(func=run)
     p.add_argument("videos", nargs="+", metavar="VIDEO", help="video file, or camera index N")
     p.add_argument("--out", required=True, type=Path, help="new rosbag2 folder (must not exist)")
     p.add_argument("--layout", choices=sorted(LAYOUTS), default="upna54")
@@ -112,7 +113,7 @@ def add_detect_parser(subparsers) -> None:
     )
 
 
-def run_detect_command(args) -> int:
+def run(args) -> int:
     """Check the options, run the detector child, write the bag; print one summary per video."""
     from face_filter.detector.mesh import load_detections
 

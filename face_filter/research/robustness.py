@@ -507,7 +507,7 @@ def _figures(result: dict, rows: list[dict], figures: Path) -> None:
 
 
 def run_robustness_command(args) -> int:
-    """The CLI entry (cli.run_experiment_command dispatches --case robustness here)."""
+    """The CLI entry (research.command.run dispatches --case robustness here)."""
     from face_filter.data.sequence import open_database
     from face_filter.progress import Progress
 

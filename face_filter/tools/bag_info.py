@@ -1,14 +1,55 @@
 """``face-filter bag info``: a small ``ros2 bag info`` for rosbag2 folders and bare ``.mcap``
-files."""
+files; ``face-filter bag recover`` (:mod:`face_filter.io.bag_recover`) beside it."""
 
 from __future__ import annotations
 
 from datetime import datetime, timezone
+from pathlib import Path
 
+from face_filter.cli_args import one_line_warnings, print_report
 from face_filter.io.bag import BagDescription
 
 NS_PER_S = 1_000_000_000
 _LABEL_WIDTH = 19
+
+
+def add_parser(subparsers) -> None:
+    """Add the ``bag`` subcommand (``info``, ``recover``; ``func=run``)."""
+    p = subparsers.add_parser("bag", help="rosbag2 / MCAP utilities")
+    p.set_defaults(func=run)
+    bsub = p.add_subparsers(dest="bag_command", required=True, title="subcommands")
+    info = bsub.add_parser(
+        "info", help="duration, start/end, messages, topics, storage, compression"
+    )
+    info.add_argument("bag", type=Path, help="rosbag2 folder or bare .mcap file")
+    recover = bsub.add_parser(
+        "recover",
+        help="rewrite the readable prefix of a damaged bag (writer killed) "
+        "as a complete MCAP + metadata.yaml",
+    )
+    recover.add_argument(
+        "bag",
+        type=Path,
+        help="rosbag2 folder (repaired in place, the original kept as "
+        "*.mcap.damaged) or bare .mcap file (needs --out)",
+    )
+    recover.add_argument(
+        "--out", type=Path, help="write the recovered bag to this new folder instead"
+    )
+
+
+def run(args) -> int:
+    """Print the bag's description, or recover it and print what was kept."""
+    with one_line_warnings("bag"):
+        if args.bag_command == "recover":
+            from face_filter.io.bag_recover import format_report, recover_bag
+
+            print_report(format_report(recover_bag(args.bag, args.out)))
+            return 0
+        from face_filter.io.bag import describe_bag
+
+        print_report(format_bag_info(describe_bag(args.bag)))
+    return 0
 
 
 def _stamp(ns: int | None) -> str:

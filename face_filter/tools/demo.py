@@ -25,6 +25,7 @@ import csv
 import json
 import math
 import os
+import sys
 import tempfile
 import time
 from collections import Counter
@@ -34,10 +35,12 @@ from pathlib import Path
 from shutil import rmtree
 from typing import Any
 
+from face_filter.cli_args import add_selection_arguments, int_in, non_negative
 from face_filter.tools.processes import (
     MAX_DOMAIN_ID,
     NodeProcess,
     ProcessGroup,
+    Stopped,
     deferred_signals,
     isolated_environment,
     raise_on_signals,
@@ -66,6 +69,53 @@ POLL_S = 0.05
 
 class DemoError(RuntimeError):
     """The pipeline did not come up or did not finish; the message says which process and why."""
+
+
+def add_parser(subparsers) -> None:
+    """Add the ``demo`` subcommand (``func=run``) to ``face-filter``'s subparsers."""
+    p = subparsers.add_parser(
+        "demo", help="the ROS pipeline on the embedded dataset, as separate processes"
+    )
+    p.set_defaults(func=run)
+    p.add_argument("--out", required=True, type=Path, help="folder for the bag, logs and figures")
+    add_selection_arguments(
+        p,
+        user=(int_in(1, 99), 1, "1-based user to play (default 1)"),
+        video=(int_in(1, 99), 1, "1-based video to play (default 1)"),
+        rate_scale=(
+            non_negative,
+            1.0,
+            "playback speed, x real time; 0 = as fast as delivery allows (default 1)",
+        ),
+        seed="measurement noise",
+    )
+    p.add_argument(
+        "--domain-id",
+        type=int,
+        default=None,
+        help="ROS_DOMAIN_ID of the nodes; default: $ROS_DOMAIN_ID, else a free one in 1..100",
+    )
+
+
+def run(args) -> int:
+    """Run the demo; a pipeline failure is one line and exit 1, a signal stops every node and
+    exits 128 + signal."""
+    try:
+        run_demo(
+            args.out,
+            user=args.user,
+            video=args.video,
+            rate_scale=args.rate_scale,
+            seed=args.seed,
+            domain_id=args.domain_id,
+        )
+    except DemoError as exc:
+        print(f"face-filter demo: error: {exc}", file=sys.stderr)
+        return 1
+    except Stopped as stop:
+        print(f"face-filter demo: {stop}; every node stopped", file=sys.stderr)
+        return stop.exit_code
+    return 0
 
 
 def check_arguments(

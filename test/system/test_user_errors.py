@@ -457,14 +457,14 @@ def test_other_commands_failing_on_their_out_get_the_same_line(tmp_path):
     """The top-level fallback for commands that write --out without the staging helper."""
     from types import SimpleNamespace
 
-    from face_filter.cli import _output_failure
+    from face_filter.cli_args import output_failure
 
     (tmp_path / "file").write_text("")
     out = tmp_path / "file" / "bag"
     args = SimpleNamespace(out=out)
     error = NotADirectoryError(20, "Not a directory", str(out / "metadata.yaml"))
     assert (
-        _output_failure(args, error) == f"cannot write {out}: {tmp_path / 'file'} is not a folder"
+        output_failure(args, error) == f"cannot write {out}: {tmp_path / 'file'} is not a folder"
     )
     unrelated = FileNotFoundError(2, "No such file or directory", str(tmp_path / "input.mcap"))
-    assert _output_failure(args, unrelated) is None
+    assert output_failure(args, unrelated) is None

@@ -111,7 +111,7 @@ def test_bad_dataset_is_a_clear_error(tmp_path, capsys):
 
 
 def test_parse_range():
-    from face_filter.cli import parse_range
+    from face_filter.cli_args import parse_range
 
     assert parse_range("1-3,5") == [1, 2, 3, 5]
 
@@ -246,7 +246,7 @@ def test_mse_figure_grid_is_sized_to_the_users(small_db, tmp_path):
 def test_parse_range_rejects_with_the_text_as_typed(text, message):
     import argparse
 
-    from face_filter.cli import parse_range
+    from face_filter.cli_args import parse_range
 
     with pytest.raises(argparse.ArgumentTypeError) as err:
         parse_range(text)

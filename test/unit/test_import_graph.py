@@ -132,18 +132,50 @@ def test_io_imports_nothing_from_the_rest_of_the_package():
 @pytest.mark.parametrize(
     "layer, forbidden",
     [
-        ("face_filter.core", ("data", "io", "pipeline", "nodes", "tools", "research", "cli")),
-        ("face_filter.pipeline", ("nodes", "tools", "research", "cli")),
+        (
+            "face_filter.core",
+            ("data", "io", "pipeline", "nodes", "tools", "research", "cli", "cli_args"),
+        ),
+        ("face_filter.pipeline", ("nodes", "tools", "research", "cli", "cli_args")),
         ("face_filter.tools", ("nodes.filter_node", "nodes.head_pose_node", "research.paper")),
+        # The dispatcher is the top: a command's own module (add_parser, run) never imports it.
+        ("face_filter.tools", ("cli",)),
+        ("face_filter.research", ("cli",)),
+        ("face_filter.detector", ("cli",)),
+        ("face_filter.data", ("cli",)),
+        ("face_filter.cli_args", ("cli",)),
     ],
 )
 def test_imports_point_down(layer, forbidden):
+    """No module of ``layer`` imports a module named in ``forbidden`` (the module itself or one
+    inside it: ``cli`` is face_filter.cli, not face_filter.cli_args)."""
     graph = import_graph()
+    names = tuple(f"face_filter.{name}" for name in forbidden)
     upward = {
         (module, target)
         for module, targets in graph.items()
-        if module.startswith(layer)
+        if module == layer or module.startswith(layer + ".")
         for target in targets
-        if any(target.startswith(f"face_filter.{name}") for name in forbidden)
+        if any(target == name or target.startswith(name + ".") for name in names)
     }
     assert upward == set()
+
+
+def test_the_layer_check_sees_the_dispatcher_and_the_commands():
+    """The edges the layer rows rest on exist: cli imports every command module, and those
+    import the shared argparse helpers (a renamed module would make the rows above vacuous)."""
+    graph = import_graph()
+    commands = {
+        "face_filter.data.command",
+        "face_filter.research.command",
+        "face_filter.tools.demo",
+        "face_filter.tools.analyze_command",
+        "face_filter.tools.replay_command",
+        "face_filter.tools.bag_info",
+        "face_filter.tools.annotate_command",
+        "face_filter.detector.command",
+    }
+    assert commands <= graph["face_filter.cli"]
+    assert all(
+        "face_filter.cli_args" in graph[m] for m in commands - {"face_filter.detector.command"}
+    )
