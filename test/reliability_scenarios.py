@@ -481,7 +481,7 @@ def evaluator_sigkill(
     import sys
 
     from face_filter.io.bag import iter_bag_messages
-    from face_filter.io.bag_recover import recover_bag
+    from face_filter.io.bag.recover import recover_bag
     from face_filter.io.pointcloud import cloud_stamp_ns
 
     rng = random.Random(seed)

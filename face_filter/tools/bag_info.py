@@ -1,5 +1,5 @@
 """``face-filter bag info``: a small ``ros2 bag info`` for rosbag2 folders and bare ``.mcap``
-files; ``face-filter bag recover`` (:mod:`face_filter.io.bag_recover`) beside it."""
+files; ``face-filter bag recover`` (:mod:`face_filter.io.bag.recover`) beside it."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def run(args) -> int:
     """Print the bag's description, or recover it and print what was kept."""
     with one_line_warnings("bag"):
         if args.bag_command == "recover":
-            from face_filter.io.bag_recover import format_report, recover_bag
+            from face_filter.io.bag.recover import format_report, recover_bag
 
             print_report(format_report(recover_bag(args.bag, args.out)))
             return 0

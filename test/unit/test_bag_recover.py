@@ -23,7 +23,7 @@ from face_filter.io.bag import (
     iter_bag_messages,
     offered_qos_yaml,
 )
-from face_filter.io.bag_recover import DAMAGED_SUFFIX, recover_bag
+from face_filter.io.bag.recover import DAMAGED_SUFFIX, recover_bag
 from face_filter.io.pointcloud import landmarks_to_cloud
 
 CLOUD = "sensor_msgs/msg/PointCloud2"
@@ -157,7 +157,7 @@ def test_schemas_qos_and_type_hashes_survive(reference_bag, tmp_path):
 
 
 def test_a_recovery_that_fails_midway_leaves_no_out_folder(reference_bag, tmp_path, monkeypatch):
-    import face_filter.io.bag_recover as bag_recover
+    import face_filter.io.bag.recover as bag_recover
 
     folder, _ = reference_bag
     damaged = tmp_path / "bag"

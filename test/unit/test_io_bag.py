@@ -20,7 +20,6 @@ from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosbags.typesys import Stores, get_typestore
 from std_msgs.msg import Float64MultiArray
 
-from face_filter.io import bag as bag_module
 from face_filter.io.bag import (
     BagError,
     BagMessage,
@@ -32,6 +31,7 @@ from face_filter.io.bag import (
     offered_qos_yaml,
     ros2msg_definition,
 )
+from face_filter.io.bag import reader as bag_reader
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
@@ -170,7 +170,7 @@ def test_closed_file_is_indexed_from_its_summary_without_a_scan(bag, monkeypatch
     def no_scan(*args):
         raise AssertionError("scanned a file that has a summary")
 
-    monkeypatch.setattr(bag_module, "_index_by_scan", no_scan)
+    monkeypatch.setattr(bag_reader, "_index_by_scan", no_scan)
     assert list(iter_bag_messages(folder)) == _log_time_order(messages)
 
 

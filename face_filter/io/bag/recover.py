@@ -31,22 +31,27 @@ from typing import Any
 
 from mcap.records import Channel, Chunk, Message, Schema
 
-from face_filter.io.bag import (
-    _MCAP_MAGIC,
-    BagError,
-    MessageSchema,
-    Rosbag2Writer,
-    _dump_yaml,
-    _folder_metadata,
-    _mcap_files,
-    _mcap_files_in,
-    _metadata_of_files,
-    _open_mcap,
-    _read_summary,
-    _records_in,
-    _Walk,
-    _write_metadata_yaml,
+from face_filter.io.bag.metadata import (
+    FileSpan,
+    TopicEntry,
+    bagfile_information,
+    dump_yaml,
+    parse_qos,
+    write_metadata_yaml,
 )
+from face_filter.io.bag.reader import (
+    MCAP_MAGIC,
+    Walk,
+    describe_bag,
+    folder_metadata,
+    mcap_files,
+    mcap_files_in,
+    open_mcap,
+    read_summary,
+    records_in,
+)
+from face_filter.io.bag.schema import BagError, MessageSchema
+from face_filter.io.bag.writer import Rosbag2Writer
 
 DAMAGED_SUFFIX = ".damaged"
 _MAGIC_SIZE = 8
@@ -84,20 +89,20 @@ def _readable_prefix(path: Path) -> _Prefix:
     """Every record of ``path`` up to its data end or its first unreadable record."""
     prefix = _Prefix()
     head = path.read_bytes()[:_MAGIC_SIZE] if path.stat().st_size < _MAGIC_SIZE else b""
-    if path.stat().st_size < _MAGIC_SIZE and _MCAP_MAGIC.startswith(head):
+    if path.stat().st_size < _MAGIC_SIZE and MCAP_MAGIC.startswith(head):
         prefix.stop_reason = (
             f"file has {len(head)} bytes: killed before its header reached the disk"
         )
         prefix.end_offset = 0
         return prefix
-    with _open_mcap(path) as stream:
+    with open_mcap(path) as stream:
         size = stream.seek(0, os.SEEK_END)
-        _, _, summary_problem = _read_summary(stream)
-        walk = _Walk(stream, size)
+        _, _, summary_problem = read_summary(stream)
+        walk = Walk(stream, size)
         for offset, end, record in walk:
             if isinstance(record, Chunk):
                 try:
-                    records = _records_in(stream, offset, end, path)
+                    records = records_in(stream, offset, end, path)
                 except BagError as err:
                     prefix.stop_reason = str(err)
                     return prefix
@@ -152,7 +157,7 @@ def _topics(
             name,
             type_name,
             topic.get("serialization_format") or "cdr",
-            qos if isinstance(qos, str) else _dump_yaml(qos),
+            qos if isinstance(qos, str) else dump_yaml(qos),
             None,
             topic.get("type_description_hash") or None,
         )
@@ -209,11 +214,11 @@ def _bag_files(path: Path) -> tuple[list[Path], str]:
     """The bag's MCAP files and, for a folder whose metadata.yaml cannot be used, why (its
     ``*.mcap`` files are taken instead)."""
     try:
-        return _mcap_files(path), ""
+        return mcap_files(path), ""
     except BagError as err:
         if not (path.is_dir() and (path / "metadata.yaml").is_file()):
             raise
-        return _mcap_files_in(path), str(err)
+        return mcap_files_in(path), str(err)
 
 
 def _rebuild_metadata(folder: Path, files: list[Path], report: RecoveryReport) -> None:
@@ -225,7 +230,7 @@ def _rebuild_metadata(folder: Path, files: list[Path], report: RecoveryReport) -
         raise FileExistsError(f"{kept} exists from an earlier recovery; move it away first")
     metadata = _metadata_of_files(files)
     os.replace(old, kept)
-    _write_metadata_yaml(folder, metadata)
+    write_metadata_yaml(folder, metadata)
     report.output = folder
     report.damaged_files.append(kept)
     report.per_topic = {
@@ -237,7 +242,7 @@ def _rebuild_metadata(folder: Path, files: list[Path], report: RecoveryReport) -
 def _stale_metadata(path: Path) -> dict[str, Any]:
     """The folder's metadata.yaml as last flushed, {} if there is none or it is unreadable."""
     try:
-        return _folder_metadata(path)
+        return folder_metadata(path)
     except BagError:
         return {}
 
@@ -315,3 +320,34 @@ def format_report(report: RecoveryReport) -> str:
     lines += [f"  note: {note}" for note in report.notes]
     lines += [f"  kept the original as {kept}" for kept in report.damaged_files]
     return "\n".join(lines)
+
+
+def _metadata_of_files(files: list[Path]) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` of MCAP files, rebuilt from the files themselves
+    (channels, offered QoS, type hashes, message counts and log times)."""
+    topics: dict[str, TopicEntry] = {}
+    spans = []
+    for file in files:
+        description = describe_bag(file)
+        spans.append(
+            FileSpan(
+                file.name, description.start_ns, description.end_ns, description.message_count
+            )
+        )
+        for name, topic in description.topics.items():
+            if name in topics:
+                topics[name].message_count += topic.message_count
+                continue
+            try:
+                qos = parse_qos(topic.offered_qos_profiles)
+            except BagError:
+                qos = []
+            topics[name] = TopicEntry(
+                topic.type_name,
+                topic.serialization_format,
+                qos,
+                topic.type_hash,
+                channel_id=0,
+                message_count=topic.message_count,
+            )
+    return bagfile_information(topics, spans)
