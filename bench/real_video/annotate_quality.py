@@ -3,7 +3,7 @@ raw) and lag (ms) of the landmarks (``tools.annotate_smoothing``'s definitions) 
 ``fixed-lag`` (L = 10 frames) and ``none``, and the median 1-σ of the head angles, from bags of
 ``face-filter detect`` (the same code ``annotate VIDEO`` runs first).
 
-    .venv/bin/python bench/real_video/annotate_quality.py BAG... [--json F]
+    .venv/bin/python -m bench.real_video.annotate_quality BAG... [--json F]
 """
 
 from __future__ import annotations

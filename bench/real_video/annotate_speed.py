@@ -17,7 +17,7 @@ duration (target: ≤ 2 × on 2 cores), and the overlay's two candidate librarie
 The machine is shared with other work: ``os.getloadavg()`` is recorded before and after; compare
 figures within one run only.
 
-    .venv/bin/python bench/real_video/annotate_speed.py CLIP [--repeats 1] [--rounds 2] [--json F]
+    .venv/bin/python -m bench.real_video.annotate_speed CLIP [--repeats 1] [--rounds 2] [--json F]
 """
 
 from __future__ import annotations

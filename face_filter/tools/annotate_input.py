@@ -181,6 +181,14 @@ def _video_size(video: Path) -> tuple[int, int]:
         return stream.codec_context.width, stream.codec_context.height
 
 
+def detector_python(given: str | Path | None = None) -> Path:
+    """The detector environment's python: ``given``, else ``face-filter detect``'s default
+    (``$FACE_FILTER_DETECTOR_PYTHON``, else ``.venv-detector/bin/python``)."""
+    from face_filter.detector.command import default_detector_python
+
+    return Path(given) if given else default_detector_python()
+
+
 def detect_video(video: Path, work: Path, detector_python: Path, max_faces: int = 4) -> Path:
     """Run the face mesh on ``video`` and write ``face-filter detect``'s bag into ``work``;
     returns the bag's folder. DetectorFailed if the child fails."""

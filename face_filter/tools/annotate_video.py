@@ -41,8 +41,14 @@ def annotate_item(
 ) -> dict:
     """Annotate one video or bag into the new folder ``out`` (module docstring); returns the
     summary. The caller makes ``out`` appear whole (``tools.batch.run_item``)."""
-    from face_filter.detector.command import default_detector_python
-    from face_filter.tools.annotate_input import detect_video, is_video, read_recording
+    from face_filter.tools.annotate_input import (
+        detect_video,
+        is_video,
+        read_recording,
+    )
+    from face_filter.tools.annotate_input import (
+        detector_python as python_of,
+    )
 
     source, out = Path(source), Path(out)
     seconds: dict[str, float] = {}
@@ -52,8 +58,7 @@ def annotate_item(
         video = source if is_video(source) else None
         bag = source
         if video is not None:
-            python = Path(detector_python) if detector_python else default_detector_python()
-            bag = detect_video(video, Path(work), python, max_faces)
+            bag = detect_video(video, Path(work), python_of(detector_python), max_faces)
             seconds["detect"] = time.perf_counter() - start
         recording = read_recording(bag, source.stem, video)
         return _annotate_recording(recording, out, smoother, lag_frames, show_progress, seconds)
@@ -169,8 +174,7 @@ def video_options(args) -> dict:
 def check_video_options(args, items) -> None:
     """ValueError naming the option, before any work: --lag-frames, --max-faces, and the
     detector environment when an item is a video."""
-    from face_filter.detector.command import default_detector_python
-    from face_filter.tools.annotate_input import is_video
+    from face_filter.tools.annotate_input import detector_python, is_video
 
     options = video_options(args)
     if options["lag_frames"] < 0:
@@ -178,7 +182,7 @@ def check_video_options(args, items) -> None:
     if options["max_faces"] < 1:
         raise ValueError(f"--max-faces must be >= 1, got {options['max_faces']}")
     if any(is_video(Path(item)) for item in items):
-        python = Path(options["detector_python"] or default_detector_python())
+        python = detector_python(options["detector_python"])
         if not python.exists():
             raise ValueError(
                 f"no detector environment ({python} is missing): run `make detector` first, "
