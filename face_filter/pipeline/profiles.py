@@ -11,7 +11,9 @@ parameter table's defaults: ``value = user's value, else profile's value, else t
   docs/results/REAL_VIDEO.md.
 
 Each product (``landmarks``: filter_node, ekf_node, ukf_node; ``head_pose``: head_pose_node) has
-its own values. :func:`profile_values` is the one accessor.
+its own values; ``annotate`` holds the landmark values that ``face-filter annotate VIDEO|BAG``'s
+offline smoother sets over ``landmarks`` (a smoother sees the future, so it takes a smaller σ_a
+than a live filter can afford in lag). :func:`profile_values` is the one accessor.
 """
 
 from __future__ import annotations
@@ -19,11 +21,11 @@ from __future__ import annotations
 from typing import Any
 
 PROFILE_NAMES = ("paper", "real_faces")
-PRODUCTS = ("landmarks", "head_pose")
+PRODUCTS = ("landmarks", "head_pose", "annotate")
 
 # The values each profile sets, per product; absent names keep the table's default.
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
-    "paper": {"landmarks": {}, "head_pose": {}},
+    "paper": {"landmarks": {}, "head_pose": {}, "annotate": {}},
     "real_faces": {
         "landmarks": {
             # config/real_faces.yaml of the earlier real-video study (docs/results/REAL_VIDEO.md)
@@ -31,6 +33,13 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "acceleration_noise_std": 0.1,
         },
         "head_pose": {},
+        "annotate": {
+            # the RTS over constant velocity at σ_a = 0.1 m/s²: J 0.007-0.016 x raw at |lag| <=
+            # 0.25 ms on the long tracks of the three clips, against 0.020-0.076 at 1 m/s²
+            # (docs/results/REAL_VIDEO.md › Annotating real video)
+            "model": "constant_velocity",
+            "acceleration_noise_std": 0.1,
+        },
     },
 }
 

@@ -1,9 +1,10 @@
 """Offline estimates of one face of a real video: smoothed landmarks and head pose, and what the
 smoothing did (jitter and lag against the raw landmarks).
 
-Settings: the ``real_faces`` profile of :mod:`face_filter.pipeline.profiles` for both products
-(landmarks: ``landmark_settings``; head pose: ``head_pose_settings`` with ``face_model.source``
-estimated, i.e. ``rigid_head_3d`` on the measured 3D landmarks), nothing else.
+Settings: the ``real_faces`` profile of :mod:`face_filter.pipeline.profiles` (landmarks:
+``landmark_settings`` of its ``landmarks`` values with its ``annotate`` values over them; head
+pose: ``head_pose_settings`` of its ``head_pose`` values with ``face_model.source`` estimated,
+i.e. ``rigid_head_3d`` on the measured 3D landmarks), nothing else; summary.json records them.
 
 - **Landmarks**: the profile's landmark Kalman filter (fast, per coordinate), then ``smoother``:
   ``rts`` (``core.smoother.rts_smooth``, the whole face track), ``fixed-lag``
@@ -58,7 +59,9 @@ PROFILE = "real_faces"
 
 def real_face_settings():
     """(landmark settings, head-pose settings) of the ``real_faces`` profile (module docstring)."""
-    landmarks = landmark_settings(profile_values(PROFILE, "landmarks"))
+    landmarks = landmark_settings(
+        {**profile_values(PROFILE, "landmarks"), **profile_values(PROFILE, "annotate")}
+    )
     pose = head_pose_settings(
         {**profile_values(PROFILE, "head_pose"), "face_model.source": "estimated"}
     )

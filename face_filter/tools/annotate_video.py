@@ -103,6 +103,7 @@ def _annotate_recording(recording, out, smoother, lag_frames, show_progress, sec
     ]
     extra = {
         "smoother": smoother,
+        "settings": settings_summary(),
         "lag_frames_of_fixed_lag": lag_frames if smoother == "fixed-lag" else None,
         "profile": "real_faces",
         "label_rows": rows,
@@ -111,6 +112,17 @@ def _annotate_recording(recording, out, smoother, lag_frames, show_progress, sec
         "seconds": seconds,
     }
     return write_summary(out / "summary.json", recording, faces, extra)
+
+
+def settings_summary() -> dict:
+    """The filters' settings the estimates used (summary.json's ``settings``)."""
+    from face_filter.tools.annotate_smoothing import real_face_settings
+
+    landmarks, pose = real_face_settings()
+    return {
+        "landmarks": {"filter_type": landmarks.filter_type, **vars(landmarks.config)},
+        "head_pose": {"filter_type": pose.filter_type, **vars(pose.config)},
+    }
 
 
 def _timed(function, *args):

@@ -154,6 +154,15 @@ def test_summary_reports_jitter_lag_and_coverage(annotated):
     summary = json.loads((annotated / "turning_head" / "summary.json").read_text())
     assert summary["frames"] == N_FRAMES and summary["overlay_frames"] == N_FRAMES
     assert summary["coverage_of_frames"] == 1.0 and summary["smoother"] == "rts"
+    # the settings come from the one place of the real-face defaults
+    from face_filter.pipeline.profiles import profile_values
+
+    wanted = {
+        **profile_values("real_faces", "landmarks"),
+        **profile_values("real_faces", "annotate"),
+    }
+    for name, value in wanted.items():
+        assert summary["settings"]["landmarks"][name] == value
     faces = {f["face_id"]: f for f in summary["faces"]}
     assert faces["f00000"]["frames"] == N_FRAMES and faces["f00000"]["frames_detected"] == 57
     assert faces["f00001"]["first_frame"] == LATE
