@@ -154,6 +154,19 @@ def run(args) -> int:
     return 0
 
 
+def die_with_parent() -> None:
+    """In a child between fork and exec (Linux): be sent SIGTERM when the parent dies
+    (``prctl(PR_SET_PDEATHSIG)``), so a killed ``detect`` or ``annotate`` leaves no face mesh
+    running; elsewhere nothing."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGTERM))  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class DetectorFailed(RuntimeError):
     """The detector child exited with a non-zero status (it printed its reason on stderr)."""
 
@@ -172,7 +185,12 @@ def run_detector(
         command += ["--static"] if static else []
         command += ["--max-frames", str(max_frames)] if max_frames else []
         child = subprocess.run(
-            command, stdout=sys.stdout, stderr=sys.stderr, env=child_environment(), check=False
+            command,
+            stdout=sys.stdout,
+            stderr=sys.stderr,
+            env=child_environment(),
+            check=False,
+            preexec_fn=die_with_parent,
         )
         if child.returncode != 0:
             raise DetectorFailed(f"the detector exited with status {child.returncode}")

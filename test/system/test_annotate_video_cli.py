@@ -83,3 +83,53 @@ def test_annotate_a_folder_of_videos_in_two_workers(corpus, tmp_path):
         assert summary["seconds"]["detect"] > 0
     batch = json.loads((out / "batch.json").read_text())
     assert batch["engine"] == "pool" and batch["ok"] == 2
+
+
+def _children(pid: int) -> list[int]:
+    from pathlib import Path
+
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
+@needs_detector
+def test_a_killed_annotate_leaves_no_detector_running(corpus, tmp_path):
+    """SIGKILL annotate as soon as its face mesh child starts: the child must end too, before it
+    finishes the video (it writes its detections, DIR/0.npz, only when the video is done)."""
+    import os
+    import signal
+    import time
+
+    work = tmp_path / "tmp"
+    work.mkdir()
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "face_filter.cli", "annotate", str(corpus / "a.mp4")]
+        + ["--out", str(tmp_path / "out"), "--workers", "1"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "TMPDIR": str(work)},
+    )
+    deadline, child = time.monotonic() + 120, None
+    while child is None and time.monotonic() < deadline and parent.poll() is None:
+        kids = _children(parent.pid)
+        child = kids[0] if kids else None
+        time.sleep(0.01)
+    assert child is not None, "the detector child never started"
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and _running(child):
+        time.sleep(0.1)
+    assert not _running(child), "the detector outlived annotate"
+    assert not list(work.rglob("0.npz")), "the detector ran to the end of the video"
+    assert not (tmp_path / "out" / "a").exists()  # nothing half-written in place
+
+
+def _running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as status:
+            return "State:\tZ" not in status.read()
+    except FileNotFoundError:
+        return False
