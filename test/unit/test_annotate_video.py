@@ -2,6 +2,7 @@
 writes it, made here from a synthetic turning head (the mean face model, known pose, noise)."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -276,3 +277,20 @@ def test_a_stream_without_camera_info_takes_its_frames_from_the_faces(tmp_path):
     assert main(["annotate", str(bag), "--out", str(out), "--workers", "1"]) == 0
     summary = json.loads((out / "stream" / "summary.json").read_text())
     assert summary["coverage_of_frames"] == 1.0 and summary["overlay_frames"] == 35
+
+
+def test_a_corpus_of_bags_on_a_local_dask_cluster_matches_the_serial_run(
+    head_bag, annotated, tmp_path
+):
+    corpus = tmp_path / "corpus"
+    corpus.mkdir()
+    for name in ("one", "two"):  # copies: the batch runs one path once
+        shutil.copytree(head_bag[0], corpus / name)
+    out = tmp_path / "out"
+    argv = ["annotate", str(corpus), "--out", str(out), "--workers", "2", "--scheduler", "local"]
+    assert main(argv) == 0
+    batch = json.loads((out / "batch.json").read_text())
+    assert batch["engine"] == "dask" and [i["status"] for i in batch["items"]] == ["ok", "ok"]
+    serial = (annotated / "turning_head" / "labels.csv").read_text()
+    for name in ("one", "two"):
+        assert (out / name / "labels.csv").read_text() == serial  # the same numbers, to the digit
