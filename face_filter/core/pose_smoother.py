@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -117,9 +118,9 @@ class PoseTrack:
     angular_velocity_rad_s: np.ndarray
     P: np.ndarray
 
-    @property
+    @cached_property
     def rotation(self) -> np.ndarray:
-        """R (T, 3, 3)."""
+        """R (T, 3, 3), computed once (a track is not changed after it is built)."""
         ok = np.isfinite(self.quat).all(axis=-1)
         quat = np.where(ok[:, None], self.quat, [1.0, 0.0, 0.0, 0.0])
         state = HeadState(self.position_m, quat, self.velocity_m_s, self.angular_velocity_rad_s)

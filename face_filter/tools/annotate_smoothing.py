@@ -161,15 +161,16 @@ def estimate_face(
     landmarks[first : last + 1], variances[first : last + 1] = smooth_landmarks(
         z, dt, smoother, lag_frames, landmark_s
     )
-    pose, notes = _nan_pose(n_frames), []
+    fields, notes = vars(_nan_pose(n_frames)), []
     model = np.full((n, 3), np.nan)
     try:
         model = head_frame_model(z)
         track = smooth_pose(z, dt, smoother, lag_frames, pose_s, model)
-        for name in ("position_m", "quat", "velocity_m_s", "angular_velocity_rad_s", "P"):
-            getattr(pose, name)[first : last + 1] = getattr(track, name)
+        for name, values in fields.items():
+            values[first : last + 1] = getattr(track, name)
     except np.linalg.LinAlgError as err:
         notes.append(f"head pose not estimated: the pose filter failed numerically ({err})")
+    pose = PoseTrack(**fields)  # built once filled: its rotation is computed once
     ok = np.isfinite(pose.quat).all(axis=-1)
     angles, sigma = np.full((n_frames, 3), np.nan), np.full((n_frames, 3), np.nan)
     if ok.any():
