@@ -102,17 +102,18 @@ def _intrinsics_of(info) -> Intrinsics:
 
 
 def read_recording(bag: Path, name: str, video: Path | None = None) -> Recording:
-    """The faces of ``bag`` (module docstring); ValueError naming the bag when it has none."""
+    """The faces of ``bag`` (module docstring); ValueError naming the bag when it has neither a
+    face topic nor a CameraInfo (a video in which no face was found has frames and no face)."""
     topics = bag_topic_info(bag)
     measured = {
         t: m for t in topics if (m := _MEASURED.match(t)) and topics[t].type_name == CLOUD_TYPE
     }
-    if not measured:
+    info_topics = sorted(t for t in topics if topics[t].type_name == CAMERA_INFO_TYPE)
+    if not measured and not info_topics:
         raise ValueError(
             f"{bag}: no <namespace>/<id>/landmarks/measured PointCloud2 topic (a bag of "
             f"`face-filter detect` or landmark_detector_node)"
         )
-    info_topics = sorted(t for t in topics if topics[t].type_name == CAMERA_INFO_TYPE)
     pixel_topics = {t[: -len("measured")] + "measured_2d": t for t in measured}
     wanted = set(measured) | {p for p in pixel_topics if p in topics} | set(info_topics[:1])
     clouds: dict[str, dict[int, np.ndarray]] = {t: {} for t in wanted if t not in info_topics}
@@ -156,7 +157,9 @@ def read_recording(bag: Path, name: str, video: Path | None = None) -> Recording
         if dropped:
             notes.append(f"{topic}: {dropped} messages at stamps without a CameraInfo, left out")
         faces[match["id"]] = Face(match["id"], topic, z_m, z_px)
-    namespace = next(iter(measured.values()))["ns"]
+    if not faces:
+        notes.append("no face detected in any frame")
+    namespace = next(iter(measured.values()))["ns"] if measured else "/humans/faces"
     return Recording(name, stamps, faces, intrinsics, frame_id, bag, video, namespace, notes)
 
 

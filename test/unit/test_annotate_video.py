@@ -294,3 +294,17 @@ def test_a_corpus_of_bags_on_a_local_dask_cluster_matches_the_serial_run(
     serial = (annotated / "turning_head" / "labels.csv").read_text()
     for name in ("one", "two"):
         assert (out / name / "labels.csv").read_text() == serial  # the same numbers, to the digit
+
+
+def test_a_recording_without_any_face_gives_empty_labels_and_a_full_overlay(tmp_path):
+    write_bag(tmp_path / "nobody", {})
+    out = tmp_path / "out"
+    assert main(["annotate", str(tmp_path / "nobody"), "--out", str(out), "--workers", "1"]) == 0
+    summary = json.loads((out / "nobody" / "summary.json").read_text())
+    assert summary["faces"] == [] and summary["coverage_of_frames"] == 0.0
+    assert summary["overlay_frames"] == N_FRAMES and summary["notes"] == [
+        "no face detected in any frame"
+    ]
+    assert len((out / "nobody" / "labels.csv").read_text().splitlines()) == 1  # the header
+    batch = json.loads((out / "batch.json").read_text())
+    assert batch["items"][0]["warnings"] == ["no face detected in any frame"]
