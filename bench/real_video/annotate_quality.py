@@ -1,6 +1,7 @@
 """What ``face-filter annotate``'s smoothers do on real faces: per clip and face, the jitter J (×
-raw) and lag (ms) of the landmarks (``tools.annotate_smoothing``'s definitions) for ``rts``,
-``fixed-lag`` (L = 10 frames) and ``none``, and the median 1-σ of the head angles, from bags of
+raw) and lag (ms; and the first-difference reading) of the landmarks
+(``tools.annotate_smoothing``'s definitions) for ``rts``, ``fixed-lag`` (L = 10 frames) and
+``none``, and the median 1-σ of the head angles, from bags of
 ``face-filter detect`` (the same code ``annotate VIDEO`` runs first).
 
     .venv/bin/python -m bench.real_video.annotate_quality BAG... [--json F]
@@ -30,6 +31,7 @@ def measure(bag: Path) -> dict:
             rows[smoother] = {
                 "jitter_ratio": summary["landmarks"]["jitter_ratio"],
                 "lag_ms": summary["landmarks"]["lag_ms"],
+                "lag_diff_ms": summary["landmarks"]["lag_diff_ms"],
                 "median_angle_sigma_deg": summary["head_pose"]["median_angle_sigma_deg"],
             }
         faces[face_id] = {
@@ -51,9 +53,9 @@ def main(argv=None) -> int:
         for face_id, face in clip["faces"].items():
             cells = []
             for name, row in face["smoothers"].items():
-                j, lag = row["jitter_ratio"], row["lag_ms"]
+                j, lag, diff = row["jitter_ratio"], row["lag_ms"], row["lag_diff_ms"]
                 cells.append(
-                    f"{name} J {j:.4f} lag {lag:+.2f} ms"
+                    f"{name} J {j:.4f} lag {lag:+.2f} ms (differences {diff:+.2f})"
                     if np.isfinite(j) and np.isfinite(lag)
                     else f"{name} (under 3 frames)"
                 )

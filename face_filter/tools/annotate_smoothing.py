@@ -21,10 +21,12 @@ i.e. ``rigid_head_3d`` on the measured 3D landmarks), nothing else; summary.json
 
 Jitter J = mean over frames and coordinates of (Δ²x̂)², divided by the same of the raw landmarks,
 over the frames k with raw detections at k−1, k, k+1 (motion adds to both, so J is a ratio of
-"roughness", not of noise). Lag = the shift L (frames) maximising c(L) = Σ_k Δx̂_{k+L}·Δx_k over
-the first differences (a sharp peak where positions' slow trends give a flat one), |L| ≤
-``MAX_LAG`` frames, refined by a parabola through the peak and its neighbours; positive = the
-estimate comes later than raw; in ms with the median frame period.
+"roughness", not of noise). Lag (issue #23's and #24's definition) = the shift k (frames,
+``LAG_RANGE``) maximising the mean over coordinates of the Pearson correlation of x̂(t + k) with
+x(t), refined by a parabola through the peak and its neighbours; positive = the estimate comes
+later than raw; in ms with the median frame period. ``lag_diff_ms`` is a second reading: the
+shift maximising c(L) = Σ_k Δx̂_{k+L}·Δx_k over the first differences (a sharper peak, but one
+that a single large raw step can dominate).
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ SMOOTHERS = ("rts", "fixed-lag", "none")
 DEFAULT_LAG_FRAMES = 10
 MODEL_FRAMES = 60
 MAX_LAG = 15
+LAG_RANGE = (-15, 30)
 PROFILE = "real_faces"
 
 
@@ -216,13 +219,45 @@ def lag_frames(est: np.ndarray, raw: np.ndarray, max_lag: int = MAX_LAG) -> floa
     return float(i - max_lag)
 
 
+def pearson_lag_frames(est: np.ndarray, raw: np.ndarray, lags=LAG_RANGE) -> float:
+    """The shift k maximising the mean over coordinates of the Pearson correlation of
+    est(t + k) with raw(t) (module docstring), over the frames where both are finite;
+    parabola-refined (by at most half a frame); NaN for fewer than 3 frames."""
+    n = raw.shape[0]
+    if n < 3:
+        return float("nan")
+    e, r = est.reshape(n, -1), raw.reshape(n, -1)
+    ks = np.arange(max(lags[0], -(n - 3)), min(lags[1], n - 3) + 1)
+    cc = np.full(ks.size, np.nan)
+    for j, k in enumerate(ks):
+        a, b = (e[k:], r[: n - k]) if k >= 0 else (e[: n + k], r[-k:])
+        m = np.isfinite(a) & np.isfinite(b)
+        count = m.sum(axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            da = np.where(m, a - np.where(m, a, 0).sum(0) / count, 0)
+            db = np.where(m, b - np.where(m, b, 0).sum(0) / count, 0)
+            rk = (da * db).sum(0) / np.sqrt((da**2).sum(0) * (db**2).sum(0))
+        rk = np.where(count >= 3, rk, np.nan)
+        if np.isfinite(rk).any():
+            cc[j] = np.nanmean(rk)
+    if not np.isfinite(cc).any():
+        return float("nan")
+    j = int(np.nanargmax(cc))
+    delta = 0.0
+    if 0 < j < ks.size - 1 and np.isfinite(cc[j - 1 : j + 2]).all():
+        y0, y1, y2 = cc[j - 1 : j + 2]
+        if y0 - 2 * y1 + y2 < 0:
+            delta = float(np.clip(0.5 * (y0 - y2) / (y0 - 2 * y1 + y2), -0.5, 0.5))
+    return float(ks[j] + delta)
+
+
 def face_summary(face, estimate: FaceEstimate, stamps_ns: np.ndarray) -> dict:
     """summary.json's entry of one face: frames, jitter and lag against raw (module docstring)."""
     span = slice(estimate.first, estimate.last + 1)
     detected = face.detected[span]
     raw, est = face.z_m[span], estimate.landmarks_m[span]
     j_raw, j_est = jitter(raw, detected), jitter(est, detected)
-    lag = lag_frames(est, raw)
+    lag, lag_diff = pearson_lag_frames(est, raw), lag_frames(est, raw)
     period_ms = float(np.median(np.diff(stamps_ns))) / 1e6 if stamps_ns.size > 1 else float("nan")
     return {
         "face_id": estimate.face_id,
@@ -237,6 +272,7 @@ def face_summary(face, estimate: FaceEstimate, stamps_ns: np.ndarray) -> dict:
             "jitter_ratio": j_est / j_raw if j_raw > 0 else float("nan"),
             "lag_frames": lag,
             "lag_ms": lag * period_ms,
+            "lag_diff_ms": lag_diff * period_ms,
         },
         "head_pose": {
             "frames": int(np.isfinite(estimate.angles_deg[span]).all(axis=-1).sum()),
