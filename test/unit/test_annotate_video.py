@@ -310,3 +310,25 @@ def test_a_recording_without_any_face_gives_empty_labels_and_a_full_overlay(tmp_
     assert len((out / "nobody" / "labels.csv").read_text().splitlines()) == 1  # the header
     batch = json.loads((out / "batch.json").read_text())
     assert batch["items"][0]["warnings"] == ["no face detected in any frame"]
+
+
+def test_jitter_and_lag_definitions_on_known_signals():
+    from face_filter.tools.annotate_smoothing import jitter, lag_frames, pearson_lag_frames
+
+    rng = np.random.default_rng(1)
+    t = np.arange(200)
+    raw = np.stack([np.sin(t / 9.0), np.cos(t / 13.0)], -1)[:, None, :] + rng.normal(
+        0, 0.01, (200, 1, 2)
+    )
+    late = np.roll(raw, 3, axis=0)  # est(t) = raw(t − 3): 3 frames late
+    late[:3] = np.nan
+    assert abs(pearson_lag_frames(late, raw) - 3.0) < 0.1
+    assert abs(lag_frames(late, raw) - 3.0) < 0.1
+    assert abs(pearson_lag_frames(raw, raw)) < 1e-9
+    every = np.ones(200, dtype=bool)
+    # Δ² is linear: half the signal has a quarter of the jitter, whatever the frames
+    np.testing.assert_allclose(jitter(0.5 * raw, every), 0.25 * jitter(raw, every), rtol=1e-12)
+    gaps = every.copy()
+    gaps[50:60] = False
+    assert jitter(raw, gaps) != jitter(raw, every)  # only triples of detected frames count
+    assert np.isnan(pearson_lag_frames(raw[:2], raw[:2]))
