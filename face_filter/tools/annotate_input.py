@@ -114,20 +114,9 @@ def read_recording(bag: Path, name: str, video: Path | None = None) -> Recording
             f"{bag}: no <namespace>/<id>/landmarks/measured PointCloud2 topic (a bag of "
             f"`face-filter detect` or landmark_detector_node)"
         )
-    pixel_topics = {t[: -len("measured")] + "measured_2d": t for t in measured}
-    wanted = set(measured) | {p for p in pixel_topics if p in topics} | set(info_topics[:1])
-    clouds: dict[str, dict[int, np.ndarray]] = {t: {} for t in wanted if t not in info_topics}
-    info_stamps, info, frame_id = [], None, "camera_optical_frame"
-    for message in iter_bag_messages(bag, wanted):
-        if message.topic in info_topics:
-            msg = _camera_info(message.data)
-            info = info or msg
-            info_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-            continue
-        cloud = parse_pointcloud2(message.data)
-        fields = ("u", "v") if message.topic.endswith("measured_2d") else ("x", "y", "z")
-        clouds[message.topic][_stamp_ns(cloud)] = cloud_to_points(cloud, fields)
-        frame_id = cloud.header.frame_id or frame_id
+    pixel_topic = {t: t[: -len("measured")] + "measured_2d" for t in measured}
+    wanted = set(measured) | {p for p in pixel_topic.values() if p in topics}
+    clouds, info, info_stamps, frame_id = _read_messages(bag, wanted, info_topics[:1])
     every = {s for per in clouds.values() for s in per}
     stamps = np.array(sorted(set(info_stamps) or every), dtype=np.int64)
     notes = []
@@ -140,20 +129,11 @@ def read_recording(bag: Path, name: str, video: Path | None = None) -> Recording
     index = {int(s): k for k, s in enumerate(stamps)}
     faces = {}
     for topic, match in sorted(measured.items(), key=lambda item: item[1]["id"]):
-        n = len(next(iter(clouds[topic].values()))) if clouds[topic] else 0
-        z_m = np.full((stamps.size, n, 3), np.nan)
-        z_px = np.full((stamps.size, n, 2), np.nan)
-        for stamp, points in clouds[topic].items():
-            if stamp in index:
-                z_m[index[stamp]] = points
-        pixel_topic = next(p for p, m in pixel_topics.items() if m == topic)
-        if pixel_topic in clouds:
-            for stamp, pixels in clouds[pixel_topic].items():
-                if stamp in index:
-                    z_px[index[stamp]] = pixels
+        z_m, dropped = _on_frames(clouds[topic], index, 3)
+        if pixel_topic[topic] in clouds:
+            z_px, _ = _on_frames(clouds[pixel_topic[topic]], index, 2, z_m.shape[1])
         else:
             z_px = project(z_m, intrinsics)
-        dropped = sum(s not in index for s in clouds[topic])
         if dropped:
             notes.append(f"{topic}: {dropped} messages at stamps without a CameraInfo, left out")
         faces[match["id"]] = Face(match["id"], topic, z_m, z_px)
@@ -161,6 +141,39 @@ def read_recording(bag: Path, name: str, video: Path | None = None) -> Recording
         notes.append("no face detected in any frame")
     namespace = next(iter(measured.values()))["ns"] if measured else "/humans/faces"
     return Recording(name, stamps, faces, intrinsics, frame_id, bag, video, namespace, notes)
+
+
+def _read_messages(bag: Path, clouds_wanted: set[str], info_topics: list[str]):
+    """({cloud topic: {header stamp ns: points}}, the first CameraInfo or None, every CameraInfo
+    header stamp, the clouds' frame_id) of one pass over the bag."""
+    clouds: dict[str, dict[int, np.ndarray]] = {t: {} for t in clouds_wanted}
+    info_stamps, info, frame_id = [], None, "camera_optical_frame"
+    for message in iter_bag_messages(bag, clouds_wanted | set(info_topics)):
+        if message.topic in info_topics:
+            msg = _camera_info(message.data)
+            info = info or msg
+            info_stamps.append(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+            continue
+        cloud = parse_pointcloud2(message.data)
+        fields = ("u", "v") if message.topic.endswith("measured_2d") else ("x", "y", "z")
+        clouds[message.topic][_stamp_ns(cloud)] = cloud_to_points(cloud, fields)
+        frame_id = cloud.header.frame_id or frame_id
+    return clouds, info, info_stamps, frame_id
+
+
+def _on_frames(by_stamp: dict, index: dict, dim: int, n: int | None = None):
+    """(F, N, dim) array of one topic's points on the recording's frames (NaN where it has no
+    message), and how many of its messages fell on no frame."""
+    if n is None:
+        n = len(next(iter(by_stamp.values()))) if by_stamp else 0
+    out = np.full((len(index), n, dim), np.nan)
+    dropped = 0
+    for stamp, points in by_stamp.items():
+        if stamp in index:
+            out[index[stamp]] = points
+        else:
+            dropped += 1
+    return out, dropped
 
 
 def project(points_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
