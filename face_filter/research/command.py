@@ -362,12 +362,8 @@ def run_pose(args) -> int:
     """``--case pose3d|pose2d``: the pose experiment, its tables and the step time."""
     from face_filter.data.sequence import open_database
     from face_filter.outputs import check_writable
-    from face_filter.research.pose import (
-        format_pose_table,
-        measure_step_us,
-        run_pose_experiment,
-        write_pose_outputs,
-    )
+    from face_filter.research.pose import measure_step_us, run_pose_experiment
+    from face_filter.research.pose_outputs import format_pose_table, write_pose_outputs
 
     setup = pose_setup(args)
     db = open_database(args.dataset)

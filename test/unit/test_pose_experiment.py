@@ -64,7 +64,7 @@ def test_bad_sweep_is_a_clear_error(tiny_db, tmp_path, capsys):
 
 
 def test_ukf_minus_ekf_percentage_has_the_sign_of_the_difference(tiny_db):
-    from face_filter.research.pose import format_pose_table, summarize_pose, ukf_minus_ekf
+    from face_filter.research.pose_outputs import format_pose_table, summarize_pose, ukf_minus_ekf
 
     setup = default_pose_setup("pose3d", sweep_fps=(30.0,), sweep_noise_std=(2.0,), noise_std=2.0)
     result = run_pose_experiment(setup, tiny_db, [1], [1, 2], realizations=2, seed=0)
