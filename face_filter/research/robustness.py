@@ -3,8 +3,8 @@
 Scenarios (``SCENARIOS``, data.corruption) × methods (``METHODS``) on UPNA-layout data; each (user,
 video) is run for R realizations as one batch through ``LandmarkTracker`` (the node's semantics).
 The Kalman methods use the ``constant_velocity`` model (σ_m = 1 mm, σ_a = 0.25 m/s² tuned; the only
-model that beats the raw data on every frame class, docs/REPRODUCTION.md); ``ekf_rw`` is the
-paper's random-walk EKF for reference; ``ransac_ekf`` is the paper's proposed RANSAC, as an
+model that beats the raw data on every frame class, docs/results/REPRODUCTION.md); ``ekf_rw`` is
+the paper's random-walk EKF for reference; ``ransac_ekf`` is the paper's proposed RANSAC, as an
 outlier rule beside the χ² gate (``gated_*``) and the Huber update (``robust``): the EKF update
 skips the landmarks that rigid-head RANSAC against the predicted landmarks flags
 (``core.ransac.RansacGate``). Columns (all over frames × landmarks × realizations):
@@ -59,7 +59,8 @@ SCENARIOS = {
         drop_probability=0.02,
     ),
 }
-# Tuned on the held-out users 9-10 only (bench/robustness_tuning.py, ROBUSTNESS.md › Tuning).
+# Tuned on the held-out users 9-10 only (bench/reproduction/robustness_tuning.py,
+# ROBUSTNESS.md › Tuning).
 KALMAN = FilterConfig(model="constant_velocity", acceleration_noise_std=0.25)
 GATE_PROBABILITY = 0.999999
 ONE_EURO = OneEuroConfig(min_cutoff_hz=0.5, beta=60.0, d_cutoff_hz=1.0, scale_by_face_size=True)
