@@ -50,9 +50,9 @@ RECONVERGE_FRAMES = 10  # the stated bound: measured 4–6 (docs/results/RELIABI
 
 
 def test_filter_node_killed_and_restarted_mid_stream(ros_env, tmp_path):
-    report = filter_restart(
-        ros_env, tmp_path, rate_scale=1.0
-    )  # 7 s left after the kill: room for a slow restart
+    # half speed: 14 s of stream after the kill. A restart took over 7 s at load 8 on 2 cores
+    # (0 frames after it at rate_scale 1.0, a full-suite run beside seven other jobs)
+    report = filter_restart(ros_env, tmp_path, rate_scale=0.5)
     assert report.evaluator_alive_throughout and report.evaluator_exit_code == 0
     assert report.frames == 300
     assert (
