@@ -161,26 +161,6 @@ def test_imports_point_down(layer, forbidden):
     assert upward == set()
 
 
-def test_only_the_entry_points_import_the_detector():
-    """docs/ARCHITECTURE.md: detector/ is a front end that only the face-filter command, the
-    live landmark_detector_node and annotate VIDEO (which runs detect's code, through
-    tools.annotate_input alone) import."""
-    graph = import_graph()
-    importers = {
-        module
-        for module, targets in graph.items()
-        if not module.startswith("face_filter.detector")
-        and any(t.startswith("face_filter.detector") for t in targets)
-    }
-    assert "face_filter.nodes.landmark_detector_node" in importers
-    assert any(m.startswith("face_filter.cli") for m in importers)
-    entry_points = {m for m in importers if m.startswith("face_filter.cli")}
-    assert importers - entry_points == {
-        "face_filter.nodes.landmark_detector_node",
-        "face_filter.tools.annotate_input",
-    }
-
-
 def test_the_layer_check_sees_the_dispatcher_and_the_commands():
     """The edges the layer rows rest on exist: cli imports every command module, and those
     import the shared argparse helpers (a renamed module would make the rows above vacuous)."""
@@ -199,3 +179,23 @@ def test_the_layer_check_sees_the_dispatcher_and_the_commands():
     assert all(
         "face_filter.cli_args" in graph[m] for m in commands - {"face_filter.detector.command"}
     )
+
+
+def test_only_the_entry_points_import_the_detector():
+    """docs/ARCHITECTURE.md: detector/ is a front end that only the face-filter command, the
+    live landmark_detector_node and annotate VIDEO (which runs detect's code, through
+    tools.annotate_input alone) import."""
+    graph = import_graph()
+    importers = {
+        module
+        for module, targets in graph.items()
+        if not module.startswith("face_filter.detector")
+        and any(t.startswith("face_filter.detector") for t in targets)
+    }
+    assert "face_filter.nodes.landmark_detector_node" in importers
+    assert any(m.startswith("face_filter.cli") for m in importers)
+    entry_points = {m for m in importers if m.startswith("face_filter.cli")}
+    assert importers - entry_points == {
+        "face_filter.nodes.landmark_detector_node",
+        "face_filter.tools.annotate_input",
+    }
