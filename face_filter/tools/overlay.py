@@ -117,7 +117,9 @@ def _video_stream(output, rate, width: int, height: int, crf: int):
     stream = output.add_stream("libx264", rate=rate)
     stream.width, stream.height = width - width % 2, height - height % 2  # yuv420p needs even
     stream.pix_fmt = "yuv420p"
-    stream.options = {"crf": str(crf), "preset": PRESET}
+    # one encoder thread: 5.1-5.5 against 5.8-6.1 ms of CPU a frame with x264's own threads, and
+    # less wall time on a loaded machine (512 × 512, measured interleaved)
+    stream.options = {"crf": str(crf), "preset": PRESET, "threads": "1"}
     stream.codec_context.time_base = Fraction(1, 1) / Fraction(rate)
     return stream
 
