@@ -80,15 +80,16 @@ def manifold_rts(
     boxminus: Callable,
     last: int,
     first: int,
+    gains: list | None = None,
 ) -> tuple[list, list]:
     """The backward recursion of the module docstring from x^s_last = x_last down to ``first``:
     returns the smoothed states and covariances of frames first … last (in order).
-    ``boxplus(x, δ)`` and ``boxminus(a, b)`` are the manifold's ⊞ and ⊟ (δ of size n)."""
+    ``boxplus(x, δ)`` and ``boxminus(a, b)`` are the manifold's ⊞ and ⊟ (δ of size n);
+    ``gains[k]`` = C_kᵀ when already computed (:func:`_gain_transposed`)."""
     xs, Ps = filtered[last], Pf[last]
     states, covariances = [xs], [Ps]
     for k in range(last - 1, first - 1, -1):
-        # Cᵀ = (P⁻)⁻¹ F P (P and P⁻ symmetric): one solve, no inverse.
-        Ct = np.linalg.solve(Pp[k + 1], F[k] @ Pf[k])
+        Ct = _gain_transposed(Pf, Pp, F, k) if gains is None else gains[k]
         C = Ct.T
         xs = boxplus(filtered[k], C @ boxminus(xs, predicted[k + 1]))
         Ps = Pf[k] + C @ (Ps - Pp[k + 1]) @ Ct
@@ -96,6 +97,11 @@ def manifold_rts(
         states.append(xs)
         covariances.append(Ps)
     return states[::-1], covariances[::-1]
+
+
+def _gain_transposed(Pf: list, Pp: list, F: list, k: int) -> np.ndarray:
+    """C_kᵀ = (P⁻_{k+1})⁻¹ F_k P_k (P and P⁻ symmetric): one solve, no inverse."""
+    return np.linalg.solve(Pp[k + 1], F[k] @ Pf[k])
 
 
 def _head_boxplus(x: HeadState, delta: np.ndarray) -> HeadState:
@@ -170,6 +176,9 @@ def pose_fixed_lag_smooth(fw: PoseForward, lag_frames: int) -> PoseTrack:
         return filtered_track(fw)
     n = len(fw.filtered)
     states, covs = [None] * n, [None] * n
+    gains = [None] * first + [
+        _gain_transposed(fw.Pf, fw.Pp, fw.F, k) for k in range(first, n - 1)
+    ]  # each C_k serves up to L windows
     for k in range(first, n):
         window, window_P = manifold_rts(
             fw.filtered,
@@ -181,6 +190,7 @@ def pose_fixed_lag_smooth(fw: PoseForward, lag_frames: int) -> PoseTrack:
             _head_boxminus,
             min(k + lag_frames, n - 1),
             k,
+            gains,
         )
         states[k], covs[k] = window[0], window_P[0]
     return _track(states, covs, fw.initialized)

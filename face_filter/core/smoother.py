@@ -86,14 +86,19 @@ def forward_pass(filt, measurements_m: np.ndarray, dt_s: np.ndarray) -> ForwardP
     return ForwardPass(xf, Pf, xp, Pp, F, seen)
 
 
-def _backward_step(fw: ForwardPass, k: int, xs: np.ndarray, Ps: np.ndarray):
-    """(x^s_k, P^s_k) from (x^s_{k+1}, P^s_{k+1}) (module docstring)."""
+def _gain(fw: ForwardPass, k: int) -> np.ndarray:
+    """C_k = P_k F_kᵀ (P⁻_{k+1})⁻¹ (module docstring)."""
     Pf = fw.Pf[k]
-    C = small_matmul(
+    return small_matmul(
         small_matmul(Pf, np.broadcast_to(fw.F[k].T, Pf.shape)), _inverse(fw.Pp[k + 1])
     )
+
+
+def _backward_step(fw: ForwardPass, k: int, xs: np.ndarray, Ps: np.ndarray, C=None):
+    """(x^s_k, P^s_k) from (x^s_{k+1}, P^s_{k+1}) (module docstring); ``C`` = C_k if known."""
+    C = _gain(fw, k) if C is None else C
     xs = fw.xf[k] + np.einsum("...ij,...j->...i", C, xs - fw.xp[k + 1])
-    Ps = Pf + small_matmul(small_matmul(C, Ps - fw.Pp[k + 1]), np.swapaxes(C, -1, -2))
+    Ps = fw.Pf[k] + small_matmul(small_matmul(C, Ps - fw.Pp[k + 1]), np.swapaxes(C, -1, -2))
     return xs, Ps
 
 
@@ -128,11 +133,12 @@ def fixed_lag_smooth(
     z = np.asarray(measurements_m, dtype=float)
     fw = forward_pass(filt, z, dt_s)
     n_frames = z.shape[-3]
+    gains = [_gain(fw, k) for k in range(n_frames - 1)]  # each C_k serves up to L windows
     out_x, out_p = np.empty(z.shape), np.empty(z.shape)
     for k in range(n_frames):
         j = min(k + lag_frames, n_frames - 1)
         xs, Ps = fw.xf[j], fw.Pf[j]
         for i in range(j - 1, k - 1, -1):
-            xs, Ps = _backward_step(fw, i, xs, Ps)
+            xs, Ps = _backward_step(fw, i, xs, Ps, gains[i])
         out_x[..., k, :, :], out_p[..., k, :, :] = xs[..., 0], Ps[..., 0, 0]
     return _masked(fw, out_x, out_p)
