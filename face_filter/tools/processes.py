@@ -22,20 +22,31 @@ the system tests, the node benchmarks):
 A child started with ``own_group=True`` leads a new session: the terminal's Ctrl-C (SIGINT to the
 foreground process group) reaches only the supervisor, which then stops the children in order, and
 the child's own descendants get the signals meant for it (:func:`os.killpg`).
+
+A child never outlives its supervisor, even one killed by SIGKILL (which no ``finally`` sees): on
+Linux each child asks the kernel for SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)``, in
+:func:`_die_with_parent`, between ``fork`` and ``exec``); the nodes stop on SIGTERM as on a normal
+shutdown (the evaluator closes its bag). The kernel sends that signal when the *thread* that forked
+the child exits, not the process, so :class:`NodeProcess` forks from the main thread, or from one
+spawner thread that lives as long as the process (:func:`_spawn`).
 """
 
 from __future__ import annotations
 
+import ctypes
 import fcntl
 import os
+import queue
 import random
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from shutil import which
 from typing import Any
@@ -54,6 +65,9 @@ LEAKING_VARIABLES = (
     "FASTDDS_DEFAULT_PROFILES_FILE",
 )
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+# What a child receives when its parent dies: rclpy's clean shutdown, as for `kill PID`.
+PARENT_DEATH_SIGNAL = signal.SIGTERM
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 class LaunchError(RuntimeError):
@@ -192,7 +206,7 @@ class NodeProcess:
         with self.stdout_path.open("wb") as out:
             err = out if merge_output else self.stderr_path.open("wb")
             try:
-                self.proc = subprocess.Popen(
+                self.proc = _spawn(
                     self.command,
                     env=dict(env),
                     stdin=subprocess.DEVNULL,
@@ -259,6 +273,81 @@ class NodeProcess:
         self.proc.wait()
         clean_shared_memory()
         return self.proc.returncode
+
+
+def _die_with_parent(parent_pid: int, prctl: Any) -> None:
+    """In the child, before ``exec``: get :data:`PARENT_DEATH_SIGNAL` when the parent dies.
+
+    If the parent died between ``fork`` and the ``prctl`` (the child was already re-parented, so
+    no signal would come), the child ends at once. Only async-signal-safe calls here.
+    """
+    prctl(PR_SET_PDEATHSIG, int(PARENT_DEATH_SIGNAL), 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(128 + int(PARENT_DEATH_SIGNAL))
+
+
+def _prctl() -> Any:
+    """The C library's ``prctl``, its argument types set (so the child, after ``fork``, only
+    calls it); None where there is none (not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    return prctl
+
+
+_PRCTL = _prctl()
+_spawn_requests: queue.SimpleQueue | None = None
+_spawner_lock = threading.Lock()
+
+
+def _spawn(command: Sequence[str], **popen: Any) -> subprocess.Popen:
+    """``subprocess.Popen(command, **popen)`` whose child gets :data:`PARENT_DEATH_SIGNAL` when
+    this process dies (on Linux; elsewhere a plain Popen).
+
+    Forked from the calling thread if it is the main thread, else by :func:`_spawner`, a daemon
+    thread that lives until the process exits: a child forked by a short-lived thread would get
+    the signal as soon as that thread ends.
+    """
+    if _PRCTL is None:
+        return subprocess.Popen(command, **popen)
+    popen["preexec_fn"] = partial(_die_with_parent, os.getpid(), _PRCTL)
+    if threading.current_thread() is threading.main_thread():
+        return subprocess.Popen(command, **popen)
+    reply: queue.SimpleQueue = queue.SimpleQueue()
+    _spawner().put((command, popen, reply))
+    ok, result = reply.get()
+    if not ok:
+        raise result
+    return result
+
+
+def _spawner() -> queue.SimpleQueue:
+    """The request queue of the spawner thread, started on first use."""
+    global _spawn_requests
+    with _spawner_lock:
+        if _spawn_requests is None:
+            requests: queue.SimpleQueue = queue.SimpleQueue()
+            threading.Thread(
+                target=_serve_spawns, args=(requests,), name="face_filter-spawner", daemon=True
+            ).start()
+            _spawn_requests = requests
+        return _spawn_requests
+
+
+def _serve_spawns(requests: queue.SimpleQueue) -> None:
+    """Run each ``(command, popen, reply)`` request's Popen; put ``(True, proc)`` or
+    ``(False, exception)`` on its reply queue."""
+    while True:
+        command, popen, reply = requests.get()
+        try:
+            reply.put((True, subprocess.Popen(command, **popen)))
+        except BaseException as exc:  # handed to the caller's thread, which raises it
+            reply.put((False, exc))
 
 
 def stop_all(
@@ -379,8 +468,6 @@ def _raise_stopped(signum: int, frame: Any) -> None:
 def raise_on_signals(signals: Sequence[int] = STOP_SIGNALS) -> Iterator[None]:
     """Within the block, each of ``signals`` raises :class:`Stopped` in the main thread; the
     previous handlers come back afterwards. Outside the main thread this does nothing."""
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         yield
         return

@@ -7,6 +7,8 @@ a signal stops every node cleanly.
   mid-run: exit code 128 + signal, one stderr line, no node process left (by pid) and the
   evaluator's bag closed and readable. The domain is the one given (``--domain-id`` or
   ROS_DOMAIN_ID), and the first output line says so.
+- SIGKILL of the demo alone (no handler runs): every node still ends, by the kernel's SIGTERM on
+  its parent's death, and the bag is closed and readable.
 """
 
 from __future__ import annotations
@@ -220,3 +222,53 @@ def test_signal_mid_run_stops_every_node_and_closes_the_bag(
         assert sum(1 for _ in reader.messages()) == recorded > 0
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
     assert "Traceback" not in stderr + "".join(logs.values()), logs
+
+
+def test_sigkill_of_the_demo_leaves_no_node_running(ros_env, tmp_path):
+    """SIGKILL reaches no handler of the demo, so nothing stops the nodes in order; each one gets
+    SIGTERM from the kernel as its parent dies (PR_SET_PDEATHSIG) and shuts down: none is left,
+    and the evaluator's bag is closed and readable."""
+    out = tmp_path / "out"
+    with (tmp_path / "stdout").open("w") as stdout, (tmp_path / "stderr").open("w") as stderr:
+        demo = subprocess.Popen(
+            [FACE_FILTER, "demo", "--out", str(out)],
+            env=dict(ros_env),
+            stdout=stdout,
+            stderr=stderr,
+            start_new_session=True,
+        )
+    nodes: set[int] = set()
+    try:
+        wait_for(
+            lambda: (out / "mse.csv").is_file() and len((out / "mse.csv").read_bytes()) > 2000,
+            120.0,
+            "scores in mse.csv",
+            demo,
+            out,
+        )
+        nodes = child_pids(demo.pid)
+        assert len(nodes) == len(NODES)
+        demo.kill()  # the demo process only, not its group: the nodes lead sessions of their own
+        assert demo.wait(10) == -signal.SIGKILL
+        deadline = time.monotonic() + 30.0
+        while [pid for pid in nodes if running(pid)] and time.monotonic() < deadline:
+            time.sleep(0.1)
+        left = [pid for pid in nodes if running(pid)]
+    finally:
+        for pid in nodes:
+            if running(pid):
+                os.killpg(pid, signal.SIGKILL)
+        if demo.poll() is None:
+            demo.kill()
+            demo.wait()
+        subprocess.run(
+            [str(Path(sys.prefix) / "bin" / "fastdds"), "shm", "clean"],
+            capture_output=True,
+            timeout=60,
+            check=False,
+        )
+    assert not left, f"nodes {left} outlived the SIGKILLed demo"
+    metadata = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
+    recorded = metadata["rosbag2_bagfile_information"]["message_count"]
+    with AnyReader([out / "bag"]) as reader:
+        assert sum(1 for _ in reader.messages()) == recorded > 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import time
 
@@ -127,3 +128,68 @@ def test_the_demo_monitor_holds_a_stop_signal_until_spin_once_returns(monkeypatc
         monitor._spin_while(None, lambda: True, time.monotonic() + 10, "nothing")
     assert stopped.value.exit_code == 130
     assert finished == [demo.POLL_S]  # spin_once ran to its end, and only once
+
+
+SUPERVISOR = """
+import os, sys, threading, time
+from face_filter.tools.processes import ProcessGroup
+group = ProcessGroup(dict(os.environ), sys.argv[1], own_group={own_group})
+child = "{child}"
+if {from_thread}:
+    # a short-lived thread starts the child, then ends: the child must outlive the thread
+    started = []
+    worker = threading.Thread(
+        target=lambda: started.append(group.start("c", ["-c", child], command=[sys.executable]))
+    )
+    worker.start()
+    worker.join()
+else:
+    group.start("c", ["-c", child], command=[sys.executable])
+time.sleep(1.0)  # well after the thread has gone
+print(group["c"].pid, "alive" if group["c"].alive() else "dead", flush=True)
+time.sleep(60)
+"""
+
+
+def wait_until(condition, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+# (case, child ignores nothing / the code it runs, forked from a thread, own session)
+ORPHAN_CASES = [
+    ("plain child", "import time; time.sleep(60)", False, False),
+    ("child in its own session", "import time; time.sleep(60)", False, True),
+    ("started from a short-lived thread", "import time; time.sleep(60)", True, True),
+]
+
+
+@pytest.mark.parametrize(
+    "child, from_thread, own_group",
+    [row[1:] for row in ORPHAN_CASES],
+    ids=[row[0] for row in ORPHAN_CASES],
+)
+def test_a_child_ends_when_its_supervisor_is_sigkilled(tmp_path, child, from_thread, own_group):
+    """SIGKILL of the supervisor runs no clean-up, yet its child ends (PR_SET_PDEATHSIG), and a
+    child started by a thread that has since ended is still alive until then."""
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    code = SUPERVISOR.format(child=child, from_thread=from_thread, own_group=own_group)
+    supervisor = subprocess.Popen(
+        [sys.executable, "-c", code, str(tmp_path)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        pid_text, state = supervisor.stdout.readline().split()
+        assert state == "alive"  # the death signal did not fire when the thread ended
+        pid = int(pid_text)
+        assert running(pid)
+        supervisor.kill()
+        supervisor.wait(10)
+        assert wait_until(lambda: not running(pid), 10.0), f"child {pid} outlived its parent"
+    finally:
+        if supervisor.poll() is None:
+            supervisor.kill()
