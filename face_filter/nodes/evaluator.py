@@ -14,6 +14,14 @@ Each match gives one per-frame MSE (mm², :func:`face_filter.core.metrics.mse_mm
 - appended to ``OUT/mse.csv`` (``topic,stamp_ns,frame,mse_mm2``; ``frame`` = 0-based index of
   the ground-truth message in arrival order), flushed every ``FLUSH_PERIOD_S``.
 
+A write failure (a full disk, a file-size limit) does not stop the node. The bag's first failed
+write logs one error line and ends the recording: the bag is closed at shutdown with what it held
+before, while scoring goes on. ``mse.csv`` is written in batches, each whole or not at all
+(:class:`AppendFile`): a batch that does not fit is kept in memory and tried again at each flush
+and at shutdown, so the file has every score once there is room. After any write failure the
+process exits with ``WRITE_FAILURE_EXIT_CODE`` instead of 0, and summary.json says what failed
+(``write_errors``).
+
 On shutdown (SIGINT, SIGTERM) it writes ``OUT/summary.json`` and closes the bag and the CSV.
 Both signals stop it the same way (:func:`stop_on_sigint_as_on_sigterm`): rclpy shuts the context
 down, the message in hand is recorded and scored whole, and the executor returns. So every score
@@ -24,13 +32,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import sys
 from array import array
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
@@ -38,7 +47,8 @@ from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.matching import Match, StampMatcher, mse_statistics
 from face_filter.core.metrics import mse_mm2
-from face_filter.io.bag import Rosbag2Writer, offered_qos_yaml
+from face_filter.io.bag import BagError, Rosbag2Writer, offered_qos_yaml
+from face_filter.io.bag_recover import recover_bag
 from face_filter.io.diagnostics_cdr import OK, Status, diagnostic_array_cdr
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
@@ -58,6 +68,8 @@ TRUTH_TOPIC = "landmarks/ground_truth"
 MSE_TOPIC = "evaluation/mse"
 CSV_HEADER = "topic,stamp_ns,frame,mse_mm2\n"
 FLUSH_PERIOD_S = 0.5
+# Exit code after a shutdown that followed a write failure (the outputs are short of something).
+WRITE_FAILURE_EXIT_CODE = 1
 
 EVALUATOR_SPECS = (
     ParamSpec(
@@ -108,9 +120,11 @@ class EvaluatorNode(Node):
         self.rejected: dict[str, int] = dict.fromkeys(self.received, 0)
         self._closed = False
         self._truth_frame_id = ""
+        # What failed to be written, by output (bag, mse.csv, summary.json): each logged once.
+        self.write_errors: dict[str, str] = {}
         self.bag = Rosbag2Writer(self.out_dir / "bag", flush_period_s=FLUSH_PERIOD_S)
-        self.csv: IO[str] = (self.out_dir / "mse.csv").open("w")
-        self.csv.write(CSV_HEADER)
+        self.csv = AppendFile(self.out_dir / "mse.csv")
+        self.csv.append(CSV_HEADER)
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.mse_pub = self.create_publisher(DiagnosticArray, MSE_TOPIC, qos)
         self.bag.add_topic(
@@ -123,7 +137,7 @@ class EvaluatorNode(Node):
             create_draining_subscription(
                 self, PointCloud2, topic, partial(self._handle_message, topic), qos, raw=True
             )
-        self.create_timer(FLUSH_PERIOD_S, self.csv.flush)
+        self.create_timer(FLUSH_PERIOD_S, self._flush_csv)
         self.get_logger().info(
             f"scoring {', '.join(self.scored_topics)} against {self.truth_topic}; "
             f"writing {self.out_dir}"
@@ -180,8 +194,8 @@ class EvaluatorNode(Node):
     # -- messages ---------------------------------------------------------------------------------
     def _handle_message(self, topic: str, data: bytes) -> None:
         """Record the CDR bytes, decode, match and score."""
-        self.bag.write(topic, data, self.get_clock().now().nanoseconds)
-        self.received[topic] += 1  # after the bag: a failed write is not counted as recorded
+        self._record(topic, data)
+        self.received[topic] += 1
         try:
             msg = parse_pointcloud2(data)
             points_m = cloud_to_points(msg)
@@ -215,10 +229,9 @@ class EvaluatorNode(Node):
             return
         mse = float(mse_mm2(match.estimate_m, match.truth_m))
         data = self._mse_message(match, mse)
-        # The bag first: a score whose recording failed is in neither the CSV nor summary.json.
-        self.bag.write(self.mse_pub.topic_name, data, self.get_clock().now().nanoseconds)
+        self._record(self.mse_pub.topic_name, data)
         self.mse[match.topic].append(mse)
-        self.csv.write(f"{match.topic},{match.stamp_ns},{match.frame},{mse!r}\n")
+        self.csv.append(f"{match.topic},{match.stamp_ns},{match.frame},{mse!r}\n")
         try:
             self.mse_pub.publish(data)  # published as the recorded bytes
         except (
@@ -228,6 +241,51 @@ class EvaluatorNode(Node):
                 self.context.ok()
             ):  # the score is recorded (bag, CSV, summary), so counts still agree
                 raise
+
+    # -- writing ----------------------------------------------------------------------------------
+    def _record(self, topic: str, data: bytes) -> None:
+        """Append one message to the bag, unless an earlier write failed (then nothing more is
+        recorded: the bag keeps what it held); the first failure logs one line."""
+        if "bag" in self.write_errors:
+            return
+        try:
+            self.bag.write(topic, data, self.get_clock().now().nanoseconds)
+        except (OSError, BagError) as err:
+            self._write_failed("bag", err, "recording stopped; scoring goes on")
+
+    def _flush_csv(self) -> None:
+        """Write the scores appended since the last flush to mse.csv (each batch whole or not at
+        all); the first failure logs one line, later ones retry quietly."""
+        err = self.csv.flush()
+        if err is not None and "mse.csv" not in self.write_errors:
+            self._write_failed(
+                "mse.csv", err, "its scores are kept in memory and written once there is room"
+            )
+
+    def _write_failed(self, output: str, err: BaseException, consequence: str) -> None:
+        """Remember and log (once per output) a write failure."""
+        if output in self.write_errors:
+            return
+        reason = _write_error_text(err)
+        self.write_errors[output] = reason
+        self.get_logger().error(f"cannot write {self.out_dir / output}: {reason}; {consequence}")
+
+    def _seal_bag(self) -> None:
+        """After a failed write the bag has no summary (and may end in a torn chunk): rewrite
+        what it holds up to the failure as a complete bag (``face-filter bag recover``, in place:
+        the original is kept as ``*.mcap.damaged``)."""
+        folder = self.out_dir / "bag"
+        try:
+            report = recover_bag(folder)
+        except (OSError, BagError) as err:
+            self.get_logger().error(
+                f"cannot close {folder} ({_write_error_text(err)}): run "
+                f"`face-filter bag recover {folder}` once there is room"
+            )
+            return
+        self.get_logger().info(
+            f"{folder}: closed with the {report.messages} messages before the failure"
+        )
 
     def _mse_message(self, match: Match, mse: float) -> bytes:
         """The CDR bytes of the evaluation/mse message of one match."""
@@ -260,21 +318,99 @@ class EvaluatorNode(Node):
             "rejected": self.rejected[self.truth_topic],
             "evicted": self.matcher.evicted_truth,
         }
-        return {"ground_truth": truth, "topics": topics, "bag": "bag", "mse_csv": "mse.csv"}
+        return {
+            "ground_truth": truth,
+            "topics": topics,
+            "bag": "bag",
+            "mse_csv": "mse.csv",
+            "write_errors": dict(self.write_errors),
+        }
 
     def close(self) -> None:
         """Write summary.json, close the CSV and the bag (idempotent)."""
         if self._closed:
             return
         self._closed = True
-        (self.out_dir / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+        try:
+            self.bag.close()
+        except (OSError, BagError) as err:
+            self._write_failed("bag", err, "recording stopped")
+        if "bag" in self.write_errors:
+            self._seal_bag()
+        self._flush_csv()
         self.csv.close()
-        self.bag.close()
+        missing = self.csv.pending_rows()
+        if missing:
+            self.get_logger().error(
+                f"{self.out_dir / 'mse.csv'} is missing its last {missing} rows "
+                f"({self.write_errors.get('mse.csv', 'write failed')}); summary.json has them"
+            )
+        try:
+            (self.out_dir / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
+        except OSError as err:
+            self._write_failed("summary.json", err, "no summary")
 
     def destroy_node(self) -> None:
         """Close the outputs, then destroy the node."""
         self.close()
         super().destroy_node()
+
+
+class AppendFile:
+    """A text file written in batches, each whole or not at all (the CSV of scores).
+
+    :meth:`append` only queues text; :meth:`flush` writes everything queued with unbuffered
+    writes. If a write fails (a full disk, a file-size limit), the file is cut back to its
+    previous length, the batch stays queued, and the error is returned: the file is always a
+    prefix of the appended text that ends at a batch boundary.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._file = path.open("wb", buffering=0)
+        self._size = 0
+        self._pending: list[str] = []
+
+    def append(self, text: str) -> None:
+        """Queue ``text`` for the next :meth:`flush`."""
+        self._pending.append(text)
+
+    def pending_rows(self) -> int:
+        """How many appended texts are not in the file yet."""
+        return len(self._pending)
+
+    def flush(self) -> OSError | None:
+        """Write what is queued; None on success, else the error (nothing of it written)."""
+        if not self._pending or self._file.closed:
+            return None
+        data = memoryview("".join(self._pending).encode())
+        written = 0
+        try:
+            while written < len(data):
+                written += self._file.write(data[written:])
+        except OSError as err:
+            try:
+                os.ftruncate(self._file.fileno(), self._size)
+            except OSError:
+                pass
+            return err
+        self._size += written
+        self._pending.clear()
+        return None
+
+    def close(self) -> None:
+        """Close the file (what is still queued stays unwritten)."""
+        self._file.close()
+
+
+def _write_error_text(err: BaseException) -> str:
+    """A write error in words: ``No space left on device``, ``File too large``, ... (the OSError
+    behind a BagError when there is one)."""
+    while not isinstance(err, OSError) and err.__cause__ is not None:
+        err = err.__cause__
+    if isinstance(err, OSError) and err.strerror:
+        return err.strerror
+    return " ".join(str(err).split())
 
 
 def stop_on_sigint_as_on_sigterm() -> None:
@@ -292,6 +428,16 @@ def stop_on_sigint_as_on_sigterm() -> None:
 
 
 def main(args: Sequence[str] | None = None) -> None:
-    """``evaluator_node``."""
+    """``evaluator_node``: exit code 0 after a clean shutdown, ``WRITE_FAILURE_EXIT_CODE`` if an
+    output could not be written whole."""
     stop_on_sigint_as_on_sigterm()
-    sys.exit(run_node(EvaluatorNode, args))
+    nodes: list[EvaluatorNode] = []
+
+    def make_node() -> EvaluatorNode:
+        nodes.append(EvaluatorNode())
+        return nodes[-1]
+
+    code = run_node(make_node, args)
+    if code == 0 and nodes and nodes[0].write_errors:
+        code = WRITE_FAILURE_EXIT_CODE
+    sys.exit(code)
