@@ -13,7 +13,6 @@ import signal
 import sys
 
 import numpy as np
-import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from ros_env import ros_args, spin_until
@@ -115,5 +114,3 @@ def csv_rows(out) -> list[tuple[str, int]]:
     lines = path.read_text().splitlines()
     assert not lines or lines[0] == "topic,stamp_ns,frame,mse_mm2"
     return [(line.split(",")[0], int(line.split(",")[2])) for line in lines[1:]]
-
-
