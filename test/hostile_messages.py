@@ -177,6 +177,13 @@ def inf_values(rng: random.Random) -> PointCloud2:
     return msg
 
 
+def nanosec_out_of_range(rng: random.Random) -> PointCloud2:
+    """A stamp's nanosec beyond 1e9 - 1 (the wire's uint32 allows up to 2**32 - 1)."""
+    msg = _base(rng)
+    msg.header.stamp.nanosec = rng.choice([10**9, 10**9 + 1, 2**32 - 1])
+    return msg
+
+
 def garbage(rng: random.Random) -> PointCloud2:
     """Random layout and random bytes (kept only when the step rejects them)."""
     msg = PointCloud2()
@@ -214,6 +221,7 @@ KINDS: dict[str, Callable[[random.Random], PointCloud2]] = {
         wrong_point_count,
         wrong_width_for_data,
         inf_values,
+        nanosec_out_of_range,
         garbage,
     )
 }

@@ -225,12 +225,23 @@ def _gather(
 
 
 def cloud_stamp_ns(msg: Any) -> int:
-    """Header stamp of a (duck-typed) message in integer nanoseconds."""
+    """Header stamp of a (duck-typed) message in integer nanoseconds, ``sec·1e9 + nanosec``.
+
+    MalformedCloudError if there is no stamp or ``nanosec`` is outside [0, 1e9): the wire's uint32
+    holds up to 4.29e9, and such a stamp, taken as it is, lies up to 4.3 s ahead of the frame, so
+    the next valid frame would look older and be dropped as stale (builtin_interfaces/Time:
+    "nanosec ... must be in [0, 1e9)").
+    """
     try:
         stamp = msg.header.stamp
-        return operator.index(stamp.sec) * _NS_PER_S + operator.index(stamp.nanosec)
+        sec, nanosec = operator.index(stamp.sec), operator.index(stamp.nanosec)
     except (AttributeError, TypeError) as err:
         raise MalformedCloudError(f"message has no valid header.stamp: {err}") from None
+    if not 0 <= nanosec < _NS_PER_S:
+        raise MalformedCloudError(
+            f"header.stamp.nanosec = {nanosec} is outside [0, 1e9) (sec = {sec})"
+        )
+    return sec * _NS_PER_S + nanosec
 
 
 def _time_from_ns(stamp_ns: int) -> Time:

@@ -9,8 +9,9 @@ Input contract of a measurement cloud (:func:`decode_points`): the layout checks
 :func:`face_filter.io.pointcloud.cloud_to_points` (count ``n_landmarks``), no padded rows
 (data length = width·height·point_step), and, for metric clouds, every finite coordinate within
 ``max_abs_coordinate_m`` of the camera: a float32 cloud may carry 3e38 m, which no camera sees and
-which drives a filter's covariance to overflow. Such a message is malformed: rejected, counted,
-state unchanged.
+which drives a filter's covariance to overflow; and a header stamp whose ``nanosec`` is in [0, 1e9)
+(:func:`face_filter.io.pointcloud.cloud_stamp_ns`, also for hri_msgs/FacialLandmarks). Such a
+message is malformed: rejected, counted, state unchanged.
 """
 
 from __future__ import annotations

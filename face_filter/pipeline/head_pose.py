@@ -643,8 +643,7 @@ class HeadPoseStep:
         except ValueError as err:
             raise MalformedCloudError(str(err)) from None
         frame_mismatch = self.frame_rule.check(msg.header.frame_id)
-        stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        return self._run(z, msg.header, stamp_ns, frame_mismatch)
+        return self._run(z, msg.header, cloud_stamp_ns(msg), frame_mismatch)
 
     def set_camera(self, camera) -> None:
         """New intrinsics (a CameraInfo) for this face's filter and the landmarks output."""
