@@ -18,7 +18,11 @@ from typing import Any, NoReturn
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterNotDeclaredException,
+)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -26,7 +30,12 @@ from rclpy.subscription import Subscription
 
 from face_filter.pipeline.common import QOS_PARAMS
 from face_filter.pipeline.parameters import Param, SettingsError, undeclared
-from face_filter.pipeline.params_files import file_has_entry_for
+from face_filter.pipeline.params_files import (
+    file_has_entry_for,
+    params_file_problem,
+    params_files_in,
+    rcl_error_text,
+)
 
 RELIABILITY = {
     "reliable": ReliabilityPolicy.RELIABLE,
@@ -107,7 +116,46 @@ def declare_all(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
             raise StartupError(str(err)) from None
         values[spec.name] = value
     warn_undeclared(node, specs)
+    name_undeclared_on_set(node)
     return values
+
+
+class UndeclaredParameterError(ParameterNotDeclaredException):
+    """A set request names parameters the node does not declare; the text names them."""
+
+    def __init__(self, node_name: str, names: Sequence[str]) -> None:
+        self.parameters = list(names)
+        listed = ", ".join(repr(name) for name in names)
+        Exception.__init__(
+            self,
+            f"{node_name} has no parameter {listed} (undeclared; list_parameters shows the "
+            "ones it has)",
+        )
+
+
+def name_undeclared_on_set(node: Node) -> None:
+    """Make ``node.set_parameters`` and ``set_parameters_atomically`` (which the SetParameters
+    services call) refuse undeclared names with a reason that names them.
+
+    rclpy's own check (``Node._check_undeclared_parameters``, Jazzy) builds its list from a
+    generator that its ``any()`` test has already consumed, so the service answered "Invalid access
+    to undeclared parameter(s): []". The exception is still a ParameterNotDeclaredException, which
+    the services turn into an unsuccessful result with this text as its reason.
+    """
+    for method_name in ("set_parameters", "set_parameters_atomically"):
+        method = getattr(node, method_name)
+
+        def checked(parameter_list, _method=method):
+            unknown = [
+                p.name
+                for p in parameter_list
+                if isinstance(getattr(p, "name", None), str) and not node.has_parameter(p.name)
+            ]
+            if unknown:
+                raise UndeclaredParameterError(node.get_name(), unknown)
+            return _method(parameter_list)
+
+        setattr(node, method_name, checked)
 
 
 def warn_undeclared(node: Node, specs: Iterable[ParamSpec]) -> None:
@@ -264,10 +312,19 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
     rule, params file) cannot be parsed. An invalid parameter prints its one line and ends the
     process with that code at once (:func:`_exit_at_once`).
     """
+    for path in params_files_in(sys.argv if args is None else args):
+        problem = params_file_problem(path)
+        if problem is not None:  # before rcl, which would log a line of its own as well
+            print(
+                f"{_program_name()}: error: cannot read parameter file {path} (--params-file): "
+                f"{problem}",
+                file=sys.stderr,
+            )
+            return STARTUP_ERROR_EXIT_CODE
     try:
         rclpy.init(args=args)
     except RuntimeError as err:  # rclpy's RCLError: unparsable --ros-args or params file
-        print(f"{_program_name()}: error: {_one_line(err)}", file=sys.stderr)
+        print(f"{_program_name()}: error: {rcl_error_text(err)}", file=sys.stderr)
         return STARTUP_ERROR_EXIT_CODE
     node = None
     try:

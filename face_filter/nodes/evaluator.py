@@ -153,6 +153,12 @@ class EvaluatorNode(Node):
                 "bag/, mse.csv and summary.json)"
             )
         out = Path(text).expanduser()
+        for folder in (out, *out.parents):
+            if folder.exists() and not folder.is_dir():
+                where = "is a file" if folder == out else f"is under {folder}, a file"
+                raise StartupError(
+                    f"invalid parameter 'output_dir' = {text!r}: {where}, not a folder"
+                )
         if (out / "bag").exists():
             raise StartupError(
                 f"invalid parameter 'output_dir' = {text!r}: {out / 'bag'} already "
@@ -161,7 +167,10 @@ class EvaluatorNode(Node):
         try:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise StartupError(f"invalid parameter 'output_dir' = {text!r}: {err}") from None
+            raise StartupError(
+                f"invalid parameter 'output_dir' = {text!r}: cannot create it "
+                f"({err.strerror or err})"
+            ) from None
         return out
 
     def _scored_topics(self) -> list[str]:

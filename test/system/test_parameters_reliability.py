@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import random
+import sys
 import time
 from typing import Any
 
@@ -86,6 +87,14 @@ EXTRA_STARTUP_CASES = [
     ("publisher_node", "video", 99, ["video=99"]),
     ("publisher_node", "face_model_path", "/nonexistent/model.txt", ["face_model_path="]),
     ("evaluator_node", "output_dir", "", ["'output_dir'", "must be set"]),
+    # a file, not a folder: it said "[Errno 17] File exists" (and "[Errno 20]" under a file)
+    ("evaluator_node", "output_dir", sys.executable, ["'output_dir'", "is a file, not a folder"]),
+    (
+        "evaluator_node",
+        "output_dir",
+        f"{sys.executable}/out",
+        ["'output_dir'", f"is under {sys.executable}, a file, not a folder"],
+    ),
     ("evaluator_node", "estimate_topics", ["bad topic!"], ["estimate_topics"]),
     ("evaluator_node", "estimate_topics", ["landmarks/measured"], ["estimate_topics", "distinct"]),
     ("evaluator_node", "measured_topic", "landmarks/ground_truth", ["measured_topic", "distinct"]),
@@ -252,6 +261,49 @@ def test_read_only_parameters_refuse_any_runtime_change(ukf, spec):
     value = spec.choices[-1] if spec.choices else spec.default
     result = ukf.set_parameters([Parameter(spec.name, value=value)])[0]
     assert not result.successful and "read-only" in result.reason.lower()
+
+
+# (case, request: single or atomic, parameter names) -> the undeclared names the reason must name
+UNDECLARED_REQUESTS = [
+    ("one misspelt name", False, ["measurement_noise_sd"]),
+    ("atomic, one of two undeclared", True, ["measurement_noise_std", "ukf.alhpa"]),
+    ("atomic, two undeclared", True, ["nope", "ukf.nope"]),
+]
+
+
+@pytest.mark.parametrize(
+    "atomic, names", [r[1:] for r in UNDECLARED_REQUESTS], ids=[r[0] for r in UNDECLARED_REQUESTS]
+)
+def test_setting_an_undeclared_parameter_names_it(ukf, ros_context, atomic, names):
+    """Through the SetParameters services, as ``ros2 param set`` calls them: rclpy's reason was
+    "Invalid access to undeclared parameter(s): []"."""
+    from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+
+    client_node = Node("undeclared_client", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(ukf)
+    executor.add_node(client_node)
+    service = SetParametersAtomically if atomic else SetParameters
+    suffix = "set_parameters_atomically" if atomic else "set_parameters"
+    client = client_node.create_client(service, f"/ukf_node/{suffix}")
+    before = snapshot(ukf)
+    try:
+        spin_until(executor, client.service_is_ready, what="the set_parameters service")
+        request = service.Request(
+            parameters=[Parameter(n, value=0.5).to_parameter_msg() for n in names]
+        )
+        future = client.call_async(request)
+        spin_until(executor, future.done, what="the answer")
+    finally:
+        executor.remove_node(ukf)
+        client_node.destroy_node()
+    results = [future.result().result] if atomic else future.result().results
+    undeclared = [n for n in names if not ukf.has_parameter(n)]
+    for result in results:
+        assert not result.successful
+        assert result.reason.startswith("ukf_node has no parameter "), result.reason
+        assert all(repr(n) in result.reason for n in undeclared), result.reason
+    assert snapshot(ukf) == before
 
 
 def test_runtime_combination_rule_names_both_parameters(ukf):
