@@ -373,8 +373,10 @@ def analyze_bag(
     so far and the number to read (at the start, every 256 messages and at the end); ``on_warning``
     receives each reader warning (a truncated file). OUT is written whole or not at all
     (``outputs.output_folder``); without ``figures`` it gets no figures/ (an earlier one is
-    removed). Raises BagError or AnalysisError for input that cannot be analysed, OutputError
-    for an OUT that cannot be written."""
+    removed). Malformed messages are counted and reported in one warning (count and first
+    reason). Raises BagError or AnalysisError for input that cannot be analysed, including one
+    where nothing could be scored (every estimate rejected or unmatched; OUT is then left as it
+    was), OutputError for an OUT that cannot be written."""
     if not landmarks or min(landmarks) < 1:
         raise AnalysisError(f"--landmarks are 1-based numbers, got {list(landmarks)}")
     with warnings.catch_warnings(record=True) as caught:
@@ -403,6 +405,11 @@ def analyze_bag(
                     progress,
                 )
         warning_texts = _reader_warnings([*read_warnings, *caught])
+        rejection = rejection_text(scorer)
+        if not any(s.mse_mm2 for s in scorer.scores.values()):
+            raise AnalysisError(f"nothing scored: {rejection or _why_unmatched(scorer)}")
+        if rejection:
+            warning_texts.append(rejection)
         for text in warning_texts:
             if on_warning:
                 on_warning(text)
@@ -410,6 +417,28 @@ def analyze_bag(
         summary = summary_of(scorer, bag, topics, warning_texts, figure_paths)
         (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return AnalysisResult(summary, topics)
+
+
+def rejection_text(scorer: StreamingScorer) -> str:
+    """``N malformed message(s) rejected, first: TOPIC: REASON`` (as replay says it), or ""."""
+    total = scorer.truth.rejected + sum(s.rejected for s in scorer.scores.values())
+    if not total:
+        return ""
+    return f"{total} malformed message(s) rejected, first: {scorer.rejections[0]}"
+
+
+def _why_unmatched(scorer: StreamingScorer) -> str:
+    """Why no estimate was scored, when none was rejected."""
+    truth = scorer.selection.truth
+    if not scorer.truth_frames:
+        return f"{truth} has no message"
+    received = {t: s.received for t, s in scorer.scores.items()}
+    if not any(received.values()):
+        return f"no message on {', '.join(received)}"
+    return (
+        f"no message of {', '.join(received)} has the header stamp of a {truth} message "
+        f"({scorer.truth_frames} ground-truth frames)"
+    )
 
 
 def _plot(scorer: StreamingScorer, fig_dir: Path) -> list[Path]:

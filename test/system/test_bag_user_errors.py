@@ -76,6 +76,37 @@ def _write_with_mcap(path: Path, topics: tuple[str, str] = (TRUTH, MEASURED), **
         writer.finish()
 
 
+def _restamped(frames: set[int], nanosec: int | None = None, shift_ns: int = 0):
+    """``_clouds()`` with the measurement of each of ``frames`` given header.stamp.nanosec
+    ``nanosec`` (malformed when >= 1e9), or its stamp moved by ``shift_ns`` (then unmatched)."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import PointCloud2
+
+    messages = []
+    for k, (topic, log_time_ns, cdr) in enumerate(_clouds()):
+        if topic == MEASURED and k // 2 in frames:
+            msg = deserialize_message(cdr, PointCloud2)
+            if nanosec is not None:
+                msg.header.stamp.nanosec = nanosec
+            else:
+                msg.header.stamp.nanosec += shift_ns
+            cdr = serialize_message(msg)
+        messages.append((topic, log_time_ns, cdr))
+    return messages
+
+
+def _write_messages(path: Path, messages) -> None:
+    """A closed bare .mcap of ``messages`` (topic, log time, CDR) on the two cloud topics."""
+    with path.open("wb") as stream:
+        writer = McapWriter(stream)
+        writer.start(profile="ros2")
+        schema = writer.register_schema(CLOUD, "ros2msg", ros2msg_definition(CLOUD).encode())
+        channels = {t: writer.register_channel(t, "cdr", schema) for t in (TRUTH, MEASURED)}
+        for topic, log_time_ns, cdr in messages:
+            writer.add_message(channels[topic], log_time_ns, cdr, log_time_ns)
+        writer.finish()
+
+
 def _flip_chunk_offset(path: Path, byte: int, mask: int) -> None:
     """Flip bits of one byte of the second chunk index's ``chunk_start_offset`` field (little
     endian: byte 0 is the lowest) in the summary section."""
@@ -125,6 +156,10 @@ def inputs(tmp_path_factory) -> Path:
         (root / name).mkdir()
         _write_with_mcap(root / name / f"{name}.mcap", **options)
     _write_with_mcap(root / "no_slash.mcap", topics=(TRUTH[1:], MEASURED[1:]))
+    every = set(range(FRAMES))
+    _write_messages(root / "all_bad_stamps.mcap", _restamped(every, nanosec=1_500_000_000))
+    _write_messages(root / "some_bad_stamps.mcap", _restamped({0, 1, 2, 3}, nanosec=10**9))
+    _write_messages(root / "unmatched.mcap", _restamped(every, shift_ns=1))
     return root
 
 
@@ -196,7 +231,41 @@ def _check_flipped_recovered(stdout: str, root: Path) -> None:
     assert _rosbags_count(folder) == MESSAGES
 
 
+def _scored_frames(count: int) -> Callable[[str, Path], None]:
+    def check(stdout: str, root: Path) -> None:
+        rows = (root / "out" / "mse.csv").read_text().splitlines()[1:]
+        assert [int(r.split(",")[2]) for r in rows] == list(range(FRAMES - count, FRAMES))
+
+    return check
+
+
 ROWS = [
+    # analyze said "success" with an empty table when every message was rejected
+    Row(
+        "analyze, every measurement malformed (nanosec 1.5e9)",
+        "all_bad_stamps.mcap",
+        ("analyze", "{in}", "--out", "{out}"),
+        2,
+        rf"face-filter analyze: error: nothing scored: {FRAMES} malformed message\(s\) rejected, "
+        r"first: /landmarks/measured: header\.stamp\.nanosec = 1500000000 is outside \[0, 1e9\)",
+    ),
+    Row(
+        "analyze, some measurements malformed: warned, the rest scored",
+        "some_bad_stamps.mcap",
+        ("analyze", "{in}", "--out", "{out}"),
+        0,
+        r"face-filter analyze: warning: 4 malformed message\(s\) rejected, first: "
+        r"/landmarks/measured: header\.stamp\.nanosec = 1000000000",
+        check=_scored_frames(FRAMES - 4),
+    ),
+    Row(
+        "analyze, no measurement has a ground-truth stamp",
+        "unmatched.mcap",
+        ("analyze", "{in}", "--out", "{out}"),
+        2,
+        r"face-filter analyze: error: nothing scored: no message of /landmarks/measured has the "
+        rf"header stamp of a /landmarks/ground_truth message \({FRAMES} ground-truth frames\)",
+    ),
     Row(
         "bag info into a closed pipe",
         "good",
