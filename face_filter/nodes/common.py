@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
@@ -309,9 +310,11 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
     Returns the exit code: 0 after SIGINT/SIGTERM or when the node finishes its job (a node may
     expose ``done``, an ``rclpy.task.Future`` whose result is the exit code), and
     ``STARTUP_ERROR_EXIT_CODE`` with a one-line message on stderr when the ``--ros-args`` (``-p``
-    rule, params file) cannot be parsed. An invalid parameter prints its one line and ends the
-    process with that code at once (:func:`_exit_at_once`).
+    rule, params file) cannot be parsed. SIGHUP stops the node as SIGTERM does. An invalid
+    parameter prints its one line and ends the process with that code at once
+    (:func:`_exit_at_once`).
     """
+    signal.signal(signal.SIGHUP, _stop_as_on_sigterm)
     for path in params_files_in(sys.argv if args is None else args):
         problem = params_file_problem(path)
         if problem is not None:  # before rcl, which would log a line of its own as well
@@ -354,6 +357,14 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _stop_as_on_sigterm(signum: int, frame: Any) -> None:
+    """SIGHUP (the terminal closed, ``kill -HUP``) stops the node as SIGTERM does: rclpy handles
+    only SIGINT and SIGTERM, and SIGHUP's default action ended the process on the spot (the
+    evaluator's bag left without its summary, summary.json not written). Runs in the main thread
+    at its next bytecode: at the latest when the executor's wait ends at the node's next timer."""
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _exit_at_once(code: int) -> NoReturn:

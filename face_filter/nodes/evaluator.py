@@ -122,8 +122,14 @@ class EvaluatorNode(Node):
         self._truth_frame_id = ""
         # What failed to be written, by output (bag, mse.csv, summary.json): each logged once.
         self.write_errors: dict[str, str] = {}
-        self.bag = Rosbag2Writer(self.out_dir / "bag", flush_period_s=FLUSH_PERIOD_S)
-        self.csv = AppendFile(self.out_dir / "mse.csv")
+        try:
+            self.bag = Rosbag2Writer(self.out_dir / "bag", flush_period_s=FLUSH_PERIOD_S)
+            self.csv = AppendFile(self.out_dir / "mse.csv")
+        except OSError as err:
+            raise StartupError(
+                f"invalid parameter 'output_dir' = {self.params['output_dir']!r}: cannot write "
+                f"{err.filename or self.out_dir} ({err.strerror or err})"
+            ) from None
         self.csv.append(CSV_HEADER)
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.mse_pub = self.create_publisher(DiagnosticArray, MSE_TOPIC, qos)

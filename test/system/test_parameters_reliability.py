@@ -95,6 +95,8 @@ EXTRA_STARTUP_CASES = [
         f"{sys.executable}/out",
         ["'output_dir'", f"is under {sys.executable}, a file, not a folder"],
     ),
+    # a folder that cannot hold files (procfs): it was a FileNotFoundError traceback
+    ("evaluator_node", "output_dir", "/proc/1", ["'output_dir'", "cannot write /proc/1/bag"]),
     ("evaluator_node", "estimate_topics", ["bad topic!"], ["estimate_topics"]),
     ("evaluator_node", "estimate_topics", ["landmarks/measured"], ["estimate_topics", "distinct"]),
     ("evaluator_node", "measured_topic", "landmarks/ground_truth", ["measured_topic", "distinct"]),
