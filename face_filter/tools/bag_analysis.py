@@ -87,11 +87,15 @@ def select_topics(
     )
     if measured:
         measured = _checked_topic(measured, topics)
+        if measured == truth:
+            raise AnalysisError(f"--measured {measured} is the ground truth; choose another topic")
     else:
         found = [t for t in landmark_clouds if t.endswith(MEASURED_SUFFIX) and t != truth]
         measured = found[0] if len(found) == 1 else None
     if estimates:
         chosen = tuple(dict.fromkeys(_checked_topic(t, topics) for t in estimates))
+        if truth in chosen:
+            raise AnalysisError(f"--estimate {truth} is the ground truth; it cannot be scored")
     else:
         chosen = tuple(landmark_clouds)
     chosen = tuple(t for t in chosen if t not in (truth, measured))
@@ -180,7 +184,9 @@ class StreamingScorer:
                 f"max_pending and track_every must be >= 1, got {max_pending}, {track_every}"
             )
         self.selection = selection
-        self.landmark_index = np.asarray(landmarks, dtype=int) - 1
+        self.landmarks = [int(n) for n in landmarks]
+        # numbers beyond int64 (no cloud has that many points) are refused by _check_landmarks
+        self.landmark_index = np.asarray([min(n, 2**62) for n in self.landmarks]) - 1
         self.csv = csv
         self.track_every = track_every
         self.truth = TruthCounts()
@@ -226,7 +232,7 @@ class StreamingScorer:
 
     def _check_landmarks(self, count: int) -> None:
         """AnalysisError when a chosen landmark is not among the ground truth's ``count``."""
-        beyond = [int(i) + 1 for i in self.landmark_index if i >= count]
+        beyond = [n for n in self.landmarks if n > count]
         if beyond:
             raise AnalysisError(
                 f"--landmarks {','.join(map(str, beyond))}: the ground truth has {count} "

@@ -240,6 +240,29 @@ def _scored_frames(count: int) -> Callable[[str, Path], None]:
 
 
 ROWS = [
+    # an OverflowError traceback (numpy's int64) before the ground truth's count was checked
+    Row(
+        "analyze --landmarks beyond any integer",
+        "good",
+        ("analyze", "{in}", "--out", "{out}", "--landmarks", "9" * 23),
+        2,
+        rf"face-filter analyze: error: --landmarks {'9' * 23}: the ground truth has 54 landmarks",
+    ),
+    # the ground truth named as what to score was dropped without a word
+    Row(
+        "analyze --estimate the ground truth",
+        "good",
+        ("analyze", "{in}", "--out", "{out}", "--estimate", TRUTH),
+        2,
+        r"face-filter analyze: error: --estimate /landmarks/ground_truth is the ground truth",
+    ),
+    Row(
+        "analyze --measured the ground truth",
+        "good",
+        ("analyze", "{in}", "--out", "{out}", "--measured", TRUTH),
+        2,
+        r"face-filter analyze: error: --measured /landmarks/ground_truth is the ground truth",
+    ),
     # analyze said "success" with an empty table when every message was rejected
     Row(
         "analyze, every measurement malformed (nanosec 1.5e9)",
