@@ -48,7 +48,7 @@ from sensor_msgs.msg import PointCloud2
 from face_filter.core.matching import Match, StampMatcher, mse_statistics
 from face_filter.core.metrics import mse_mm2
 from face_filter.io.bag import BagError, Rosbag2Writer, offered_qos_yaml
-from face_filter.io.bag_recover import recover_bag
+from face_filter.io.bag.recover import recover_bag
 from face_filter.io.diagnostics_cdr import OK, Status, diagnostic_array_cdr
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
