@@ -11,7 +11,8 @@ from face_filter.cli_args import (
     OUTPUT_ERROR,
     USAGE_ERROR,
     ArgumentParser,
-    output_failure,
+    marked_stdout,
+    os_error_line,
     parse_range,  # noqa: F401 (bench/ scripts import it from here)
 )
 from face_filter.data import command as dataset_command
@@ -52,27 +53,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `face-filter`. Every error is one line on stderr,
-    ``face-filter COMMAND: error: ...``: bad input (options, dataset files) exits 2, an output
-    folder that cannot be written exits 1."""
+    ``face-filter COMMAND: error: ...``: bad input (options, dataset files, an unreadable path)
+    exits 2, an output that cannot be written (OUT, stdout) exits 1."""
     from face_filter.data.upna import DatasetError
     from face_filter.outputs import OutputError
 
     args = build_parser().parse_args(argv)
     prefix = f"face-filter {args.command}: error:"
     try:
-        return args.func(args)
+        with marked_stdout():
+            code = args.func(args)
+            sys.stdout.flush()  # here, not at exit, so that a full stdout is one line too
+        return code
     except OutputError as exc:
         print(f"{prefix} {exc}", file=sys.stderr)
         return OUTPUT_ERROR
     except (DatasetError, ValueError, FileExistsError) as exc:
         print(f"{prefix} {exc}", file=sys.stderr)
         return USAGE_ERROR
-    except OSError as exc:
-        message = output_failure(args, exc)
-        if message is None:
-            raise
-        print(f"{prefix} {message}", file=sys.stderr)
-        return OUTPUT_ERROR
+    except OSError as exc:  # not tied to a known input: a disk, stdout, an unreadable path
+        message, code = os_error_line(args, exc)
+        if message:
+            print(f"{prefix} {message}", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ sub-command with ``func=run``) and ``run(args) -> int``; ``face_filter.cli`` onl
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import sys
@@ -31,20 +32,31 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(USAGE_ERROR, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+# parse_range's bounds: no command selects more numbers, or a larger one, than this (users and
+# videos are two-digit in the UPNA layout, landmarks at most a node's n_landmarks, 100000).
+MAX_RANGE_NUMBER = 100_000
+
+
 def parse_range(text: str) -> list[int]:
-    """'1-8' → [1..8], '1,3,5' → [1, 3, 5], '2' → [2]; 1-based."""
-    values: list[int] = []
+    """'1-8' → [1..8], '1,3,5' → [1, 3, 5], '2' → [2]; 1-based, each number at most
+    ``MAX_RANGE_NUMBER``, checked before the list is built (``1-1000000000`` would fill the
+    memory first)."""
+    bounds: list[tuple[int, int]] = []
     try:
         for part in text.split(","):
             low, _, high = part.partition("-")
-            values.extend(range(int(low), int(high or low) + 1))
+            bounds.append((int(low), int(high or low)))
     except ValueError:
-        values = []
-    if not values or min(values) < 1:
+        bounds = []
+    if not bounds or any(low < 1 or high < low for low, high in bounds):
         raise argparse.ArgumentTypeError(
             f"expected 1-based numbers like 1-8 or 1,3,5, got {text!r}"
         )
-    return values
+    if max(high for _, high in bounds) > MAX_RANGE_NUMBER:
+        raise argparse.ArgumentTypeError(
+            f"expected numbers up to {MAX_RANGE_NUMBER}, got {text!r}"
+        )
+    return [n for low, high in bounds for n in range(low, high + 1)]
 
 
 def int_in(low: int, high: int | None = None):
@@ -124,9 +136,9 @@ def add_selection_arguments(parser, **options) -> None:
     adds ``--name`` (underscores as dashes); ``seed=WHAT`` adds ``--seed``, an integer, default
     0, help "seed of the WHAT (default 0)"."""
     for name, spec in options.items():
-        if name == "seed":
+        if name == "seed":  # numpy's generators take any integer >= 0
             parser.add_argument(
-                "--seed", type=int, default=0, help=f"seed of the {spec} (default 0)"
+                "--seed", type=int_in(0), default=0, help=f"seed of the {spec} (default 0)"
             )
         else:
             kind, default, text = spec
@@ -187,7 +199,9 @@ def print_report(text: str) -> None:
     quietly with exit code 1 (stdout is pointed at devnull so the flush at exit cannot fail)."""
     try:
         print(text, flush=True)
-    except BrokenPipeError:
+    except OSError as exc:
+        if exc.errno != errno.EPIPE:
+            raise
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(1) from None
 
@@ -212,6 +226,76 @@ def one_line_warnings(command: str):
         yield
     finally:
         warnings.showwarning = show
+
+
+# Errors of a write that found no room (disk, quota, file size) or a read-only filesystem.
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS})
+
+
+def os_error_line(args, exc: OSError) -> tuple[str, int]:
+    """One line and an exit code for an OSError a command let through.
+
+    In order: a failure concerning ``--out`` (:func:`output_failure`, exit 1); stdout that
+    cannot take the report (:class:`StdoutError`: a full device, ``> /dev/full``, one line; a
+    closed pipe, quietly; exit 1, stdout pointed at devnull so the flush at exit cannot fail
+    again); a write without a filename (inside PIL or mcap) that
+    found no room, while writing OUT (exit 1); a path that cannot be read (an unreadable bag
+    folder: ``PATH: Permission denied``, exit 2); anything else, its text (exit 1).
+    """
+    message = output_failure(args, exc)
+    if message is not None:
+        return message, OUTPUT_ERROR
+    reason = exc.strerror or " ".join(str(exc).split()) or type(exc).__name__
+    if isinstance(exc, StdoutError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        # a reader that stopped early (``| head``) ends the command quietly, as print_report does
+        return ("" if exc.errno == errno.EPIPE else f"cannot write to stdout: {reason}"), 1
+    out = getattr(args, "out", None)
+    if exc.filename is None and exc.errno in WRITE_ERRNOS and out is not None:
+        return f"cannot write {os.path.abspath(out)}: {reason}", OUTPUT_ERROR
+    if exc.filename is not None:
+        return f"{exc.filename}: {reason}", USAGE_ERROR
+    return reason, OUTPUT_ERROR
+
+
+class StdoutError(OSError):
+    """A write to stdout failed (a full device, a closed pipe): raised by :class:`_Stdout`, so
+    that the error is not taken for one of an output file's (which also carry no filename when
+    written inside PIL or mcap)."""
+
+
+class _Stdout:
+    """``sys.stdout`` whose failed writes and flushes raise :class:`StdoutError`."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            raise StdoutError(exc.errno, exc.strerror) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise StdoutError(exc.errno, exc.strerror) from None
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+@contextmanager
+def marked_stdout():
+    """Within the block, ``sys.stdout`` raises :class:`StdoutError` on a failed write; the
+    stream in place before comes back afterwards (a test's capture, say)."""
+    previous = sys.stdout
+    sys.stdout = _Stdout(previous)
+    try:
+        yield
+    finally:
+        sys.stdout = previous
 
 
 def output_failure(args, exc: OSError) -> str | None:

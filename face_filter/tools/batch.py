@@ -56,12 +56,17 @@ _ITEM_LOCK = threading.Lock()  # one item at a time per process (pyplot is not t
 
 
 def is_bag(path: Path) -> bool:
-    """A bare ``.mcap`` file, or a folder with ``metadata.yaml`` or ``.mcap`` files in it."""
+    """A bare ``.mcap`` file, or a folder with ``metadata.yaml`` or ``.mcap`` files in it. A
+    folder that cannot be looked into (no permission) counts as one: it becomes an item of its
+    own that fails with one line, and the others go on."""
     if path.is_file():
         return path.suffix == ".mcap"
-    return path.is_dir() and (
-        (path / "metadata.yaml").is_file() or any(p.is_file() for p in path.glob("*.mcap"))
-    )
+    try:
+        return path.is_dir() and (
+            (path / "metadata.yaml").is_file() or any(p.is_file() for p in path.glob("*.mcap"))
+        )
+    except PermissionError:
+        return True
 
 
 def is_dataset(path: Path) -> bool:
@@ -227,6 +232,8 @@ def run_item(command: str, source: str, target: str, options: dict[str, Any]) ->
 
 def one_line_error(exc: BaseException) -> str:
     """The exception as one line: its message (input errors are ValueError), else type: message."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
     text = " ".join(str(exc).split()) or repr(exc)
     return text if isinstance(exc, ValueError | OSError) else f"{type(exc).__name__}: {text}"
 

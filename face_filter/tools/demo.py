@@ -129,8 +129,9 @@ def check_arguments(
     timeout_s: float | None = None,
 ) -> None:
     """Raise ValueError, naming the ``face-filter demo`` option, for a value the nodes would
-    reject after starting: ``--user``/``--video`` ≥ 1, ``--rate-scale`` finite and ≥ 0,
-    ``--seed`` ≥ 0, fps finite and > 0, ``--domain-id`` in 0..MAX_DOMAIN_ID, timeout > 0.
+    reject after starting: ``--user``/``--video`` ≥ 1, ``--rate-scale`` finite and in [0, 1000],
+    ``--seed`` in 0..2**31 - 1 (publisher_node's bounds), fps finite and > 0, ``--domain-id``
+    in 0..MAX_DOMAIN_ID, timeout > 0.
 
     Examples
     --------
@@ -149,12 +150,27 @@ def check_arguments(
         )
     if seed < 0:
         raise ValueError(f"--seed must be >= 0, got {seed}")
+    # The publisher's own bounds: a value beyond them failed only once the nodes were up.
+    bounds = _publisher_bounds()
+    if rate_scale > bounds["rate_scale"]:
+        raise ValueError(f"--rate-scale must be <= {bounds['rate_scale']:g}, got {rate_scale:g}")
+    if seed > bounds["seed"]:
+        raise ValueError(f"--seed must be <= {bounds['seed']}, got {seed}")
     if not (math.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be a finite number > 0, got {fps:g}")
     if domain_id is not None and not 0 <= domain_id <= MAX_DOMAIN_ID:
         raise ValueError(f"--domain-id must be in 0..{MAX_DOMAIN_ID}, got {domain_id}")
     if timeout_s is not None and not timeout_s > 0:
         raise ValueError(f"timeout must be > 0 s, got {timeout_s:g}")
+
+
+def _publisher_bounds() -> dict[str, float]:
+    """The upper bounds of publisher_node's ``rate_scale`` and ``seed`` (its parameter table)."""
+    from face_filter.nodes.publisher import PUBLISHER_SPECS
+
+    return {
+        spec.name: spec.high for spec in PUBLISHER_SPECS if spec.name in ("rate_scale", "seed")
+    }
 
 
 def environment_domain_id(env: Mapping[str, str] = os.environ) -> int | None:

@@ -241,12 +241,14 @@ def _scored_frames(count: int) -> Callable[[str, Path], None]:
 
 ROWS = [
     # an OverflowError traceback (numpy's int64) before the ground truth's count was checked
+    # (the scorer refuses such numbers too, when called from Python)
     Row(
         "analyze --landmarks beyond any integer",
         "good",
         ("analyze", "{in}", "--out", "{out}", "--landmarks", "9" * 23),
         2,
-        rf"face-filter analyze: error: --landmarks {'9' * 23}: the ground truth has 54 landmarks",
+        r"face-filter analyze: error: argument --landmarks: expected numbers up to 100000, "
+        rf"got '{'9' * 23}'",
     ),
     # the ground truth named as what to score was dropped without a word
     Row(
@@ -488,3 +490,111 @@ def test_row(row: Row, inputs: Path, tmp_path: Path) -> None:
     elif not row.changes_input:
         assert {k: v for k, v in after.items() if k in before} == before
         assert all(k.startswith("out/") for k in set(after) - set(before)), sorted(after)
+
+
+# --- OSErrors not tied to --out: one line and an exit code each (they were tracebacks) ---------
+
+
+def _unreadable(path: Path) -> list[str]:
+    """``path`` made unreadable; the command prefix that makes it so for us (root ignores
+    permission bits unless it gives up CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH)."""
+    path.chmod(0)
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("root without setpriv(1): no way to make a folder unreadable for us")
+    return ["setpriv", "--bounding-set=-dac_override,-dac_read_search"]
+
+
+def _tiny_disk(folder: Path) -> list[str]:
+    """A 16 kB tmpfs mounted on ``folder`` for the command alone (a private mount namespace)."""
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("a tmpfs needs root and unshare(1)")
+    folder.mkdir()
+    script = 'mount -t tmpfs -o size=16k tmpfs "$0" && exec "$@"'
+    return ["unshare", "-m", "sh", "-c", script, str(folder)]
+
+
+# (case, command after ``face-filter``, how: "full stdout" | "unreadable" | "full disk",
+#  exit code, stderr's only line as a regular expression)
+OS_ROWS = [
+    (
+        "analyze, stdout a full device",
+        ("analyze", "{in}", "--out", "{out}", "--no-figures"),
+        "full stdout",
+        1,
+        r"face-filter analyze: error: cannot write to stdout: No space left on device$",
+    ),
+    (
+        "bag info, stdout a full device",
+        ("bag", "info", "{in}"),
+        "full stdout",
+        1,
+        r"face-filter bag: error: cannot write to stdout: No space left on device$",
+    ),
+    (
+        "analyze an unreadable bag folder",
+        ("analyze", "{in}", "--out", "{out}"),
+        "unreadable",
+        2,
+        r"face-filter analyze: error: .*good/metadata\.yaml: Permission denied$",
+    ),
+    (
+        "bag info on an unreadable bag folder",
+        ("bag", "info", "{in}"),
+        "unreadable",
+        2,
+        r"face-filter bag: error: .*good.*: Permission denied$",
+    ),
+    (
+        "bag recover of an unreadable bag folder",
+        ("bag", "recover", "{in}"),
+        "unreadable",
+        2,
+        r"face-filter bag: error: .*good.*: Permission denied$",
+    ),
+    (
+        "analyze into a full disk (the figures' PNG writes carry no filename)",
+        ("analyze", "{in}", "--out", "{disk}/out"),
+        "full disk",
+        1,
+        r"face-filter analyze: error: cannot write .*/disk/out: No space left on device$",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "args, how, code, stderr", [r[1:] for r in OS_ROWS], ids=[r[0] for r in OS_ROWS]
+)
+def test_os_error_row(inputs: Path, tmp_path: Path, args, how, code, stderr) -> None:
+    target = tmp_path / "good"
+    shutil.copytree(inputs / "good", target)
+    disk = tmp_path / "disk"
+    prefix = {"unreadable": lambda: _unreadable(target), "full disk": lambda: _tiny_disk(disk)}
+    command = prefix.get(how, lambda: [])()
+    command += [sys.executable, "-m", "face_filter.cli"]
+    command += [
+        a.replace("{in}", str(target))
+        .replace("{out}", str(tmp_path / "out"))
+        .replace("{disk}", str(disk))
+        for a in args
+    ]
+    try:
+        with open("/dev/full" if how == "full stdout" else os.devnull, "w") as stdout:
+            done = subprocess.run(
+                command, stdout=stdout, stderr=subprocess.PIPE, text=True, timeout=300
+            )
+    finally:
+        target.chmod(0o755)
+    lines = [
+        line
+        for line in done.stderr.splitlines()
+        if line.strip() and not line.startswith("analyze:")
+    ]
+    assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr
+    assert len(lines) == 1 and re.match(stderr, lines[0]), done.stderr
+    assert done.returncode == code, done.stderr
+    if how == "full stdout" and args[0] == "analyze":  # OUT whole, only the report lost
+        assert (tmp_path / "out" / "summary.json").is_file()
+    else:
+        assert not (tmp_path / "out").exists()

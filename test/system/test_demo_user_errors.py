@@ -74,7 +74,28 @@ USER_ERRORS = [
         2,
         "face-filter demo: error: argument --rate-scale: expected a number in [0, inf), got 'nan'",
     ),
-    ("negative seed", ["--seed", "-1"], {}, 2, "face-filter demo: error: --seed must be >= 0"),
+    (
+        "negative seed",
+        ["--seed", "-1"],
+        {},
+        2,
+        "face-filter demo: error: argument --seed: expected an integer >= 0, got '-1'",
+    ),
+    # beyond publisher_node's bounds: they failed only once three nodes were up
+    (
+        "seed beyond int32",
+        ["--seed", "9" * 23],
+        {},
+        2,
+        "face-filter demo: error: --seed must be <= 2147483647",
+    ),
+    (
+        "rate scale 1e308",
+        ["--rate-scale", "1e308"],
+        {},
+        2,
+        "face-filter demo: error: --rate-scale must be <= 1000, got 1e+308",
+    ),
     (
         "user 0",
         ["--user", "0"],

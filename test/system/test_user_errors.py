@@ -292,6 +292,29 @@ ROWS = [
         2,
         "face-filter: error: the following arguments are required: a subcommand (dataset,",
     ),
+    # an absurd range was built whole (a MemoryError); a negative seed gave numpy's text
+    (
+        "users-1-1000000000",
+        ["experiment", "--case", "deterministic", "--users", "1-1000000000"],
+        None,
+        2,
+        "face-filter experiment: error: argument --users: expected numbers up to 100000, "
+        "got '1-1000000000'",
+    ),
+    (
+        "seed-negative-experiment",
+        ["experiment", "--case", "stochastic", "--seed", "-5"],
+        None,
+        2,
+        "face-filter experiment: error: argument --seed: expected an integer >= 0, got '-5'",
+    ),
+    (
+        "seed-negative-dataset",
+        ["dataset", "generate", "--seed", "-5"],
+        None,
+        2,
+        "face-filter dataset generate: error: argument --seed: expected an integer >= 0, got '-5'",
+    ),
     (
         "dataset-generate-users-0",
         ["dataset", "generate", "--users", "0"],

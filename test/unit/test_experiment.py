@@ -245,6 +245,10 @@ def test_mse_figure_grid_is_sized_to_the_users(small_db, tmp_path):
         ("a-b", "expected 1-based numbers like 1-8 or 1,3,5, got 'a-b'"),
         ("0-3", "expected 1-based numbers like 1-8 or 1,3,5, got '0-3'"),
         ("", "expected 1-based numbers like 1-8 or 1,3,5, got ''"),
+        ("5-3", "expected 1-based numbers like 1-8 or 1,3,5, got '5-3'"),
+        # refused before the list is built: it was a MemoryError
+        ("1-1000000000", "expected numbers up to 100000, got '1-1000000000'"),
+        ("2,100001", "expected numbers up to 100000, got '2,100001'"),
     ],
 )
 def test_parse_range_rejects_with_the_text_as_typed(text, message):
