@@ -156,6 +156,8 @@ def inputs(tmp_path_factory) -> Path:
         (root / name).mkdir()
         _write_with_mcap(root / name / f"{name}.mcap", **options)
     _write_with_mcap(root / "no_slash.mcap", topics=(TRUTH[1:], MEASURED[1:]))
+    (root / "junk.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 8)
+    (root / "empty.mcap").write_bytes(b"")
     every = set(range(FRAMES))
     _write_messages(root / "all_bad_stamps.mcap", _restamped(every, nanosec=1_500_000_000))
     _write_messages(root / "some_bad_stamps.mcap", _restamped({0, 1, 2, 3}, nanosec=10**9))
@@ -240,6 +242,40 @@ def _scored_frames(count: int) -> Callable[[str, Path], None]:
 
 
 ROWS = [
+    # the MCAP magic then junk: bag info reported a bag of 0 messages with exit code 0
+    *[
+        Row(
+            f"{' '.join(args[:2]).replace(' {in}', '')} on the MCAP magic followed by junk",
+            "junk.mcap",
+            args,
+            2,
+            rf"face-filter {args[0]}: error: .*junk\.mcap is not an MCAP file: the magic is "
+            "followed by byte 0x00, not a header record$",
+        )
+        for args in (
+            ("bag", "info", "{in}"),
+            ("analyze", "{in}", "--out", "{out}"),
+            ("bag", "recover", "{in}", "--out", "{out}"),
+        )
+    ],
+    # a 0-byte file: recover wrote an empty bag with exit code 0, which info and analyze refused
+    *[
+        Row(
+            f"{' '.join(args[:2]).replace(' {in}', '')} on a 0-byte file",
+            "empty.mcap",
+            args,
+            2,
+            rf"face-filter {args[0]}: error: .*empty\.mcap{tail}",
+        )
+        for args, tail in (
+            (("bag", "info", "{in}"), r" is empty \(0 bytes\), not an MCAP file$"),
+            (("analyze", "{in}", "--out", "{out}"), r" is empty \(0 bytes\), not an MCAP file$"),
+            (
+                ("bag", "recover", "{in}", "--out", "{out}"),
+                r": nothing to recover \(empty\.mcap 0",
+            ),
+        )
+    ],
     # an OverflowError traceback (numpy's int64) before the ground truth's count was checked
     # (the scorer refuses such numbers too, when called from Python)
     Row(

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from example_counts import PROPERTY_EXAMPLES
+from mcap.reader import make_reader
 from rclpy.serialization import serialize_message
 from rosbags.highlevel import AnyReader
 
@@ -175,22 +176,64 @@ def test_a_recovery_that_fails_midway_leaves_no_out_folder(reference_bag, tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bag"]
 
 
-def test_corrupt_chunk_stops_the_prefix_there(reference_bag, tmp_path):
-    folder, written = reference_bag
-    damaged = tmp_path / "bag"
-    shutil.copytree(folder, damaged)
-    mcap = next(damaged.glob("*.mcap"))
-    data = bytearray(mcap.read_bytes())
-    data[len(data) // 2] ^= 0xFF  # inside a chunk: its CRC fails
-    mcap.write_bytes(bytes(data))
-    report = recover_bag(damaged, tmp_path / "out")
-    assert any("corrupt" in reason or "crc" in reason.lower() for reason in report.stop_reasons), (
-        report
-    )
-    got = read_with_rosbags(tmp_path / "out")
-    assert 0 < len(got) < len(written) and [m[2] for m in got] == [
-        m[2] for m in written[: len(got)]
+def chunk_spans(mcap: Path) -> list[tuple[int, int, int, int]]:
+    """(start, end, first and last log time) of each chunk, from the undamaged file's chunk
+    index (mcap's reader), in file order."""
+    with mcap.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    return [
+        (
+            c.chunk_start_offset,
+            c.chunk_start_offset + c.chunk_length,
+            c.message_start_time,
+            c.message_end_time,
+        )
+        for c in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
     ]
+
+
+def messages_outside(written, spans, lost: list[bool]):
+    """The written messages whose chunk is not ``lost`` (a chunk holds the messages of its
+    log-time span: the times only grow, one flush a chunk)."""
+    gone = [(t0, t1) for (_, _, t0, t1), hit in zip(spans, lost) if hit]
+    return [m for m in written if not any(t0 <= m[1] <= t1 for t0, t1 in gone)]
+
+
+# (case, where: the file's middle or a chunk's first byte, bytes overwritten, fill)
+DAMAGE = [
+    ("a flipped byte inside a chunk (its CRC fails)", "middle", 1, "flip"),
+    ("4 kB of zeros in the middle", "middle", 4096, "zeros"),
+    ("4 kB of random bytes on a chunk's opcode (its framing gone)", "chunk start", 4096, "random"),
+]
+
+
+@pytest.mark.parametrize(
+    "where, length, fill", [d[1:] for d in DAMAGE], ids=[d[0] for d in DAMAGE]
+)
+def test_damage_in_the_middle_costs_only_the_chunks_it_touches(tmp_path, where, length, fill):
+    """Recovery resynchronises past the damage, as mcap recover does (it kept only the prefix
+    before the first corrupt chunk: 945 of 2100 messages after a 4 kB overwrite). The bound is
+    from the undamaged file's chunk index: every message of a chunk the damage does not touch."""
+    folder = tmp_path / "bag"
+    written = write_bag(folder, chunks=100, per_chunk=20)
+    mcap = next(folder.glob("*.mcap"))
+    spans = chunk_spans(mcap)
+    data = bytearray(mcap.read_bytes())
+    at = len(data) // 2 if where == "middle" else spans[len(spans) // 2][0]
+    rng = random.Random(at)
+    if fill == "flip":
+        data[at] ^= 0xFF
+    else:
+        data[at : at + length] = bytes(length) if fill == "zeros" else rng.randbytes(length)
+    mcap.write_bytes(bytes(data))
+    lost = [start < at + length and at < end for start, end, _, _ in spans]
+    expected = messages_outside(written, spans, lost)
+    assert 0 < sum(lost) <= 2 and len(written) > 2000
+    report = recover_bag(folder, tmp_path / "out")
+    assert any("skipped bytes" in reason for reason in report.stop_reasons), report
+    got = read_with_rosbags(tmp_path / "out")
+    assert [m[2] for m in got] == [m[2] for m in sorted(expected, key=lambda m: m[1])]
+    assert report.messages == len(expected) >= len(written) - 2 * 21
 
 
 def test_complete_bag_and_bad_inputs(reference_bag, tmp_path):

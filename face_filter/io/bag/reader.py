@@ -249,15 +249,42 @@ def mcap_files_in(folder: Path) -> list[Path]:
     return files
 
 
+# An MCAP header record holds two short strings (profile, library): a longer one is not a header.
+MAX_HEADER_LENGTH = 1 << 20
+
+
 def open_mcap(path: Path) -> IO[bytes]:
-    """Open an MCAP file for reading after checking its magic bytes."""
+    """Open an MCAP file for reading after checking its magic bytes and that a header record
+    follows them (opcode 0x01, a length a header can have); a file cut inside either passes (a
+    killed writer's), BagError otherwise: a file of the magic then junk is not an MCAP file, which
+    ``bag info`` reported as a complete-looking bag of 0 messages."""
     try:
         stream = path.open("rb")
     except OSError as err:
-        raise BagError(f"cannot open {path}: {err}") from None
-    if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+        raise BagError(f"cannot open {path}: {err.strerror or err}") from None
+    head = stream.read(len(MCAP_MAGIC) + 9)
+    magic, opcode, length = head[:8], head[8:9], head[9:17]
+    problem = ""
+    if not head:
+        problem = "is empty (0 bytes), not an MCAP file"
+    elif not MCAP_MAGIC.startswith(magic):
+        problem = "is not an MCAP file (bad magic)"
+    elif len(magic) < len(MCAP_MAGIC):
+        problem = f"has {len(head)} bytes, cut inside the MCAP magic: nothing to read"
+    elif opcode and opcode != b"\x01":
+        problem = (
+            f"is not an MCAP file: the magic is followed by byte 0x{opcode[0]:02x}, "
+            "not a header record"
+        )
+    elif len(length) == 8 and int.from_bytes(length, "little") > MAX_HEADER_LENGTH:
+        problem = (
+            "is not an MCAP file: the magic is followed by no header record "
+            "(a length beyond any header's)"
+        )
+    if problem:
         stream.close()
-        raise BagError(f"{path} is not an MCAP file (bad magic)")
+        raise BagError(f"{path} {problem}")
+    stream.seek(len(MCAP_MAGIC))
     return stream
 
 

@@ -1,10 +1,12 @@
-"""``face-filter bag recover``: rewrite the readable prefix of a damaged bag as a complete one.
+"""``face-filter bag recover``: rewrite what is readable of a damaged bag as a complete bag.
 
 A writer that is killed (SIGKILL, power loss, a full disk) leaves an MCAP file without its summary
 and footer, often cut inside a chunk, and a ``metadata.yaml`` from its last flush (or none).
-``rosbags`` and ``ros2 bag`` refuse such a file ("File end magic is invalid"). Recovery walks the
-file's top-level records from the start, keeps every schema, channel and message up to the first
-record that is cut short or fails its CRC (the readable prefix; nothing after it is trusted), and
+``rosbags`` and ``ros2 bag`` refuse such a file ("File end magic is invalid"); bad bytes in the
+middle (a disk, a copy) leave a chunk that fails its CRC or records that cannot be framed.
+Recovery walks the file's top-level records from the start and keeps every schema, channel and
+message it can read, past damage as ``mcap recover`` does (:mod:`face_filter.io.bag.resync`: a
+chunk that fails is skipped, reading resumes at the next whole chunk that passes its CRC), and
 writes them through :class:`~face_filter.io.bag.Rosbag2Writer` into a fresh, complete MCAP
 (summary, statistics, chunk indexes, footer) with a new ``metadata.yaml`` whose counts are the
 recovered messages. Schemas (type definitions), channel metadata (offered QoS, type hash), log and
@@ -29,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.records import Channel, Chunk, Message, Schema
+from mcap.records import Channel, Message, Schema
 
 from face_filter.io.bag.metadata import (
     FileSpan,
@@ -41,15 +43,14 @@ from face_filter.io.bag.metadata import (
 )
 from face_filter.io.bag.reader import (
     MCAP_MAGIC,
-    Walk,
     describe_bag,
     folder_metadata,
     mcap_files,
     mcap_files_in,
     open_mcap,
     read_summary,
-    records_in,
 )
+from face_filter.io.bag.resync import scan_records
 from face_filter.io.bag.schema import BagError, MessageSchema
 from face_filter.io.bag.writer import Rosbag2Writer
 
@@ -86,7 +87,11 @@ class _Prefix:
 
 
 def _readable_prefix(path: Path) -> _Prefix:
-    """Every record of ``path`` up to its data end or its first unreadable record."""
+    """Every readable record of ``path`` up to its data end, past damage: a chunk that fails is
+    skipped, and after bytes that cannot be framed reading resumes at the next whole chunk
+    (:func:`face_filter.io.bag.resync.scan_records`, as ``mcap recover`` does). The channels and
+    schemas of a summary that is still readable are kept too, for the messages whose channel
+    record was in a damaged chunk."""
     prefix = _Prefix()
     head = path.read_bytes()[:_MAGIC_SIZE] if path.stat().st_size < _MAGIC_SIZE else b""
     if path.stat().st_size < _MAGIC_SIZE and MCAP_MAGIC.startswith(head):
@@ -97,31 +102,24 @@ def _readable_prefix(path: Path) -> _Prefix:
         return prefix
     with open_mcap(path) as stream:
         size = stream.seek(0, os.SEEK_END)
-        _, _, summary_problem = read_summary(stream)
-        walk = Walk(stream, size)
-        for offset, end, record in walk:
-            if isinstance(record, Chunk):
-                try:
-                    records = records_in(stream, offset, end, path)
-                except BagError as err:
-                    prefix.stop_reason = str(err)
-                    return prefix
-            else:
-                records = [record]
-            for item in records:
-                if isinstance(item, Schema):
-                    prefix.schemas[item.id] = item
-                elif isinstance(item, Channel):
-                    prefix.channels[item.id] = item
-                elif isinstance(item, Message):
-                    prefix.messages.append(item)
-            prefix.end_offset = end
-    if not walk.ended:
-        prefix.stop_reason = walk.stop_reason
+        _, summary, summary_problem = read_summary(stream)
+        scan = scan_records(stream, size)
+    prefix.schemas, prefix.channels, prefix.messages = scan.schemas, scan.channels, scan.messages
+    if summary is not None:
+        for schema_id, schema in summary.schemas.items():
+            prefix.schemas.setdefault(schema_id, schema)
+        for channel_id, channel in summary.channels.items():
+            prefix.channels.setdefault(channel_id, channel)
+    prefix.end_offset = scan.end_offset
+    reasons = [
+        f"skipped bytes {d.start}..{d.end} ({d.reason})" for d in scan.damage if d.end < size
+    ]
+    if not scan.ended:
+        reasons.append(scan.stop_reason)
     elif summary_problem:
-        prefix.stop_reason = f"data end reached, but the summary is unusable: {summary_problem}"
-    else:
-        prefix.complete = True
+        reasons.append(f"data end reached, but the summary is unusable: {summary_problem}")
+    prefix.stop_reason = "; ".join(reasons)
+    prefix.complete = not reasons
     return prefix
 
 
@@ -176,6 +174,12 @@ def recover_bag(
     if out is not None and Path(out).exists():
         raise FileExistsError(f"{out} exists; choose a new folder for the recovered bag")
     prefixes = [_readable_prefix(file) for file in files]
+    if all(p.end_offset == 0 for p in prefixes) and not _stale_topics(path):
+        sizes = ", ".join(f"{f.name} {f.stat().st_size} bytes" for f in files)
+        raise BagError(
+            f"{path}: nothing to recover ({sizes}, cut before the MCAP header, and no "
+            "metadata.yaml names the topics)"
+        )
     report = RecoveryReport(
         path=path,
         output=None,
@@ -237,6 +241,11 @@ def _rebuild_metadata(folder: Path, files: list[Path], report: RecoveryReport) -
         t["topic_metadata"]["name"]: t["message_count"]
         for t in metadata["topics_with_message_count"]
     }
+
+
+def _stale_topics(path: Path) -> list[Any]:
+    """The topics the folder's last flushed metadata.yaml lists ([] for none or no file)."""
+    return list(_stale_metadata(path).get("topics_with_message_count") or [])
 
 
 def _stale_metadata(path: Path) -> dict[str, Any]:
