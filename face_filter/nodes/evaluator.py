@@ -286,9 +286,10 @@ class EvaluatorNode(Node):
         self.get_logger().error(f"cannot write {self.out_dir / output}: {reason}; {consequence}")
 
     def _seal_bag(self) -> None:
-        """After a failed write the bag has no summary (and may end in a torn chunk): rewrite
-        what it holds up to the failure as a complete bag (``face-filter bag recover``, in place:
-        the original is kept as ``*.mcap.damaged``)."""
+        """After a failed write the writer closed the bag at its last flush that reached the
+        disk; if even that found no room, rewrite what the file holds as a complete bag
+        (``face-filter bag recover``, in place: the original kept as ``*.mcap.damaged``; a bag
+        that is complete is left alone)."""
         folder = self.out_dir / "bag"
         try:
             report = recover_bag(folder)

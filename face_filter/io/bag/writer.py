@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import importlib.metadata
 import os
+import struct
 import threading
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from mcap.opcode import Opcode
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from face_filter.io.bag.metadata import (
@@ -41,6 +44,19 @@ def _package_version() -> str:
         return "unknown"
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+# What closes a file without a summary: DataEnd (no data CRC), a Footer pointing at no summary
+# section, the closing magic. Readers then scan the data section (the MCAP specification allows a
+# file without summary; rosbags, mcap and this package read it).
+SUMMARYLESS_END = (
+    bytes([Opcode.DATA_END])
+    + struct.pack("<QI", 4, 0)
+    + bytes([Opcode.FOOTER])
+    + struct.pack("<QQQI", 20, 0, 0, 0)
+    + MCAP_MAGIC
+)
+
+
 class Rosbag2Writer:
     """Write a rosbag2 folder ``folder/`` holding ``<folder name>_0.mcap`` and ``metadata.yaml``.
 
@@ -50,6 +66,13 @@ class Rosbag2Writer:
     (no summary) is still read by :func:`iter_bag_messages`. ``close()`` writes the summary and the
     final metadata; use the writer as a context manager. Raises FileExistsError if ``folder``
     exists, as rosbag2 does.
+
+    A write that fails (a full disk, a file-size limit: an OSError from ``write``, ``flush`` or the
+    background flush) ends the recording: later ``write`` calls raise BagError, and ``close()``
+    cuts the file back to the end of the last flush that reached the disk, closes it there
+    without a summary (:data:`SUMMARYLESS_END`, 50 bytes, which fit in the space the cut frees)
+    and writes that flush's ``metadata.yaml``, so the bag is readable with every message flushed
+    before the failure; it then raises BagError naming the failure.
     """
 
     def __init__(self, folder: str | os.PathLike[str], *, flush_period_s: float = 0.5) -> None:
@@ -65,11 +88,16 @@ class Rosbag2Writer:
         )
         self._topics: dict[str, TopicEntry] = {}
         self._schema_ids: dict[str, int] = {}
+        # What was registered, for the empty file a failure before any flush leaves
+        self._schemas: dict[str, MessageSchema] = {}
+        self._channels: list[tuple[str, str, str, dict[str, str]]] = []
         self._first_time_ns: int | None = None
         self._last_time_ns = 0
         self._dirty = True
         self._closed = False
-        self._background_error: OSError | None = None
+        self._background_error: OSError | None = None  # the first failed write, any thread
+        self._durable_end = 0  # file offset where the last flush that reached the disk ended
+        self._durable_metadata: dict[str, Any] | None = None  # that flush's metadata.yaml
         self._lock = threading.Lock()  # guards the MCAP writer and the counts; held briefly
         self._io_lock = threading.Lock()  # serialises flush() and close(); held across fsync
         self._stop = threading.Event()
@@ -116,12 +144,15 @@ class Rosbag2Writer:
                 self._schema_ids[type_name] = self._writer.register_schema(
                     type_name, schema.encoding, schema.data
                 )
+                self._schemas[type_name] = schema
+            channel_metadata = {
+                "offered_qos_profiles": offered_qos_profiles,
+                "topic_type_hash": type_hash,
+            }
             channel_id = self._writer.register_channel(
-                name,
-                serialization_format,
-                self._schema_ids[type_name],
-                {"offered_qos_profiles": offered_qos_profiles, "topic_type_hash": type_hash},
+                name, serialization_format, self._schema_ids[type_name], channel_metadata
             )
+            self._channels.append((name, serialization_format, type_name, channel_metadata))
             self._topics[name] = TopicEntry(
                 type_name, serialization_format, qos_profiles, type_hash, channel_id
             )
@@ -136,12 +167,16 @@ class Rosbag2Writer:
             info = self._topics.get(topic)
             if info is None:
                 raise BagError(f"topic {topic!r} was not added")
-            self._writer.add_message(
-                info.channel_id,
-                log_time=log_time_ns,
-                data=cdr_bytes,
-                publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
-            )
+            try:
+                self._writer.add_message(
+                    info.channel_id,
+                    log_time=log_time_ns,
+                    data=cdr_bytes,
+                    publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+                )
+            except OSError as err:  # a chunk that no longer fits: the recording ends here
+                self._background_error = err
+                raise BagError(f"cannot write {self.mcap_path}: {err.strerror or err}") from err
             info.message_count += 1
             if self._first_time_ns is None or log_time_ns < self._first_time_ns:
                 self._first_time_ns = log_time_ns
@@ -149,16 +184,27 @@ class Rosbag2Writer:
             self._dirty = True
 
     def flush(self) -> None:
-        """Finish the open chunk, push it to disk (flush + fsync), then rewrite metadata.yaml."""
+        """Finish the open chunk, push it to disk (flush + fsync), then rewrite metadata.yaml.
+        BagError if the data cannot be written (the recording ends: class docstring)."""
         with self._io_lock:
             with self._lock:
-                if self._closed:
+                if self._closed or self._background_error is not None:
                     return
-                self._writer.flush()  # mcap >= 1.6: finalises the chunk in progress
-                metadata = self._metadata() if self._dirty else None
+                dirty, metadata = self._dirty, self._metadata()
+                try:
+                    self._writer.flush()  # mcap >= 1.6: finalises the chunk in progress
+                except OSError as err:
+                    self._background_error = err
+                    raise BagError(f"cannot write {self.mcap_path}: {err.strerror}") from err
                 self._dirty = False
-            os.fsync(self._file.fileno())
-            if metadata is not None:
+                end = self._file.tell()
+            try:
+                os.fsync(self._file.fileno())
+            except OSError as err:
+                self._background_error = err
+                raise BagError(f"cannot write {self.mcap_path}: {err.strerror}") from err
+            self._durable_end, self._durable_metadata = end, metadata
+            if dirty:
                 write_metadata_yaml(self.folder, metadata)
 
     def close(self) -> None:
@@ -169,29 +215,96 @@ class Rosbag2Writer:
             if self._closed:
                 return
             self._closed = True
-            metadata = self._metadata()
-            self._writer.add_metadata("rosbag2", {"serialized_metadata": dump_yaml(metadata)})
-            self._writer.finish()
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
-            write_metadata_yaml(self.folder, metadata)
+            if self._background_error is None:
+                metadata = self._metadata()
+                try:
+                    self._writer.add_metadata(
+                        "rosbag2", {"serialized_metadata": dump_yaml(metadata)}
+                    )
+                    self._writer.finish()
+                    self._file.flush()
+                    os.fsync(self._file.fileno())
+                    self._file.close()
+                    write_metadata_yaml(self.folder, metadata)
+                except OSError as err:
+                    self._background_error = err
+            if self._background_error is not None:
+                self._close_at_the_last_flush()
         if self._background_error is not None:
-            raise BagError("a background flush failed") from self._background_error
+            err = self._background_error
+            kept = (self._durable_metadata or {}).get("message_count", 0)
+            raise BagError(
+                f"cannot write {self.mcap_path}: {err.strerror or err}; the bag was closed with "
+                f"the {kept} messages flushed before"
+            ) from err
+
+    def _close_at_the_last_flush(self) -> None:
+        """After a failed write: cut the file back to the last flush that reached the disk, close
+        it there without a summary and write that flush's metadata.yaml (class docstring). The
+        buffered writer's pending bytes go to /dev/null: its file descriptor is replaced first."""
+        fd = self._file.fileno()
+        try:
+            os.ftruncate(fd, self._durable_end)
+            if self._durable_end:
+                os.pwrite(fd, SUMMARYLESS_END, self._durable_end)
+            else:  # nothing reached the disk: an empty but valid MCAP file
+                os.pwrite(fd, self._empty_mcap(), 0)
+            os.fsync(fd)
+        except OSError:
+            pass  # no room even for 50 bytes: the file ends at the last flush, for bag recover
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, fd)
+        finally:
+            os.close(null)
+        try:
+            self._file.close()
+        except OSError:
+            pass
+        if self._durable_metadata is None:  # the topics, with no message
+            topics = {name: replace(t, message_count=0) for name, t in self._topics.items()}
+            self._durable_metadata = bagfile_information(
+                topics, [FileSpan(self.mcap_path.name, None, None, 0)]
+            )
+        try:
+            write_metadata_yaml(self.folder, self._durable_metadata)
+        except OSError:
+            pass  # the metadata.yaml of an earlier flush stays
+
+    def _empty_mcap(self) -> bytes:
+        """A complete MCAP file of this bag's schemas and channels and no message."""
+        import io
+
+        buffer = io.BytesIO()
+        writer = Writer(buffer, compression=CompressionType.NONE)
+        writer.start(profile="ros2", library=f"face_filter {_package_version()}")
+        ids = {
+            name: writer.register_schema(name, schema.encoding, schema.data)
+            for name, schema in self._schemas.items()
+        }
+        for topic, encoding, type_name, metadata in self._channels:
+            writer.register_channel(topic, encoding, ids[type_name], metadata)
+        writer.finish()
+        return buffer.getvalue()
 
     def _check_open(self) -> None:
         """Raise BagError if the writer is closed or its background flush failed."""
         if self._closed:
             raise BagError(f"bag {self.folder} is closed")
         if self._background_error is not None:
-            raise BagError("a background flush failed") from self._background_error
+            err = self._background_error
+            raise BagError(
+                f"cannot write {self.mcap_path}: {err.strerror or err}; recording stopped"
+            ) from err
 
     def _flush_periodically(self, period_s: float) -> None:
         """Background loop: flush every ``period_s`` until closed; keeps the first I/O error."""
         while not self._stop.wait(period_s):
             try:
                 self.flush()
-            except OSError as err:
+            except BagError:  # flush() kept the error: write() and close() report it
+                return
+            except OSError as err:  # metadata.yaml could not be written
                 self._background_error = err
                 return
 
