@@ -19,7 +19,8 @@ import json, resource, signal, sys
 from face_filter.io.bag import BagError, Rosbag2Writer
 limit, per_flush, messages = (int(v) for v in sys.argv[2:5])
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+if limit:  # 0: no limit (the disk's size is the limit)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 written, error, closed = 0, "", ""
 writer = Rosbag2Writer(sys.argv[1], flush_period_s=3600.0)
 writer.add_topic("/t", "std_msgs/msg/String")
@@ -71,3 +72,32 @@ def test_the_bag_is_closed_at_the_last_flush(tmp_path, limit, per_flush, message
     info = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert info["message_count"] == kept
     assert (folder / "bag_0.mcap").stat().st_size <= limit
+
+
+def test_a_full_disk_closes_the_bag_at_the_last_flush(tmp_path):
+    """The same on a 64 kB tmpfs (root: a private mount namespace), where metadata.yaml runs out
+    of room too."""
+    import os
+    import shutil
+
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("a tmpfs needs root and unshare(1)")
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    script = 'mount -t tmpfs -o size=64k tmpfs "$0"'
+    copy = tmp_path / "copy"  # the bag copied out before the mount namespace goes
+    runner = f'{sys.executable} -c "$2" "$0/bag" 0 5 1000; cp -r "$0/bag" "$1"'
+    done = subprocess.run(
+        ["unshare", "-m", "sh", "-c", f"{script} && {runner}", str(disk), str(copy), CHILD],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    assert result["error"] == "BagError" and "No space left on device" in result["closed"]
+    kept = int(result["closed"].split("closed with the ")[1].split()[0])
+    with AnyReader([copy]) as reader:
+        got = [(t, bytes(raw)) for _, t, raw in reader.messages()]
+    assert len(got) == kept > 0 and kept % 5 == 0
+    assert got == [(1000 + k, bytes([k % 256]) * 1000) for k in range(kept)]

@@ -129,13 +129,18 @@ def bagfile_information(topics: dict[str, TopicEntry], files: list[FileSpan]) ->
 
 
 def write_metadata_yaml(folder: Path, metadata: dict[str, Any]) -> None:
-    """Replace ``folder/metadata.yaml`` atomically (temp file, fsync, rename)."""
+    """Replace ``folder/metadata.yaml`` atomically (temp file, fsync, rename); a write that fails
+    (a full disk) leaves the previous one and no temp file."""
     final = folder / "metadata.yaml"
     temp = final.with_suffix(".yaml.tmp")
-    with temp.open("w") as stream:
-        stream.write(dump_yaml({"rosbag2_bagfile_information": metadata}))
-        stream.flush()
-        os.fsync(stream.fileno())
+    try:
+        with temp.open("w") as stream:
+            stream.write(dump_yaml({"rosbag2_bagfile_information": metadata}))
+            stream.flush()
+            os.fsync(stream.fileno())
+    except OSError:
+        temp.unlink(missing_ok=True)
+        raise
     temp.replace(final)
 
 

@@ -205,7 +205,13 @@ class Rosbag2Writer:
                 raise BagError(f"cannot write {self.mcap_path}: {err.strerror}") from err
             self._durable_end, self._durable_metadata = end, metadata
             if dirty:
-                write_metadata_yaml(self.folder, metadata)
+                try:
+                    write_metadata_yaml(self.folder, metadata)
+                except OSError as err:  # the data is on disk; close() tries metadata.yaml again
+                    self._background_error = err
+                    raise BagError(
+                        f"cannot write {self.folder / 'metadata.yaml'}: {err.strerror}"
+                    ) from err
 
     def close(self) -> None:
         """Write the MCAP summary and the final metadata.yaml; later calls do nothing."""
@@ -234,8 +240,8 @@ class Rosbag2Writer:
             err = self._background_error
             kept = (self._durable_metadata or {}).get("message_count", 0)
             raise BagError(
-                f"cannot write {self.mcap_path}: {err.strerror or err}; the bag was closed with "
-                f"the {kept} messages flushed before"
+                f"cannot write {err.filename or self.mcap_path}: {err.strerror or err}; the bag "
+                f"was closed with the {kept} messages flushed before"
             ) from err
 
     def _close_at_the_last_flush(self) -> None:
@@ -303,9 +309,6 @@ class Rosbag2Writer:
             try:
                 self.flush()
             except BagError:  # flush() kept the error: write() and close() report it
-                return
-            except OSError as err:  # metadata.yaml could not be written
-                self._background_error = err
                 return
 
     def _metadata(self) -> dict[str, Any]:
