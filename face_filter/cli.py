@@ -54,17 +54,23 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of `face-filter`. Every error is one line on stderr,
     ``face-filter COMMAND: error: ...``: bad input (options, dataset files, an unreadable path)
-    exits 2, an output that cannot be written (OUT, stdout) exits 1."""
+    exits 2, an output that cannot be written (OUT, stdout) exits 1, SIGINT/SIGTERM/SIGHUP exit
+    128 + the signal with one line (``stopped by SIGINT``), OUT as it was."""
     from face_filter.data.upna import DatasetError
     from face_filter.outputs import OutputError
+    from face_filter.tools.processes import Stopped, raise_on_signals, stop_behind
 
     args = build_parser().parse_args(argv)
     prefix = f"face-filter {args.command}: error:"
     try:
-        with marked_stdout():
+        # SIGINT, SIGTERM, SIGHUP unwind the command (an output folder's staging is removed)
+        with raise_on_signals(), marked_stdout():
             code = args.func(args)
             sys.stdout.flush()  # here, not at exit, so that a full stdout is one line too
         return code
+    except Stopped as stop:
+        print(f"face-filter {args.command}: {stop}", file=sys.stderr)
+        return stop.exit_code
     except OutputError as exc:
         print(f"{prefix} {exc}", file=sys.stderr)
         return OUTPUT_ERROR
@@ -76,6 +82,12 @@ def main(argv: list[str] | None = None) -> int:
         if message:
             print(f"{prefix} {message}", file=sys.stderr)
         return code
+    except Exception as exc:  # a signal wrapped by a C extension on its way out (stop_behind)
+        stop = stop_behind(exc)
+        if stop is None:
+            raise
+        print(f"face-filter {args.command}: {stop}", file=sys.stderr)
+        return stop.exit_code
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ from face_filter.io.bag import TopicInfo, describe_bag, iter_bag_messages
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
 from face_filter.outputs import output_folder
 from face_filter.tools.bag_figures import plot_landmark_tracks, plot_mse_over_time
+from face_filter.tools.processes import stop_behind
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 TRUTH_SUFFIX = "landmarks/ground_truth"
@@ -202,7 +203,10 @@ class StreamingScorer:
             msg = deserialize_message(cdr, PointCloud2)
             points_m = cloud_to_points(msg)
             stamp_ns = cloud_stamp_ns(msg)
-        except (MalformedCloudError, RuntimeError, ValueError) as err:
+        except (MalformedCloudError, RuntimeError, ValueError, TypeError) as err:
+            stop = stop_behind(err)
+            if stop is not None:  # a signal inside the deserialiser, not a malformed message
+                raise stop from None
             self._reject(topic, counts, str(err))
             return
         if topic == self.selection.truth:

@@ -454,6 +454,19 @@ class Stopped(BaseException):
         super().__init__(f"stopped by {signal.Signals(signum).name}")
 
 
+def stop_behind(exc: BaseException) -> Stopped | None:
+    """The :class:`Stopped` that ``exc`` was raised from, if any: a signal that arrived inside a
+    C extension's callback into Python (rclpy's deserialisation calls message setters) comes out
+    wrapped, as pybind11's TypeError "Unable to convert function return value"."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, Stopped):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
 _deferred: list[int] | None = None
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -634,3 +635,50 @@ def test_os_error_row(inputs: Path, tmp_path: Path, args, how, code, stderr) -> 
         assert (tmp_path / "out" / "summary.json").is_file()
     else:
         assert not (tmp_path / "out").exists()
+
+
+@pytest.fixture(scope="module")
+def long_bag(tmp_path_factory) -> Path:
+    """A bag that takes analyze several seconds (30000 messages): time to signal it mid-way."""
+    folder = tmp_path_factory.mktemp("long") / "bag"
+    points = np.random.default_rng(0).normal(0.0, 0.05, (N_LANDMARKS, 3))
+    with Rosbag2Writer(folder, flush_period_s=3600.0) as writer:
+        for topic in (TRUTH, MEASURED):
+            writer.add_topic(topic, CLOUD)
+        for k in range(15_000):
+            for offset, topic in enumerate((TRUTH, MEASURED)):
+                cloud = landmarks_to_cloud(points + offset * 1e-3, 10**9 + k * 10**7, "cam")
+                writer.write(topic, serialize_message(cloud), 10**9 + k * 10**7 + offset)
+    return folder
+
+
+@pytest.mark.parametrize(
+    "sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name
+)
+def test_a_stop_signal_mid_analysis_is_one_line_and_leaves_no_staging(long_bag, tmp_path, sig):
+    """Ctrl-C printed a KeyboardInterrupt traceback; SIGTERM and SIGHUP left the staging folder
+    (``.out.partial-*``) beside OUT. Now: one line, exit code 128 + signal, the folder as it
+    was, also when the signal lands inside rclpy's deserialiser (pybind11 wraps it)."""
+    work = tmp_path / "work"
+    work.mkdir()
+    command = [sys.executable, "-m", "face_filter.cli", "analyze", str(long_bag)]
+    proc = subprocess.Popen(
+        [*command, "--out", str(work / "out")], stderr=subprocess.PIPE, text=True
+    )
+    try:
+        for line in proc.stderr:  # the first progress line: the analysis is under way
+            if line.startswith("analyze: ") and "/30000 messages" in line:
+                break
+        proc.send_signal(sig)
+        rest = proc.stderr.read()
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    lines = [
+        line for line in rest.splitlines() if line.strip() and not line.startswith("analyze:")
+    ]
+    assert lines == [f"face-filter analyze: stopped by {sig.name}"], rest
+    assert code == 128 + sig
+    assert list(work.iterdir()) == []
