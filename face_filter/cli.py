@@ -13,7 +13,6 @@ from face_filter.cli_args import (
     ArgumentParser,
     marked_stdout,
     os_error_line,
-    parse_range,  # noqa: F401 (bench/ scripts import it from here)
 )
 from face_filter.data import command as dataset_command
 from face_filter.detector import command as detect_command

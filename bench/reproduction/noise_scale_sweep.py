@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from face_filter.cli import parse_range
+from face_filter.cli_args import parse_range
 from face_filter.data.sequence import open_database
 from face_filter.research.figures import _user_series
 from face_filter.research.paper import (
