@@ -7,6 +7,8 @@
 - :mod:`~face_filter.io.bag.reader`: :func:`iter_bag_messages` in log-time order and
   :func:`describe_bag`, a cut or damaged file read up to its readable prefix (mcap's
   ``SeekingReader`` and ``StreamReader``);
+- :mod:`~face_filter.io.bag.resync`: an MCAP file's records read past damage (skipping the
+  damaged chunks, resuming at the next whole chunk), for recovery;
 - :mod:`~face_filter.io.bag.recover`: ``face-filter bag recover``, a killed writer's bag
   rewritten whole.
 
