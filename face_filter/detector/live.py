@@ -12,7 +12,8 @@ frame order, and nothing else to stdout:
 - ``--source stdin``: ``IMAGE`` records read from stdin, each answered with the ``FACES`` record
   of the same stamp; exit status 0 when stdin closes.
 
-A frame on which the face mesh raises is answered with status ``STATUS_FAILED`` and no face (the
+SIGINT is ignored (the node, which gets the same Ctrl-C, ends the child). A frame on which the
+face mesh raises is answered with status ``STATUS_FAILED`` and no face (the
 stream goes on). A source that cannot be opened is exit status 2 with one line on stderr.
 """
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import time
 from collections.abc import Iterator
@@ -90,6 +92,9 @@ def frames_of(source: str, rate_scale: float, stdin) -> Iterator[tuple[int, np.n
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # Ctrl-C reaches the whole process group: the node stops this child itself (stdin closed,
+    # SIGTERM), so a SIGINT here would only add a traceback and a race with the node's shutdown.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ info lines
     from face_filter.detector.mesh import FaceMeshDetector
 

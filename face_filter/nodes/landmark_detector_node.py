@@ -7,15 +7,29 @@ bgr8, rgba8, bgra8, mono8). For each frame it publishes, stamped with the frame'
 camera: the node clock at the first frame plus the frame's time from the first; topic: the
 image's own stamp):
 
-- ``/camera/camera_info`` (``camera_info_topic``): sensor_msgs/CameraInfo, the intrinsics used;
 - for every open face id ``<id>`` (``face_filter.detector.association``: ids ``f00000``, … by
   nearest centroid within ``gate`` × the face's size, closed after ``max_missed`` frames unseen),
   ``<faces_namespace>/<id>/landmarks/measured`` (PointCloud2 FLOAT32 x, y, z, metres, optical
   frame ``frame_id``; all-NaN in a frame where the open face was not seen) and
   ``.../landmarks/measured_2d`` (FLOAT32 u, v, pixels), the ``layout``'s points measured by
-  ``face_filter.detector.geometry.measure`` (face-size depth prior ``ipd_m``; intrinsics from
-  ``camera_info_file``, ``fov_deg`` or f = image width);
-- ``<faces_namespace>/tracked`` (hri_msgs/IdsList: the open ids) when ``hri_msgs`` imports.
+  ``face_filter.detector.geometry.measure`` (face-size depth prior ``ipd_m``);
+- ``<faces_namespace>/tracked`` (hri_msgs/IdsList: the open ids) when ``hri_msgs`` imports;
+- a CameraInfo (the intrinsics used) only where nobody else does (``publish_camera_info``).
+
+The camera (image_transport's convention): its CameraInfo is ``camera_info_topic``, by default
+the sibling of ``image_topic`` (``/camera/image_raw`` → ``/camera/camera_info``). With ``topic``
+the node reads the camera's CameraInfo there and measures with its K (``camera_info_file`` or
+``fov_deg``, when given, override it; f = image width is the last fallback, said in one line, as
+is a CameraInfo whose size is not the image's); it publishes none of its own unless
+``publish_camera_info`` is ``always`` (then on ``~/camera_info``, never beside the camera's).
+With a file or ``camera:N`` the node is the camera: ``auto`` publishes the intrinsics it used on
+``camera_info_topic``, so head_pose_node finds them where it looks by default.
+
+Images: sensor-data QoS by default (``image_qos_reliability`` best_effort, which matches reliable
+and best-effort cameras; ``image_qos_depth`` 1), and the newest frame wins
+(:class:`~face_filter.nodes.detector_support.LatestFrame`: one image waits, one is in the face
+mesh; older ones are dropped and counted). /diagnostics (every ``diagnostics_period_s``): image
+and frame rates, drops, face-mesh time, faces per frame, the intrinsics' source.
 
 The messages are the bytes the bag writer writes (the same functions of
 ``face_filter.detector.command``), so a bag of ``face-filter detect`` and this node's stream of the
@@ -30,11 +44,12 @@ environment has no rclpy (``make detector`` installs no ROS: importing it there 
 so what the split buys is one numpy for all of face_filter's ROS code and a face mesh whose crash
 (a C++ abort inside MediaPipe) ends the child, not the node. The child streams framed records
 (``face_filter.detector.framing``) over a pipe; for the ``topic`` source the node sends it the
-images over its stdin, keeping at most two in flight (newer ones are dropped and counted while
-the face mesh is busy). A bad image is skipped with a throttled warning; a child that
+images over its stdin, one at a time. Its stderr is logged (MediaPipe's chatter at DEBUG). A bad
+image is skipped with a throttled warning; a child that
 dies is reported and restarted up to ``max_restarts`` times, after which the node exits with
 status 1 and one line. A file source ends the node with status 0 once its last frame is
-published and acknowledged.
+published and acknowledged; Ctrl-C ends it quietly (frames the child still answers after the
+context is shut down are not published).
 """
 
 from __future__ import annotations
@@ -48,25 +63,22 @@ import time
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from face_filter.core.layouts import LAYOUTS
-from face_filter.detector.association import DEFAULT_GATE, DEFAULT_MAX_MISSED, FaceAssociator
+from face_filter.detector.association import FaceAssociator
 from face_filter.detector.command import (
-    CAMERA_INFO_TOPIC,
-    DETECTOR_PYTHON_ENV,
     MEASURED,
     MEASURED_2D,
     camera_info_cdr,
     child_environment,
     choose_intrinsics,
-    default_detector_python,
     pixels_cdr,
 )
 from face_filter.detector.framing import (
@@ -77,15 +89,28 @@ from face_filter.detector.framing import (
     encode_image,
     read_record,
 )
-from face_filter.detector.geometry import DEFAULT_IPD_M, intrinsics_from_camera_info, measure
+from face_filter.detector.geometry import measure
+from face_filter.io.diagnostics_cdr import diagnostic_array_cdr
 from face_filter.io.pointcloud_cdr import pointcloud2_cdr
 from face_filter.nodes.common import (
-    ParamSpec,
-    StartupError,
     declare_all,
     landmark_qos,
-    qos_specs,
     run_node,
+)
+from face_filter.nodes.detector_params import (
+    DETECTOR_SPECS,
+    check_camera,
+    check_python,
+    check_source,
+)
+from face_filter.nodes.detector_support import (
+    DetectorHealth,
+    LatestFrame,
+    camera_info_topic_of,
+    child_log_level,
+    describe,
+    image_to_rgb,
+    intrinsics_of_camera_info,
 )
 
 try:  # hri_msgs comes with a ROS4HRI install, not from PyPI
@@ -95,124 +120,10 @@ except ImportError:
 
 NODE_NAME = "landmark_detector_node"
 CHILD_MODULE = "face_filter.detector.live"
-IMAGES_IN_FLIGHT = 2
 SUBSCRIBER_WAIT_S = 30.0
 FINAL_ACK_TIMEOUT_S = 10.0
 CHILD_STOP_S = 3.0
-ENCODINGS = {"rgb8": (3, None), "bgr8": (3, [2, 1, 0]), "rgba8": (4, None)}
-ENCODINGS.update({"bgra8": (4, [2, 1, 0]), "mono8": (1, None)})
-
-DETECTOR_SPECS = (
-    ParamSpec(
-        "source",
-        "camera:0",
-        "Frames from: a video file path, 'camera:N' (OpenCV camera index N), or 'topic' "
-        "(sensor_msgs/Image on image_topic)",
-        read_only=True,
-        constraints="a video file, camera:N or 'topic'",
-    ),
-    ParamSpec(
-        "image_topic", "/camera/image_raw", "Input images with source 'topic'", read_only=True
-    ),
-    ParamSpec(
-        "camera_info_topic",
-        CAMERA_INFO_TOPIC,
-        "Output sensor_msgs/CameraInfo (the intrinsics used), one per frame",
-        read_only=True,
-    ),
-    ParamSpec(
-        "faces_namespace",
-        "/humans/faces",
-        "Prefix of the per-face output topics <faces_namespace>/<id>/landmarks/... (ROS4HRI)",
-        read_only=True,
-    ),
-    ParamSpec(
-        "layout",
-        "upna54",
-        "Which face-mesh points are published: 'upna54' (the filters' 54), 'ros4hri70', "
-        "'mediapipe478'",
-        choices=tuple(sorted(LAYOUTS)),
-        read_only=True,
-    ),
-    ParamSpec(
-        "fov_deg",
-        0.0,
-        "Horizontal field of view, degrees; 0 = camera_info_file or f = image width",
-        low=0.0,
-        high=179.0,
-        read_only=True,
-    ),
-    ParamSpec(
-        "camera_info_file",
-        "",
-        "CameraInfo YAML (camera_calibration) of the camera; empty = fov_deg or f = image width",
-        read_only=True,
-    ),
-    ParamSpec(
-        "ipd_m",
-        DEFAULT_IPD_M,
-        "Interpupillary-distance prior that scales the depth, m",
-        low=0.03,
-        high=0.1,
-        read_only=True,
-    ),
-    ParamSpec(
-        "max_faces", 4, "Most faces the mesh finds in a frame", low=1, high=16, read_only=True
-    ),
-    ParamSpec("static", False, "Detect afresh in every frame (no tracking)", read_only=True),
-    ParamSpec(
-        "gate",
-        DEFAULT_GATE,
-        "Face-id association gate, fraction of the face's bounding-box diagonal",
-        low=0.01,
-        high=10.0,
-        read_only=True,
-    ),
-    ParamSpec(
-        "max_missed",
-        DEFAULT_MAX_MISSED,
-        "Frames without a detection before a face id is closed",
-        low=0,
-        high=100_000,
-        read_only=True,
-    ),
-    ParamSpec(
-        "frame_id", "camera_optical_frame", "header.frame_id of every output", read_only=True
-    ),
-    ParamSpec(
-        "rate_scale",
-        1.0,
-        "A file source plays at this multiple of its frame rate; 0 = as fast as the face mesh",
-        low=0.0,
-        high=100.0,
-        read_only=True,
-    ),
-    ParamSpec(
-        "detector_python",
-        "",
-        f"Python of the detector environment; empty = ${DETECTOR_PYTHON_ENV}, else "
-        ".venv-detector/bin/python of the source checkout (make detector)",
-        read_only=True,
-    ),
-    ParamSpec(
-        "max_restarts",
-        3,
-        "Times a detector child that died is restarted before the node exits",
-        low=0,
-        high=1000,
-        read_only=True,
-    ),
-    ParamSpec(
-        "wait_for_subscribers",
-        0,
-        "Before each output's first message, wait (up to 30 s) until it has this many matched "
-        "subscribers",
-        low=0,
-        high=1000,
-        read_only=True,
-    ),
-    *qos_specs("the inputs and outputs"),
-)
+WARNING_THROTTLE_S = 5.0
 
 
 @dataclass
@@ -227,84 +138,155 @@ class LandmarkDetectorNode(Node):
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         self.values = values = declare_all(self, DETECTOR_SPECS)
-        self.source = _check_source(values["source"])
+        self.source = check_source(values["source"])
+        self._topic = self.source == "topic"
         self._camera = self.source.startswith("camera:")
-        self.python = _check_python(values["detector_python"])
-        self.camera_info, self.camera_info_name = _check_camera(
+        self.python = check_python(values["detector_python"])
+        self.camera_info, self.camera_info_name = check_camera(
             values["camera_info_file"], values["fov_deg"]
+        )
+        self.info_topic = values["camera_info_topic"] or camera_info_topic_of(
+            values["image_topic"]
         )
         self.layout = LAYOUTS[values["layout"]]
         self.qos = landmark_qos(values["qos_reliability"], values["qos_depth"])
         self.associator = FaceAssociator(values["gate"], values["max_missed"])
         self.counts = {"frames": 0, "failed_frames": 0, "bad_images": 0, "dropped_images": 0}
+        self.health = DetectorHealth()
         self.restarts = 0
         self.done = Future()
         self._intrinsics: dict[tuple[int, int], object] = {}
+        self._camera_intrinsics = None  # the camera's CameraInfo (source topic)
+        self._intrinsics_state = ""  # what the last intrinsics line said
+        self.intrinsics_source = ""
         self._faces: dict[str, _FacePublishers] = {}
         self._waited: set[int] = set()
         self._lock = threading.Lock()
         self._ended: queue.Queue[tuple[subprocess.Popen, int, str]] = queue.Queue()
-        self._images: queue.Queue[bytes] | None = None
+        self._slot: LatestFrame | None = None
         self._child: subprocess.Popen | None = None
         self._reader: threading.Thread | None = None
         self._stderr_tail: deque[str] = deque(maxlen=1)
         self._base_ns: int | None = None
         self._stopping = False
-        self.camera_info_pub = self.create_publisher(
-            CameraInfo, values["camera_info_topic"], self.qos
-        )
+        self.camera_info_pub = self._camera_info_publisher(values["publish_camera_info"])
         self.tracked_pub = None
         if IdsList is not None:
             self.tracked_pub = self.create_publisher(
                 IdsList, f"{values['faces_namespace']}/tracked", self.qos
             )
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._wake = self.create_guard_condition(self._on_child_end)
-        if self.source == "topic":
-            self.create_subscription(Image, values["image_topic"], self._on_image, self.qos)
+        if self._topic:
+            image_qos = landmark_qos(values["image_qos_reliability"], values["image_qos_depth"])
+            self.create_subscription(Image, values["image_topic"], self._on_image, image_qos)
+            self.create_subscription(
+                CameraInfo,
+                self.info_topic,
+                self._on_camera_info,
+                landmark_qos(values["image_qos_reliability"], 1),
+            )
+        self.create_timer(values["diagnostics_period_s"], self._publish_diagnostics)
         self._start_child()
+        self.get_logger().info(self._startup_line())
+
+    def _camera_info_publisher(self, mode: str):
+        """The CameraInfo publisher ``publish_camera_info`` asks for (module docstring), or
+        None."""
+        if mode == "never" or (mode == "auto" and self._topic):
+            return None
+        topic = "~/camera_info" if self._topic else self.info_topic
+        return self.create_publisher(CameraInfo, topic, self.qos)
+
+    def _startup_line(self) -> str:
+        """One line: what the node reads and publishes."""
+        v = self.values
+        if self._topic:
+            reads = (
+                f"{v['image_topic']} (Image, {v['image_qos_reliability']}, depth "
+                f"{v['image_qos_depth']}, newest frame wins) and {self.info_topic} (CameraInfo)"
+            )
+        else:
+            reads = self.source
+        outputs = [f"{v['faces_namespace']}/<id>/{MEASURED}", f"{MEASURED_2D}"]
+        if self.tracked_pub is not None:
+            outputs.append(self.tracked_pub.topic_name)
+        if self.camera_info_pub is not None:
+            outputs.append(f"{self.camera_info_pub.topic_name} (CameraInfo)")
+        outputs.append("/diagnostics")
+        if self.camera_info is not None or v["fov_deg"]:
+            intrinsics = self.camera_info_name or f"fov_deg {v['fov_deg']}"
+        elif self._topic:
+            intrinsics = f"the CameraInfo on {self.info_topic} (f = image width until one comes)"
+        else:
+            intrinsics = "f = image width"
+        return (
+            f"reads {reads}; publishes {', '.join(outputs)}; layout {v['layout']}, intrinsics "
+            f"from {intrinsics}"
+        )
 
     # -- the child -------------------------------------------------------------------------
     def _start_child(self) -> None:
-        source = "stdin" if self.source == "topic" else self.source
+        source = "stdin" if self._topic else self.source
         command = [str(self.python), "-m", CHILD_MODULE, "--source", source]
         command += ["--max-faces", str(self.values["max_faces"])]
         command += ["--rate-scale", str(self.values["rate_scale"])]
         command += ["--static"] if self.values["static"] else []
         child = subprocess.Popen(
             command,
-            stdin=subprocess.PIPE if self.source == "topic" else subprocess.DEVNULL,
+            stdin=subprocess.PIPE if self._topic else subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             env=child_environment(),
         )
         self._child, self._base_ns = child, None
+        if self._slot is not None:
+            self._slot.close()
+        self._slot = LatestFrame() if self._topic else None
         errors = threading.Thread(target=self._read_stderr, args=(child,), daemon=True)
         errors.start()
-        self._reader = threading.Thread(target=self._read_faces, args=(child, errors), daemon=True)
+        self._reader = threading.Thread(
+            target=self._read_faces, args=(child, errors, self._slot), daemon=True
+        )
         self._reader.start()
-        if self.source == "topic":
-            self._images = queue.Queue(maxsize=IMAGES_IN_FLIGHT)
+        if self._slot is not None:
             threading.Thread(
-                target=self._write_images, args=(child, self._images), daemon=True
+                target=self._write_images, args=(child, self._slot), daemon=True
             ).start()
 
     def _read_stderr(self, child: subprocess.Popen) -> None:
+        logger = self.get_logger()
         for raw in child.stderr:
             line = raw.decode(errors="replace").strip()
-            if line:
-                self._stderr_tail.append(line)
-                self.get_logger().warning(f"detector: {line}")
+            if not line:
+                continue
+            level = child_log_level(line)
+            if level == "debug":
+                logger.debug(f"detector: {line}")
+                continue
+            self._stderr_tail.append(line)
+            if level == "error":  # rclpy's logger wants one severity per call site
+                logger.error(f"detector: {line}")
+            else:
+                logger.warning(f"detector: {line}")
 
-    def _read_faces(self, child: subprocess.Popen, errors: threading.Thread) -> None:
+    def _read_faces(
+        self, child: subprocess.Popen, errors: threading.Thread, slot: LatestFrame | None
+    ) -> None:
         reason = ""
         try:
             while (record := read_record(child.stdout)) is not None:
                 if not isinstance(record, FacesRecord):
                     raise FramingError("the child sent an image record")
+                if slot is not None:
+                    slot.answered()
+                if self._stopping or not self.context.ok():
+                    continue  # shutting down: nothing can be published any more
                 try:
                     self._publish(record)
                 except Exception as err:  # noqa: BLE001 - a bad frame must not end the node
-                    self.get_logger().error(f"frame {record.frame} not published: {err}")
+                    if self.context.ok() and not self._stopping:
+                        self.get_logger().error(f"frame {record.frame} not published: {err}")
         except FramingError as err:
             reason = f"bad stream from the detector ({err})"
             child.kill()
@@ -313,14 +295,15 @@ class LandmarkDetectorNode(Node):
         code = child.wait()
         errors.join(CHILD_STOP_S)  # its last stderr line goes into the report
         self._ended.put((child, code, reason))
-        if not self._stopping:  # destroy_node waits for this thread before the guard goes
+        if not self._stopping and self.context.ok():  # destroy_node waits for this thread
             self._wake.trigger()
 
-    def _write_images(self, child: subprocess.Popen, images: queue.Queue) -> None:
-        while child.poll() is None:
-            try:
-                data = images.get(timeout=0.5)
-            except queue.Empty:
+    @staticmethod
+    def _write_images(child: subprocess.Popen, slot: LatestFrame) -> None:
+        """Send the newest image whenever the child has answered the last one."""
+        while child.poll() is None and not slot.closed:
+            data = slot.take(timeout_s=0.5)
+            if data is None:
                 continue
             try:
                 child.stdin.write(data)
@@ -333,7 +316,7 @@ class LandmarkDetectorNode(Node):
             child, code, reason = self._ended.get()
             if self._stopping or child is not self._child or self.done.done():
                 continue
-            if code == 0 and not reason and self.source != "topic" and not self._camera:
+            if code == 0 and not reason and not self._topic and not self._camera:
                 self._finish()  # the end of the file
                 continue
             tail = self._stderr_tail[-1] if self._stderr_tail else "no message"
@@ -358,7 +341,7 @@ class LandmarkDetectorNode(Node):
     def _finish(self) -> None:
         """The file has ended: wait until every output is acknowledged, then end with 0."""
         with self._lock:
-            publishers = [self.camera_info_pub] + [
+            publishers = [p for p in (self.camera_info_pub,) if p is not None] + [
                 p for face in self._faces.values() for p in (face.measured, face.flat)
             ]
         for publisher in publishers:
@@ -369,6 +352,8 @@ class LandmarkDetectorNode(Node):
     def stop_child(self) -> None:
         """End the child (stdin closed, SIGTERM, SIGKILL after a grace period)."""
         self._stopping = True
+        if self._slot is not None:
+            self._slot.close()
         child = self._child
         if child is None or child.poll() is not None:
             return
@@ -392,7 +377,7 @@ class LandmarkDetectorNode(Node):
             self._reader.join(2 * CHILD_STOP_S)
         super().destroy_node()
 
-    # -- images in (topic source) ----------------------------------------------------------
+    # -- the camera (topic source) ---------------------------------------------------------
     def _on_image(self, msg: Image) -> None:
         try:
             rgb = image_to_rgb(msg)
@@ -400,33 +385,81 @@ class LandmarkDetectorNode(Node):
             self.counts["bad_images"] += 1
             self.get_logger().warning(
                 f"image skipped: {err} ({self.counts['bad_images']} so far)",
-                throttle_duration_sec=5.0,
+                throttle_duration_sec=WARNING_THROTTLE_S,
             )
             return
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        images = self._images
-        try:
-            images.put_nowait(encode_image(ImageRecord(stamp, rgb)))
-        except queue.Full:
-            self.counts["dropped_images"] += 1
+        dropped = self._slot.put(encode_image(ImageRecord(stamp, rgb)))
+        self.health.image(dropped)
+        self.counts["dropped_images"] += int(dropped)
 
-    # -- faces out -------------------------------------------------------------------------
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        """The camera's intrinsics; a change of K is said (throttled): two publishers on one
+        topic, or a camera recalibrated while running."""
+        camera = intrinsics_of_camera_info(msg, self.info_topic)
+        previous = self._camera_intrinsics
+        if camera is not None and previous is not None and describe(camera) != describe(previous):
+            self.get_logger().warning(
+                f"the CameraInfo on {self.info_topic} changed: {describe(previous)} -> "
+                f"{describe(camera)} (two publishers on one topic?)",
+                throttle_duration_sec=WARNING_THROTTLE_S,
+            )
+        if camera is None and previous is None:
+            self._say("uncalibrated", f"the CameraInfo on {self.info_topic} has no K or size")
+        self._camera_intrinsics = camera if camera is not None else previous
+
+    def _say(self, state: str, text: str, warn: bool = True) -> None:
+        """Log ``text`` once per change of the intrinsics' ``state``."""
+        if state != self._intrinsics_state:
+            self._intrinsics_state = state
+            if warn:  # rclpy's logger wants one severity per call site
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
+
     def intrinsics(self, width: int, height: int):
-        """The intrinsics of a ``width`` × ``height`` frame (cached)."""
+        """The intrinsics of a ``width`` × ``height`` frame (module docstring's order)."""
+        camera = self._camera_intrinsics
+        explicit = self.camera_info is not None or bool(self.values["fov_deg"])
+        if self._topic and not explicit:
+            if camera is not None and (camera.width, camera.height) == (width, height):
+                self._say("camera", f"intrinsics from {camera.source}: {describe(camera)}", False)
+                self.intrinsics_source = camera.source
+                return camera
+            fallback = self._fallback(width, height)
+            why = (
+                f"no CameraInfo on {self.info_topic} yet"
+                if camera is None
+                else f"the CameraInfo on {self.info_topic} is for {camera.width}x{camera.height}"
+            )
+            self._say(
+                f"fallback {why}",
+                f"{why}: measuring the {width}x{height} images with {fallback.source} "
+                f"({describe(fallback)})",
+            )
+            self.intrinsics_source = f"{fallback.source} (fallback)"
+            return fallback
+        return self._fallback(width, height)
+
+    def _fallback(self, width: int, height: int):
+        """camera_info_file, fov_deg or f = width for this frame size (cached)."""
         key = (width, height)
         if key not in self._intrinsics:
             fov = self.values["fov_deg"] or None
             self._intrinsics[key] = choose_intrinsics(
                 width, height, self.camera_info, fov, name=self.camera_info_name
             )
+        self.intrinsics_source = self._intrinsics[key].source
         return self._intrinsics[key]
 
+    # -- faces out -------------------------------------------------------------------------
     def _publish(self, record: FacesRecord) -> None:
         self.counts["frames"] += 1
+        self.health.frame(len(record.points), record.process_ms)
         if record.status == STATUS_FAILED:
             self.counts["failed_frames"] += 1
         camera = self.intrinsics(record.width, record.height)
-        if self.source == "topic":
+        if self._topic:
             stamp = int(record.stamp_ns)
         else:
             if self._base_ns is None:
@@ -438,7 +471,8 @@ class LandmarkDetectorNode(Node):
         self._close_faces(set(open_ids))
         frame_id = self.values["frame_id"]
         sec, nanosec = divmod(stamp, 1_000_000_000)
-        self._send(self.camera_info_pub, camera_info_cdr(camera, stamp, frame_id))
+        if self.camera_info_pub is not None:
+            self._send(self.camera_info_pub, camera_info_cdr(camera, stamp, frame_id))
         n = self.layout.n_landmarks
         for face_id in open_ids:
             face = self._face(face_id)
@@ -455,6 +489,15 @@ class LandmarkDetectorNode(Node):
             msg.header.frame_id = frame_id
             msg.ids = list(open_ids)
             self._send(self.tracked_pub, msg)
+
+    def _publish_diagnostics(self) -> None:
+        """One DiagnosticStatus ``<node>: face mesh`` (:class:`DetectorHealth`'s keys)."""
+        counts = {k: v for k, v in self.counts.items() if k not in ("frames", "dropped_images")}
+        counts.update(restarts=self.restarts, faces_open=len(self._faces))
+        extra = {"intrinsics": self.intrinsics_source or "none yet", "source": self.source}
+        status = self.health.status(f"{self.get_fully_qualified_name()}: face mesh", counts, extra)
+        sec, nanosec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
+        self.diagnostics_pub.publish(diagnostic_array_cdr(sec, nanosec, "", [status]))
 
     def _send(self, publisher, message) -> None:
         wanted = self.values["wait_for_subscribers"]
@@ -481,76 +524,6 @@ class LandmarkDetectorNode(Node):
                 face = self._faces.pop(face_id)
                 self.destroy_publisher(face.measured)
                 self.destroy_publisher(face.flat)
-
-
-def image_to_rgb(msg: Image) -> np.ndarray:
-    """The (H, W, 3) uint8 RGB image of a sensor_msgs/Image (module docstring's encodings);
-    ValueError naming what is wrong."""
-    if msg.encoding not in ENCODINGS:
-        raise ValueError(f"encoding {msg.encoding!r} is not one of {', '.join(ENCODINGS)}")
-    channels, order = ENCODINGS[msg.encoding]
-    height, width, step = int(msg.height), int(msg.width), int(msg.step)
-    if not (0 < height < 65536 and 0 < width < 65536):
-        raise ValueError(f"image size {width}x{height} out of range")
-    data = np.frombuffer(bytes(msg.data), np.uint8)
-    if step < width * channels or data.size < step * height:
-        raise ValueError(
-            f"{width}x{height} {msg.encoding} needs step >= {width * channels} and "
-            f"{step * height} bytes, got step {step} and {data.size} bytes"
-        )
-    pixels = data[: step * height].reshape(height, step)[:, : width * channels]
-    pixels = pixels.reshape(height, width, channels)
-    if channels == 1:
-        return np.repeat(pixels, 3, axis=2)
-    rgb = pixels[:, :, order] if order is not None else pixels[:, :, :3]
-    return np.ascontiguousarray(rgb)
-
-
-def _check_source(source: str) -> str:
-    if source == "topic":
-        return source
-    if source.startswith("camera:"):
-        if source[len("camera:") :].isdigit():
-            return source
-        raise StartupError(
-            f"invalid parameter 'source' = {source!r}: a camera is camera:N, N an integer"
-        )
-    if not Path(source).is_file():
-        raise StartupError(
-            f"invalid parameter 'source' = {source!r}: no such file "
-            "(must be a video file, camera:N or 'topic')"
-        )
-    return source
-
-
-def _check_python(value: str) -> Path:
-    python = Path(value) if value else default_detector_python()
-    if not python.exists():
-        raise StartupError(
-            f"invalid parameter 'detector_python' = {value!r}: no detector environment "
-            f"({python} is missing): run `make detector` first, or set detector_python"
-        )
-    return python
-
-
-def _check_camera(path: str, fov_deg: float):
-    if not path:
-        return None, None
-    if fov_deg:
-        raise StartupError(
-            "invalid parameter 'fov_deg': give fov_deg or camera_info_file, not both"
-        )
-    import yaml
-
-    name = f"camera_info_file {path}"
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-        intrinsics_from_camera_info(data, f"invalid parameter '{name}'")
-    except OSError as err:
-        raise StartupError(f"invalid parameter 'camera_info_file' = {path!r}: {err.strerror}")
-    except (yaml.YAMLError, ValueError) as err:
-        raise StartupError(f"invalid parameter 'camera_info_file' = {path!r}: {err}")
-    return data, f"invalid parameter '{name}'"
 
 
 def main(args: Sequence[str] | None = None) -> int:

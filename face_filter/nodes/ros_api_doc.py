@@ -237,11 +237,22 @@ def node_apis() -> dict[str, NodeApi]:
     detector = NodeApi(
         subscribed=(
             Topic(
-                "`image_topic`", "sensor_msgs/Image", "with `source` topic: frames to detect on"
+                "`image_topic`",
+                "sensor_msgs/Image",
+                "with `source` topic: frames to detect on (best effort, newest frame wins)",
+            ),
+            Topic(
+                "`camera_info_topic`",
+                "sensor_msgs/CameraInfo",
+                "with `source` topic: the camera's intrinsics (default: beside `image_topic`)",
             ),
         ),
         published=(
-            Topic("`camera_info_topic`", "sensor_msgs/CameraInfo", "the intrinsics, per frame"),
+            Topic(
+                "`camera_info_topic` (file, camera:N) or ~/camera_info",
+                "sensor_msgs/CameraInfo",
+                "the intrinsics used, per frame, as `publish_camera_info` says",
+            ),
             Topic(
                 "`faces_namespace`/<id>/landmarks/measured",
                 CLOUD,
@@ -256,6 +267,11 @@ def node_apis() -> dict[str, NodeApi]:
                 "`faces_namespace`/tracked",
                 "hri_msgs/IdsList",
                 "the open face ids, when hri_msgs is installed",
+            ),
+            Topic(
+                "/diagnostics",
+                "diagnostic_msgs/DiagnosticArray",
+                "every `diagnostics_period_s`: image and frame rates, drops, face-mesh time",
             ),
         ),
         services=(),

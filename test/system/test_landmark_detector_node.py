@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from hri_msgs.msg import IdsList
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -201,6 +202,9 @@ def test_topic_source_skips_bad_images_and_lists_tracked_ids(ros_context, tmp_pa
         parameter_overrides=[
             Parameter("source", value="topic"),
             Parameter("detector_python", value=str(DETECTOR_PYTHON)),
+            # the two bad images are sent back to back: a queue of 1 (the default, newest frame
+            # wins) would keep only the second
+            Parameter("image_qos_depth", value=10),
         ],
     )
     client = Node("detector_topic_client", context=ros_context)
@@ -241,6 +245,77 @@ def test_topic_source_skips_bad_images_and_lists_tracked_ids(ros_context, tmp_pa
         points = cloud_to_points(measured[0])
         assert np.isfinite(points).all() and 0.3 < np.median(points[:, 2]) < 1.2
         assert node.counts["bad_images"] == 2 and node._child.poll() is None  # still running
+    finally:
+        node.destroy_node()
+        client.destroy_node()
+
+
+@needs_detector
+def test_topic_source_measures_with_the_cameras_camera_info(ros_context, tmp_path):
+    """The camera's CameraInfo beside its images sets the intrinsics (depth ∝ f with the face-size
+    prior, so doubling f doubles z); before it arrives f = image width; the node publishes no
+    CameraInfo of its own and says its health on /diagnostics."""
+    image_file = tmp_path / "astronaut.npy"
+    subprocess.run(
+        [
+            str(DETECTOR_PYTHON),
+            "-c",
+            "import sys, numpy, skimage.data; numpy.save(sys.argv[1], skimage.data.astronaut())",
+            str(image_file),
+        ],
+        check=True,
+        timeout=120,
+    )
+    rgb = np.ascontiguousarray(np.load(image_file)[:320, 100:420])  # the face, 320 x 320
+    node = node_module.LandmarkDetectorNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("source", value="topic"),
+            Parameter("detector_python", value=str(DETECTOR_PYTHON)),
+            Parameter("static", value=True),  # the same answer for the same image
+            Parameter("diagnostics_period_s", value=0.2),
+        ],
+    )
+    client = Node("detector_camera_client", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(client)
+    measured, diagnostics = [], []
+    client.create_subscription(PointCloud2, MEASURED, measured.append, QOS)
+    client.create_subscription(DiagnosticArray, "/diagnostics", diagnostics.append, 10)
+    images = client.create_publisher(Image, "/camera/image_raw", QOS)
+    infos = client.create_publisher(CameraInfo, CAMERA_INFO, QOS)
+    info = CameraInfo(width=320, height=320, distortion_model="plumb_bob")
+    info.k = [640.0, 0.0, 159.5, 0.0, 640.0, 159.5, 0.0, 0.0, 1.0]
+
+    def depth_after(stamp: int, with_info: bool) -> float:
+        before = node.counts["frames"]
+        msg = Image(height=320, width=320, encoding="rgb8", step=960, data=rgb.tobytes())
+        msg.header.stamp.sec = stamp
+        if with_info:
+            info.header.stamp.sec = stamp
+            infos.publish(info)
+            spin_until(executor, lambda: node._camera_intrinsics is not None, what="K")
+        count = len(measured)
+        images.publish(msg)
+        spin_until(executor, lambda: len(measured) > count, timeout_s=120, what="a cloud")
+        assert node.counts["frames"] == before + 1
+        return float(np.median(cloud_to_points(measured[-1])[:, 2]))
+
+    try:
+        spin_until(executor, lambda: images.get_subscription_count() >= 1, what="the node")
+        z_width = depth_after(1, with_info=False)
+        assert node.intrinsics_source == "default f = image width (fallback)"
+        z_camera = depth_after(2, with_info=True)
+        assert node.intrinsics_source == "CameraInfo on /camera/camera_info"
+        # the face's depth scales with f; its relief (mesh z, px) does not: a few 0.1 % apart
+        assert z_camera / z_width == pytest.approx(640 / 320, rel=0.01)
+        assert client.count_publishers(CAMERA_INFO) == 1  # the camera's only
+        spin_until(executor, lambda: len(diagnostics) >= 2, what="/diagnostics")
+        status = next(s for d in diagnostics for s in d.status if s.name.endswith("face mesh"))
+        keys = {v.key for v in status.values}
+        assert {"input_rate_hz", "output_rate_hz", "dropped_images", "detection_ms_mean"} <= keys
+        assert {"faces_per_frame", "intrinsics"} <= keys
     finally:
         node.destroy_node()
         client.destroy_node()
