@@ -92,7 +92,7 @@ class Detector(Node):
     def __init__(self, context, name: str = "fake_hri_face_detect") -> None:
         super().__init__(name, context=context)
         self.tracked_pub = self.create_publisher(IdsList, "/humans/faces/tracked", 10)
-        self.info_pub = self.create_publisher(CameraInfo, "camera_info", 10)
+        self.info_pub = self.create_publisher(CameraInfo, "/camera/camera_info", 10)
         self.landmark_pubs: dict[str, object] = {}
 
     def publish_frame(self, faces: list[SyntheticFace], k: int, stamp_ns: int) -> None:

@@ -20,10 +20,14 @@ ROS4HRI (:mod:`face_filter.pipeline.hri`): with ``hri.input`` the node follows
 ``<faces_namespace>/tracked`` (hri_msgs/IdsList), reads each listed face's
 ``<faces_namespace>/<id>/landmarks`` (hri_msgs/FacialLandmarks) and retires a face when it leaves
 the list (or after ``face_timeout_s`` of the node clock without a message: ROS time, so /clock
-under use_sim_time). With ``rigid_head_2d`` the intrinsics come from ``camera_info``
-(sensor_msgs/CameraInfo), the ``camera.*`` parameters until one arrives; a 70-point face model
-adds ``<faces_namespace>/<id>/<hri.landmarks_topic>`` (FacialLandmarks). ``hri.publish_tracked``
-publishes ``<faces_namespace>/tracked`` itself.
+under use_sim_time). With ``rigid_head_2d`` the intrinsics come from the camera's
+sensor_msgs/CameraInfo on ``camera.info_topic`` (``/camera/camera_info``, where a camera driver
+and landmark_detector_node put it; sensor-data QoS, so reliable and best-effort publishers both
+match); the ``camera.*`` parameters are the fallback until one arrives, said in one line if none
+has come after 2 s, and the faces posed with it start again with the camera's K. A CameraInfo
+that changes K later is adopted and said (throttled: two publishers on one topic?). A 70-point
+face model adds ``<faces_namespace>/<id>/<hri.landmarks_topic>`` (FacialLandmarks).
+``hri.publish_tracked`` publishes ``<faces_namespace>/tracked`` itself.
 
 The landmark filter nodes (``ekf_node``, ``ukf_node``, ``filter_node``) refuse the pose models
 with a one-line start-up error pointing here.
@@ -35,6 +39,7 @@ import sys
 import time
 from collections.abc import Sequence
 
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo
 
 from face_filter.core.faces import TooManyFacesError, face_topic
@@ -62,6 +67,7 @@ try:  # hri_msgs: a native ROS4HRI install, or built into the venv from interfac
 except ImportError:
     FacialLandmarks = IdsList = None
 
+CAMERA_INFO_WAIT_S = 2.0
 _ID_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 
 
@@ -79,8 +85,12 @@ class HeadPoseNode(TrackingNode):
         super().__init__(node_name, head_pose_params(), **node_kwargs)
         self.tf = tf_broadcaster(self, self.settings.faces.broadcast_tf)
         s = self.settings
+        self.intrinsics_source = "camera.* fallback"
         if s.model == "rigid_head_2d":
-            self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, 10)
+            self.create_subscription(
+                CameraInfo, s.camera.info_topic, self._on_camera_info, qos_profile_sensor_data
+            )
+            self._info_wait = self.create_timer(CAMERA_INFO_WAIT_S, self._no_camera_info)
         if s.hri.publish_tracked:
             self._require_hri_msgs("hri.publish_tracked")
             self.tracked_pub = self.create_publisher(IdsList, tracked_topic(s.faces.namespace), 10)
@@ -165,12 +175,24 @@ class HeadPoseNode(TrackingNode):
         if outcome is not None:
             self.window.add_processed(time.perf_counter() - start_s, outcome)
 
+    def _no_camera_info(self) -> None:
+        """Said once: no CameraInfo yet, so the camera.* fallback poses."""
+        self._info_wait.cancel()
+        if self.intrinsics_source == "camera.* fallback":
+            self.get_logger().warning(
+                f"no CameraInfo on {self.settings.camera.info_topic} after {CAMERA_INFO_WAIT_S} "
+                f"s: posing with the camera.* fallback ({_describe(self.camera)}); set "
+                "camera.info_topic to the camera's"
+            )
+
     def _on_camera_info(self, msg) -> None:
-        """New intrinsics (K) and image size into every face (and the faces to come)."""
+        """New intrinsics (K) and image size into every face (and the faces to come); the first
+        CameraInfo restarts the faces posed with the fallback (module docstring)."""
         camera = camera_from_info(msg)
+        topic = self.settings.camera.info_topic
         if camera is None:
             self.get_logger().warning(
-                "camera_info without intrinsics (K unset): keeping the camera.* ones",
+                f"CameraInfo on {topic} without intrinsics (K unset): keeping the camera.* ones",
                 throttle_duration_sec=WARNING_THROTTLE_S,
             )
             return
@@ -180,11 +202,25 @@ class HeadPoseNode(TrackingNode):
             list(self.camera.focal_length) == list(camera.focal_length)
             and list(self.camera.principal_point) == list(camera.principal_point)
         )
-        if same:
+        if same and self.intrinsics_source != "camera.* fallback":
             return
+        first = self.intrinsics_source == "camera.* fallback"
+        if first:
+            self.get_logger().info(
+                f"intrinsics from the CameraInfo on {topic}: {_describe(camera)}"
+            )
+        else:
+            self.get_logger().warning(
+                f"the CameraInfo on {topic} changed K: {_describe(self.camera)} -> "
+                f"{_describe(camera)} (two publishers on one topic?)",
+                throttle_duration_sec=WARNING_THROTTLE_S,
+            )
+        self.intrinsics_source = f"CameraInfo on {topic}"
         self.camera = camera
         for face in self._face_tracks():
             face.step.set_camera(camera)
+            if first and not same:  # its pose was estimated with other intrinsics
+                face.tracker.reset()
             if self.source != "hri" and self.image_size is not None:
                 face.step.image_size = self.image_size
 
@@ -268,6 +304,8 @@ class HeadPoseNode(TrackingNode):
             "enrolling": str(sum(f.tracker.counts.enrolling for f in self._face_tracks())),
             "numerical_resets": str(self.numerical_resets),
         }
+        if self.settings.model == "rigid_head_2d":
+            values["intrinsics"] = f"{self.intrinsics_source}: {_describe(self.camera)}"
         for face in self._face_tracks():
             pose_filter = face.tracker.filter
             if pose_filter is not None and pose_filter.initialized:
@@ -276,6 +314,12 @@ class HeadPoseNode(TrackingNode):
                     f"{roll:.3f} {yaw:.3f} {pitch:.3f}"
                 )
         return values
+
+
+def _describe(camera) -> str:
+    """``fx 1010.0 fy 1010.0 c (640.0, 360.0) px`` of a CameraParameters."""
+    (fx, fy), (cx, cy) = camera.focal_length, camera.principal_point
+    return f"fx {fx:.1f} fy {fy:.1f} c ({cx:.1f}, {cy:.1f}) px"
 
 
 def main(args: Sequence[str] | None = None) -> None:

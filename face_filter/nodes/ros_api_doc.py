@@ -150,9 +150,10 @@ def node_apis() -> dict[str, NodeApi]:
             Topic(INPUT_TOPICS["rigid_head_3d"], CLOUD, "`model` rigid_head_3d: x, y, z (m)"),
             Topic(INPUT_TOPICS["rigid_head_2d"], CLOUD, "`model` rigid_head_2d: u, v (px)"),
             Topic(
-                "camera_info",
+                "`camera.info_topic`",
                 "sensor_msgs/CameraInfo",
-                "`model` rigid_head_2d: intrinsics K (`camera.*` until one arrives)",
+                "`model` rigid_head_2d: the camera's K, sensor-data QoS (`camera.*` until one "
+                "arrives, said once)",
             ),
             Topic(
                 "/humans/faces/tracked",

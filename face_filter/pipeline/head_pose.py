@@ -78,6 +78,7 @@ FACE_MODEL_SOURCES = ("dataset", "estimated", "mean70")
 DEFAULT_RANSAC_THRESHOLD_M = 0.008
 DEFAULT_RANSAC_THRESHOLD_PX = 8.0
 CAMERA_INTRINSICS = ("camera.fx", "camera.fy", "camera.cx", "camera.cy")
+CAMERA_INFO_TOPIC = "/camera/camera_info"
 INPUT_TOPICS = {"rigid_head_3d": "landmarks/measured", "rigid_head_2d": "landmarks/measured_2d"}
 _DEFAULTS = PoseFilterConfig()
 _CAMERA_RULE = "all of camera.fx, fy, cx, cy > 0, or all 0"
@@ -149,6 +150,14 @@ def head_pose_params() -> tuple[Param, ...]:
             high=10_000,
             read_only=True,
             field="face_model.estimation_frames",
+        ),
+        Param(
+            "camera.info_topic",
+            CAMERA_INFO_TOPIC,
+            "rigid_head_2d: the camera's sensor_msgs/CameraInfo, whose K replaces the camera.* "
+            "fallback (the detector's and a camera driver's /camera/camera_info)",
+            read_only=True,
+            field="camera.info_topic",
         ),
         Param(
             "camera.path",
@@ -339,8 +348,10 @@ class RansacSettings:
 
 @dataclass(frozen=True)
 class CameraSettings:
-    """rigid_head_2d's intrinsics (px; all 0 = from ``path`` or the dataset's file)."""
+    """rigid_head_2d's intrinsics (px; all 0 = from ``path`` or the dataset's file), the fallback
+    until a CameraInfo arrives on ``info_topic``."""
 
+    info_topic: str = CAMERA_INFO_TOPIC
     path: str = ""
     fx: float = 0.0
     fy: float = 0.0

@@ -318,3 +318,54 @@ def test_an_absurd_finite_coordinate_is_rejected_and_counted(ros_context):
         pose_from_message(h.poses[-1])[0], oracle.filter.position_m, rtol=1e-12
     )
     assert "max_abs_coordinate_m" in h.node.last_rejection
+
+
+def test_2d_camera_info_replaces_the_fallback_and_restarts_the_face(ros_context, sequence):
+    """The camera's CameraInfo on /camera/camera_info (best effort, as drivers publish it) replaces
+    the camera.* fallback: the face posed with the fallback starts again, then its depth is the
+    truth's (the fallback's f is twice the camera's, which would double it)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo
+
+    from face_filter.core.pose_models import project
+    from face_filter.io.pointcloud import pixels_to_cloud
+
+    h = Sender(ros_context, model="rigid_head_2d")
+    assert h.node.intrinsics_source == "camera.* fallback"
+    fallback = sequence["camera"]
+    focal, centre = np.asarray(fallback.focal_length) / 2, np.array([320.0, 240.0])
+    frames = [
+        (s, project(z, focal, centre).astype(np.float32).astype(float))
+        for s, z in measured_frames(12, sigma_m=1e-5)
+    ]
+    for stamp_ns, px in frames[:2]:
+        h.pub.publish(pixels_to_cloud(px, stamp_ns, "camera_optical_frame"))
+    spin_until(h.executor, lambda: len(h.poses) >= 1, what="a pose with the fallback")
+    info_pub = h.client.create_publisher(
+        CameraInfo,
+        "/camera/camera_info",
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+    )
+    spin_until(h.executor, lambda: info_pub.get_subscription_count() >= 1, what="camera_info")
+    info = CameraInfo(width=640, height=480)
+    info.k = [focal[0], 0.0, centre[0], 0.0, focal[1], centre[1], 0.0, 0.0, 1.0]
+    info_pub.publish(info)
+    spin_until(
+        h.executor,
+        lambda: h.node.intrinsics_source == "CameraInfo on /camera/camera_info",
+        what="the camera's K",
+    )
+    assert not h.node.tracker.filter.initialized  # posed with other intrinsics: restarted
+    count = len(h.poses)
+    for stamp_ns, px in frames[2:]:
+        h.pub.publish(pixels_to_cloud(px, stamp_ns, "camera_optical_frame"))
+    spin_until(h.executor, lambda: len(h.poses) >= count + 9, what="poses with the camera's K")
+    depth = h.poses[-1].pose.pose.position.z
+    # 10 µm noise on 3D points about 0.5 m away: the 2D pose is exact to far below 1 %
+    assert depth == pytest.approx(sequence["position_m"][11][2], rel=0.01)
+    diagnostics = h.wait_diagnostics(
+        "intrinsics",
+        f"CameraInfo on /camera/camera_info: fx {focal[0]:.1f} fy {focal[1]:.1f} "
+        "c (320.0, 240.0) px",
+    )
+    assert diagnostics["received"] == "12"

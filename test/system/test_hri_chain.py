@@ -1,7 +1,8 @@
 """head_pose_node as its own process beside a hri_face_detect double, started the way the README's
-HRI section says (``hri.input``, ``hri.frame_prefix:=filtered_``, ``camera_info`` remapped): the
-filtered frames of two faces (70 points and YuNet's five) reach a libhri-style /tf reader next to
-the detector's own names, and the faces' topics vanish when the tracked list empties."""
+HRI section says (``hri.input``, ``hri.frame_prefix:=filtered_``, ``camera.info_topic`` the
+camera's): the filtered frames of two faces (70 points and YuNet's five) reach a libhri-style /tf
+reader next to the detector's own names, and the faces' topics vanish when the tracked list
+empties."""
 
 from __future__ import annotations
 
@@ -34,8 +35,8 @@ def test_subprocess_node_tracks_hri_faces_under_a_prefix(ros_context, launch):
         "hri.input:=true",
         "-p",
         "hri.frame_prefix:=filtered_",
-        "-r",
-        "camera_info:=/camera/color/camera_info",
+        "-p",
+        "camera.info_topic:=/camera/color/camera_info",
     )
     detector = Detector(ros_context)
     info_pub = detector.create_publisher(type(camera_info()), "/camera/color/camera_info", 10)
