@@ -348,6 +348,8 @@ head_pose_node:
     face_model.path: ""
     # face_model.source estimated: K frames collected (nothing published) before the model is estimated and the filter starts ([2, 10000]; read-only)
     face_model.estimation_frames: 10
+    # rigid_head_2d: the camera's sensor_msgs/CameraInfo, whose K replaces the camera.* fallback (the detector's and a camera driver's /camera/camera_info) (read-only)
+    camera.info_topic: /camera/camera_info
     # rigid_head_2d: a Camera_parameters.mat; empty = dataset's (read-only)
     camera.path: ""
     # rigid_head_2d: focal length f_x, px; 0 (all four) = from camera.path ([0.0, 1000000.0]; read-only)

@@ -30,7 +30,17 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "model": "constant_velocity",
             "acceleration_noise_std": 0.1,
         },
-        "head_pose": {},
+        "head_pose": {
+            # Measured on the three shared clips (docs/results/REAL_VIDEO.md, "Head pose on
+            # real faces"; bench/real_face_pose_noise.py): MediaPipe's 2D landmarks are white to
+            # 0.3-1.2 px, but the rigid mean face misses a real face by 6-8.5 px RMS (shape,
+            # expression), which R must carry. sigma_px = 8 px with slower motion
+            # (sigma_a 0.1 m/s^2, sigma_alpha 0.3 rad/s^2) gives a mean NIS per degree of freedom
+            # of 1.03, 1.18 and 0.95 (rigid_head_2d, EKF); the paper's 1 px gave 55-70.
+            "pose.pixel_noise_std": 8.0,
+            "pose.acceleration_noise_std": 0.1,
+            "pose.angular_acceleration_noise_std": 0.3,
+        },
     },
 }
 
