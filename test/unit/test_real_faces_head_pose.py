@@ -28,9 +28,7 @@ def test_real_faces_head_pose_values_are_pose_parameters_in_range():
     config = head_pose_settings({"model": "rigid_head_2d", **values}).config
     assert config.pixel_noise_std == values["pose.pixel_noise_std"]
     assert config.acceleration_noise_std == values["pose.acceleration_noise_std"]
-    assert config.angular_acceleration_noise_std == (
-        values["pose.angular_acceleration_noise_std"]
-    )
+    assert config.angular_acceleration_noise_std == (values["pose.angular_acceleration_noise_std"])
     assert profile_values("paper", "head_pose") == {}  # the reproduction keeps the table's
 
 
