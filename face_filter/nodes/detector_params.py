@@ -55,8 +55,9 @@ DETECTOR_SPECS = (
     ),
     ParamSpec(
         "image_qos_depth",
-        1,
-        "QoS KEEP_LAST depth of the image subscription, messages (1: the newest frame wins)",
+        5,
+        "QoS KEEP_LAST depth of the image subscription, messages (sensor data's 5: a scheduling "
+        "hiccup shows as counted drops, not silent ones; the newest frame wins either way)",
         low=1,
         high=1000,
         read_only=True,

@@ -26,7 +26,8 @@ With a file or ``camera:N`` the node is the camera: ``auto`` publishes the intri
 ``camera_info_topic``, so head_pose_node finds them where it looks by default.
 
 Images: sensor-data QoS by default (``image_qos_reliability`` best_effort, which matches reliable
-and best-effort cameras; ``image_qos_depth`` 1), and the newest frame wins
+and best-effort cameras; ``image_qos_depth`` 5, so a scheduling hiccup is a counted drop, not a
+silent one in the DDS queue), and the newest frame wins
 (:class:`~face_filter.nodes.detector_support.LatestFrame`: one image waits, one is in the face
 mesh; older ones are dropped and counted). /diagnostics (every ``diagnostics_period_s``): image
 and frame rates, drops, face-mesh time, faces per frame, the intrinsics' source.

@@ -202,8 +202,8 @@ def test_topic_source_skips_bad_images_and_lists_tracked_ids(ros_context, tmp_pa
         parameter_overrides=[
             Parameter("source", value="topic"),
             Parameter("detector_python", value=str(DETECTOR_PYTHON)),
-            # the two bad images are sent back to back: a queue of 1 (the default, newest frame
-            # wins) would keep only the second
+            # the two bad images are sent back to back: a queue shorter than the burst (sensor
+            # data's 5 holds them, but the test must not depend on it) would keep only the last
             Parameter("image_qos_depth", value=10),
         ],
     )
