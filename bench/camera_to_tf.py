@@ -2,7 +2,7 @@
 README's "From a camera to /tf" section starts them (nothing about the camera but its topic).
 
     .venv/bin/python bench/camera_to_tf.py VIDEO [--fps 30,60] [--reliability reliable,best_effort]
-        [--fov 50] [--max-frames N] [--builtin-transports LARGE_DATA] [--out FILE]
+        [--fov 50] [--max-frames N] [--fastdds-profile XML] [--out FILE]
 
 For each (fps, reliability) it starts both nodes in a domain of their own, plays the video with
 :class:`face_filter.tools.camera_player.CameraPlayer` (true intrinsics: f from ``--fov``, the
@@ -110,6 +110,7 @@ def run_one(frames, fps: float, k, reliability: str, env: dict, log_dir: Path) -
         "depth_m_median": float(np.median([p.translation[2] for p in counted.values()])),
         "tracked_publishers": tracked_publishers,
         "detector_images": int(health.get("images", 0)),
+        "images_published": result.warmup_frames + len(result.published_ns),
         "detector_frames": int(health.get("frames", 0)),
         "clouds": len(result.clouds),
         "tf_answers": len(result.posed),
@@ -130,10 +131,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fov", type=float, default=50.0, help="the camera's horizontal FOV, deg")
     p.add_argument("--max-frames", type=int, default=None)
     p.add_argument(
-        "--builtin-transports",
-        default="",
-        help="FASTDDS_BUILTIN_TRANSPORTS for every participant (e.g. LARGE_DATA); empty = Fast "
-        "DDS's default (UDP + shared memory, 512 kB segments)",
+        "--fastdds-profile",
+        type=Path,
+        help="FASTRTPS_DEFAULT_PROFILES_FILE of every participant (config/fastdds_large_images.xml"
+        "); none = Fast DDS's defaults (512 kB shared-memory segments)",
     )
     p.add_argument("--out", type=Path, default=Path("out/camera_to_tf.json"))
     args = p.parse_args(argv)
@@ -147,8 +148,9 @@ def main(argv: list[str] | None = None) -> int:
             for reliability in args.reliability.split(","):
                 with processes.reserved_domain_id() as domain:
                     env = processes.isolated_environment(domain, Path(tmp) / "ros_logs")
-                    if args.builtin_transports:
-                        env["FASTDDS_BUILTIN_TRANSPORTS"] = args.builtin_transports
+                    if args.fastdds_profile:
+                        profile = str(args.fastdds_profile.resolve())
+                        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = profile
                     saved = dict(os.environ)
                     os.environ.clear()
                     os.environ.update(env)  # this process's participant: the same transport
@@ -158,7 +160,8 @@ def main(argv: list[str] | None = None) -> int:
                         os.environ.clear()
                         os.environ.update(saved)
                 run.update(video=args.video.name, size=f"{width}x{height}", fov_deg=args.fov)
-                run["builtin_transports"] = args.builtin_transports or "default"
+                run["load_average_1min"] = os.getloadavg()[0]  # the machine is shared
+                run["fastdds_profile"] = args.fastdds_profile.name if args.fastdds_profile else ""
                 runs.append(run)
                 print(
                     json.dumps({k: v for k, v in run.items() if k != "detector_diagnostics"}),

@@ -79,6 +79,7 @@ class PlayResult:
     clouds: list[bytes] = field(default_factory=list)  # measured_2d, every frame
     cloud_arrival_ns: list[int] = field(default_factory=list)  # when each came (wall ns)
     diagnostics: list[dict[str, str]] = field(default_factory=list)  # the detector's
+    warmup_frames: int = 0  # first-frame repeats before the chain answered
 
     @property
     def posed_fraction(self) -> float:
@@ -170,6 +171,7 @@ class CameraPlayer(Node):
             if time.monotonic() > deadline:
                 raise RuntimeError(f"no /tf for {self.face_frame} in {warmup_timeout_s} s")
             self._publish(0, stamp_ns)
+            self.result.warmup_frames += 1
             stamp_ns += period_ns
             executor.spin_once(timeout_sec=period_ns / NS_PER_S)
         start = time.monotonic_ns()
