@@ -4,7 +4,8 @@ landmark_detector_node (``source:=topic``, nothing else about the camera) and he
 (``rigid_head_2d``, ``face_id_source:=namespace``, the real-face values). The chain must use the
 camera's intrinsics by default: its /tf poses are compared with the same landmarks posed offline
 with the true intrinsics given explicitly, and with the synthetic fallback camera (which must be
-far off, or the comparison could not fail).
+far off, or the comparison could not fail). Then Ctrl-C stops the detector quietly: its stderr
+holds its one start-up line and none of MediaPipe's chatter.
 
 The video: scikit-image's astronaut photograph (its face, 320 × 320: 307 kB a frame, under Fast
 DDS's 512 kB shared-memory segment, see the README) under smooth perspective warps, made in the
@@ -13,6 +14,7 @@ detector environment; skipped without it.
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import textwrap
 
@@ -86,6 +88,12 @@ def test_a_camera_to_tf_uses_the_cameras_intrinsics(frames, ros_context, launch)
         executor.shutdown()
         player.destroy_node()
     assert detector.proc.poll() is None and pose.proc.poll() is None
+    detector.send_signal(signal.SIGINT)  # Ctrl-C: a quiet stop
+    assert detector.wait(30) == 0
+    lines = detector.stderr().splitlines()
+    assert sum("reads /camera/image_raw" in line for line in lines) == 1, lines  # start-up
+    chatter = ("not published", "XNNPACK", "absl::InitializeLog", "W0000")
+    assert not [line for line in lines if any(c in line for c in chatter)], lines
     # a frame not posed: dropped by the detector (load; see dropped_images), or no face found
     missing = [i for i, s in enumerate(sorted(result.published_ns)) if s not in result.posed]
     health = result.diagnostics[-1] if result.diagnostics else {}
