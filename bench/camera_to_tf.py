@@ -63,6 +63,12 @@ def cloud_latency_frames(result) -> np.ndarray:
     return np.array(latency)
 
 
+def live_nis_per_dof(result) -> float:
+    """Mean of head_pose_node's windowed ``mean_nis`` (yᵀS⁻¹y per update) / (2 · 54)."""
+    values = [float(d["mean_nis"]) for d in result.pose_diagnostics if d.get("mean_nis") != "nan"]
+    return float(np.mean(values)) / (2 * 54) if values else float("nan")
+
+
 def run_one(frames, fps: float, k, reliability: str, env: dict, log_dir: Path) -> dict:
     """One play of the module docstring; its numbers."""
     detector_args = processes.ros_arguments(
@@ -115,6 +121,8 @@ def run_one(frames, fps: float, k, reliability: str, env: dict, log_dir: Path) -
         "clouds": len(result.clouds),
         "tf_answers": len(result.posed),
         "detector_diagnostics": health,
+        # head_pose's mean NIS over its /diagnostics windows, per degree of freedom (2 x 54 px)
+        "live_nis_per_dof": live_nis_per_dof(result),
         "detection_ms_windows": [d["detection_ms_mean"] for d in result.diagnostics],
         "output_rate_windows": [d["output_rate_hz"] for d in result.diagnostics],
         "dropped_images_max": max(int(d["dropped_images"]) for d in result.diagnostics),

@@ -159,6 +159,7 @@ class LandmarkDetectorNode(Node):
         self._intrinsics: dict[tuple[int, int], object] = {}
         self._camera_intrinsics = None  # the camera's CameraInfo (source topic)
         self._intrinsics_state = ""  # what the last intrinsics line said
+        self._uncalibrated = False  # the camera's CameraInfo came without K
         self.intrinsics_source = ""
         self._faces: dict[str, _FacePublishers] = {}
         self._waited: set[int] = set()
@@ -405,8 +406,7 @@ class LandmarkDetectorNode(Node):
                 f"{describe(camera)} (two publishers on one topic?)",
                 throttle_duration_sec=WARNING_THROTTLE_S,
             )
-        if camera is None and previous is None:
-            self._say("uncalibrated", f"the CameraInfo on {self.info_topic} has no K or size")
+        self._uncalibrated = camera is None and previous is None
         self._camera_intrinsics = camera if camera is not None else previous
 
     def _say(self, state: str, text: str, warn: bool = True) -> None:
@@ -428,11 +428,12 @@ class LandmarkDetectorNode(Node):
                 self.intrinsics_source = camera.source
                 return camera
             fallback = self._fallback(width, height)
-            why = (
-                f"no CameraInfo on {self.info_topic} yet"
-                if camera is None
-                else f"the CameraInfo on {self.info_topic} is for {camera.width}x{camera.height}"
-            )
+            if camera is not None:
+                why = f"the CameraInfo on {self.info_topic} is for {camera.width}x{camera.height}"
+            elif self._uncalibrated:
+                why = f"the CameraInfo on {self.info_topic} has no K or size (uncalibrated)"
+            else:
+                why = f"no CameraInfo on {self.info_topic} yet"
             self._say(
                 f"fallback {why}",
                 f"{why}: measuring the {width}x{height} images with {fallback.source} "

@@ -80,6 +80,7 @@ class PlayResult:
     cloud_arrival_ns: list[int] = field(default_factory=list)  # when each came (wall ns)
     diagnostics: list[dict[str, str]] = field(default_factory=list)  # the detector's
     warmup_frames: int = 0  # first-frame repeats before the chain answered
+    pose_diagnostics: list[dict[str, str]] = field(default_factory=list)  # head_pose_node's
 
     @property
     def posed_fraction(self) -> float:
@@ -146,8 +147,11 @@ class CameraPlayer(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
             if status.name.endswith("face mesh"):
-                self.result.diagnostics.append({kv.key: kv.value for kv in status.values})
+                self.result.diagnostics.append(values)
+            elif status.name.endswith("head pose filter"):
+                self.result.pose_diagnostics.append(values)
 
     def _publish(self, index: int, stamp_ns: int) -> None:
         frame = self.frames[index]

@@ -319,3 +319,58 @@ def test_topic_source_measures_with_the_cameras_camera_info(ros_context, tmp_pat
     finally:
         node.destroy_node()
         client.destroy_node()
+
+
+def test_a_missing_or_disagreeing_camera_info_is_said_once(ros_context, tmp_path, monkeypatch):
+    """The intrinsics' state (the camera's K, none yet, uncalibrated, the wrong size) is logged
+    once per change, not per frame; the fallback is f = image width."""
+    node = node_module.LandmarkDetectorNode(
+        context=ros_context,
+        parameter_overrides=[
+            Parameter("source", value="topic"),
+            Parameter("detector_python", value=str(_stand_in_child(tmp_path, "exec sleep 60"))),
+        ],
+    )
+    said = []
+
+    class Logger:
+        def warning(self, text, **kwargs):
+            said.append(("warning", text))
+
+        def info(self, text, **kwargs):
+            said.append(("info", text))
+
+    monkeypatch.setattr(node, "get_logger", Logger)
+    try:
+        for _ in range(3):  # no CameraInfo yet
+            assert node.intrinsics(320, 240).fx == 320.0
+        uncalibrated = CameraInfo(width=320, height=240)  # K = 0
+        for _ in range(3):
+            node._on_camera_info(uncalibrated)
+            assert node.intrinsics(320, 240).fx == 320.0
+        info = CameraInfo(width=320, height=240)
+        info.k = [500.0, 0.0, 160.0, 0.0, 500.0, 120.0, 0.0, 0.0, 1.0]
+        for _ in range(3):
+            node._on_camera_info(info)
+            assert node.intrinsics(320, 240).fx == 500.0
+        for _ in range(3):  # images of another size than the CameraInfo's
+            assert node.intrinsics(640, 480).fx == 640.0
+        other = CameraInfo(width=320, height=240)
+        other.k = [400.0, 0.0, 160.0, 0.0, 400.0, 120.0, 0.0, 0.0, 1.0]
+        node._on_camera_info(other)  # K changed: two publishers?
+        assert node.intrinsics(320, 240).fx == 400.0
+    finally:
+        node.destroy_node()
+    assert [level for level, _ in said] == [
+        "warning",
+        "warning",
+        "info",
+        "warning",
+        "warning",
+        "info",
+    ]
+    assert "no CameraInfo on /camera/camera_info yet" in said[0][1]
+    assert "uncalibrated" in said[1][1]
+    assert "fx 500.0" in said[2][1]
+    assert "is for 320x240" in said[3][1] and "640x480" in said[3][1]
+    assert "changed" in said[4][1] and "fx 400.0" in said[4][1]  # then K from it again
