@@ -1,5 +1,5 @@
 """A video played as a ROS camera, and what came back on /tf: the harness of the camera → /tf
-chain (test/system/test_camera_to_tf.py, bench/camera_to_tf.py).
+chain (test/system/test_camera_to_tf.py, bench/real_video/camera_to_tf.py).
 
 :class:`CameraPlayer` publishes frames as a camera driver does: ``<ns>/image_raw``
 (sensor_msgs/Image rgb8) and ``<ns>/camera_info`` (the given K) with one stamp per frame, at

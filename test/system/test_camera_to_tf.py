@@ -29,7 +29,7 @@ from face_filter.tools.camera_player import CameraPlayer, pose_errors, reference
 
 FRAMES = 60
 # the face mesh takes 20-80 ms a frame here under load (docs/results/REAL_VIDEO.md): at 5 fps it
-# keeps up, so every frame can be posed (the camera's own rate is bench/camera_to_tf.py's)
+# keeps up, so every frame can be posed (the camera's own rates: bench/real_video/camera_to_tf.py)
 FPS = 5.0
 SIZE = 320
 TRUE_K = (300.0, 300.0, 161.0, 158.0)  # fx, fy, cx, cy: not the f = width fallback
