@@ -3,7 +3,8 @@
   Fast DDS for camera images (README, "From a camera to /tf"): a 16 MB shared-memory segment
   instead of the default 512 kB, so a frame above 512 kB (512 x 512 rgb8 is 786 kB) goes through
   shared memory whole instead of as UDP fragments, which a best-effort reader loses (measured
-  here: 79 of 300 512 x 512 frames arrived at 30 fps with the defaults, 296 with this profile).
+  by bench/real_video/large_images.py: 79-139 of 300 512 x 512 frames arrived at 30 fps with the
+  defaults, 296-300 with this profile).
   UDP stays for discovery and other hosts. Every process of the chain, camera driver included:
     export FASTRTPS_DEFAULT_PROFILES_FILE=$(ros2 pkg prefix face_filter)/share/face_filter/config/fastdds_large_images.xml
 -->
