@@ -410,7 +410,7 @@ head_pose_node:
     camera_frame_id: camera_optical_frame
     # Broadcast each face's REP-155 frames face_<id>, gaze_<id> on /tf (tf2_ros, or tf2_msgs/TFMessage when only that imports) (read-only)
     broadcast_tf: true
-    # Read faces the ROS4HRI way: follow <faces_namespace>/tracked (hri_msgs/IdsList) and read <faces_namespace>/<id>/landmarks (hri_msgs/FacialLandmarks, c = 0 unseen); needs model rigid_head_2d; face model face_model.path (70 points) or the 70-point mean face; intrinsics from camera_info (CameraInfo), camera.* until one arrives (read-only)
+    # Read faces the ROS4HRI way: follow <faces_namespace>/tracked (hri_msgs/IdsList) and read <faces_namespace>/<id>/landmarks (hri_msgs/FacialLandmarks, c = 0 unseen); needs model rigid_head_2d; face model face_model.path (70 points) or the 70-point mean face; intrinsics from camera.info_topic (CameraInfo), camera.* until one comes (read-only)
     hri.input: false
     # Publish <faces_namespace>/tracked (IdsList of the faces with a pose): face_filter is the face source (not with hri.input, which reads that topic) (read-only)
     hri.publish_tracked: false

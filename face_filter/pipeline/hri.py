@@ -50,7 +50,7 @@ def hri_params() -> tuple[Param, ...]:
             "Read faces the ROS4HRI way: follow <faces_namespace>/tracked (hri_msgs/IdsList) and "
             "read <faces_namespace>/<id>/landmarks (hri_msgs/FacialLandmarks, c = 0 unseen); "
             "needs model rigid_head_2d; face model face_model.path (70 points) or the 70-point "
-            "mean face; intrinsics from camera_info (CameraInfo), camera.* until one arrives",
+            "mean face; intrinsics from camera.info_topic (CameraInfo), camera.* until one comes",
             read_only=True,
             field="hri.input",
         ),
