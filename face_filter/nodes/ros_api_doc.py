@@ -151,9 +151,10 @@ def node_apis() -> dict[str, NodeApi]:
             Topic(INPUT_TOPICS["rigid_head_3d"], CLOUD, "`model` rigid_head_3d: x, y, z (m)"),
             Topic(INPUT_TOPICS["rigid_head_2d"], CLOUD, "`model` rigid_head_2d: u, v (px)"),
             Topic(
-                "camera_info",
+                "`camera.info_topic`",
                 "sensor_msgs/CameraInfo",
-                "`model` rigid_head_2d: intrinsics K (`camera.*` until one arrives)",
+                "`model` rigid_head_2d: the camera's K, sensor-data QoS (`camera.*` until one "
+                "arrives, said once)",
             ),
             Topic(
                 "/humans/faces/tracked",
@@ -238,11 +239,22 @@ def node_apis() -> dict[str, NodeApi]:
     detector = NodeApi(
         subscribed=(
             Topic(
-                "`image_topic`", "sensor_msgs/Image", "with `source` topic: frames to detect on"
+                "`image_topic`",
+                "sensor_msgs/Image",
+                "with `source` topic: frames to detect on (best effort, newest frame wins)",
+            ),
+            Topic(
+                "`camera_info_topic`",
+                "sensor_msgs/CameraInfo",
+                "with `source` topic: the camera's intrinsics (default: beside `image_topic`)",
             ),
         ),
         published=(
-            Topic("`camera_info_topic`", "sensor_msgs/CameraInfo", "the intrinsics, per frame"),
+            Topic(
+                "`camera_info_topic` (file, camera:N) or ~/camera_info",
+                "sensor_msgs/CameraInfo",
+                "the intrinsics used, per frame, as `publish_camera_info` says",
+            ),
             Topic(
                 "`faces_namespace`/<id>/landmarks/measured",
                 CLOUD,
@@ -257,6 +269,11 @@ def node_apis() -> dict[str, NodeApi]:
                 "`faces_namespace`/tracked",
                 "hri_msgs/IdsList",
                 "the open face ids, when hri_msgs is installed",
+            ),
+            Topic(
+                "/diagnostics",
+                "diagnostic_msgs/DiagnosticArray",
+                "every `diagnostics_period_s`: image and frame rates, drops, face-mesh time",
             ),
         ),
         services=(),

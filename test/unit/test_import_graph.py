@@ -183,7 +183,7 @@ def test_the_layer_check_sees_the_dispatcher_and_the_commands():
 
 def test_only_the_entry_points_import_the_detector():
     """docs/ARCHITECTURE.md: detector/ is a front end that only the face-filter command and the
-    live landmark_detector_node import."""
+    live landmark_detector_node (with its detector_params and detector_support) import."""
     graph = import_graph()
     importers = {
         module
@@ -194,4 +194,9 @@ def test_only_the_entry_points_import_the_detector():
     assert "face_filter.nodes.landmark_detector_node" in importers
     assert any(m.startswith("face_filter.cli") for m in importers)
     entry_points = {m for m in importers if m.startswith("face_filter.cli")}
-    assert importers - entry_points == {"face_filter.nodes.landmark_detector_node"}
+    node = {  # the node and the two modules it is split into
+        "face_filter.nodes.landmark_detector_node",
+        "face_filter.nodes.detector_params",
+        "face_filter.nodes.detector_support",
+    }
+    assert importers - entry_points == node
