@@ -16,6 +16,10 @@
 # The publisher's added noise is `noise_std` (m) and `pixel_noise_std` (px), its face model file
 # `face_model_path`; a filter's `measurement_noise_std` is its R = sigma_m^2 I, and
 # head_pose_node's face model comes from `face_model.*`, `dataset`, `user`.
+#
+# Every value here is the paper's (profile 'paper'): a filter given this file runs the paper's
+# settings even on real faces, since a value in a file is the user's and wins over `profile`.
+# Without a file, profile 'auto' picks the real-face defaults on real-face input (README).
 
 
 /**:
@@ -65,6 +69,8 @@ ekf_node:
   ros__parameters:
     # Filter: 'ekf', 'ukf', 'hybrid' (EKF or UKF step per frame from the NIS) or 'one_euro' (One Euro low-pass, no covariance); preset by ekf_node / ukf_node (ekf | ukf | hybrid | one_euro; read-only)
     filter_type: ekf
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # Per-landmark motion model (the rigid-head pose models run in head_pose_node) (static | random_walk | constant_velocity; read-only)
     model: random_walk
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)
@@ -152,6 +158,8 @@ ukf_node:
   ros__parameters:
     # Filter: 'ekf', 'ukf', 'hybrid' (EKF or UKF step per frame from the NIS) or 'one_euro' (One Euro low-pass, no covariance); preset by ekf_node / ukf_node (ekf | ukf | hybrid | one_euro; read-only)
     filter_type: ukf
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # Per-landmark motion model (the rigid-head pose models run in head_pose_node) (static | random_walk | constant_velocity; read-only)
     model: random_walk
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)
@@ -239,6 +247,8 @@ filter_node:
   ros__parameters:
     # filter_type (ekf | ukf | hybrid | one_euro, read-only): give it on the command line,
     # -p filter_type:=one_euro; a value here would win over -p.
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # Per-landmark motion model (the rigid-head pose models run in head_pose_node) (static | random_walk | constant_velocity; read-only)
     model: random_walk
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)
@@ -326,6 +336,8 @@ head_pose_node:
   ros__parameters:
     # Pose filter: 'ekf' or 'ukf' (error-state on the rotation manifold) (ekf | ukf; read-only)
     filter_type: ekf
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # rigid_head_3d (input landmarks/measured, m) or rigid_head_2d (landmarks/measured_2d, u v px; needs the camera); docs/results/POSE.md (rigid_head_3d | rigid_head_2d; read-only)
     model: rigid_head_3d
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)

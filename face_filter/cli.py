@@ -460,6 +460,15 @@ def _add_replay(sub) -> None:
         help="the node's ROS parameter YAML (as --ros-args --params-file)",
     )
     p.add_argument(
+        "-p",
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="a parameter as on the node's command line (after --params-file; repeatable), "
+        "e.g. -p profile:=paper",
+    )
+    p.add_argument(
         "--node-name",
         help="node whose entries apply in the file (default: ekf_node / ukf_node; "
         "filter_node for hybrid and one_euro)",
@@ -841,8 +850,12 @@ def run_replay_command(args) -> int:
     )
 
     node_name = args.node_name or default_node_name(args.filter)
-    entries = read_params_file(args.params_file, node_name) if args.params_file else []
-    settings = replay_settings(args.filter, entries, node_name)
+    for rule in args.param:
+        if ":=" not in rule or not rule.split(":=", 1)[0]:
+            raise ValueError(f"-p {rule!r}: expected NAME:=VALUE (e.g. -p profile:=paper)")
+    entries = read_params_file(args.params_file, node_name, rules=args.param)
+    settings = replay_settings(args.filter, entries, node_name, measured_topic=args.measured_topic)
+    print(f"face-filter replay: {settings.profile.log_line}")
     with _message_progress("replay") as progress:
         result = replay_bag(
             args.bag, args.out, settings, args.measured_topic, args.output_topic, progress
@@ -850,7 +863,8 @@ def run_replay_command(args) -> int:
     counts = result.tracker_counts
     pose = " (+ /head_pose, /head_pose/transform)" if settings.pose_model else ""
     print(
-        f"{args.filter} ({settings.config.model}, {settings.implementation}): "
+        f"{args.filter} ({settings.model_summary}, {settings.implementation}, profile "
+        f"{settings.profile.name}): "
         f"{result.measurements} measurements -> {result.estimates} estimates on "
         f"{args.output_topic}{pose} ({counts.initialized} initialised, {counts.reset} resets, "
         f"{counts.gap_reset} gap resets, {counts.dropped_stale} stale dropped, "

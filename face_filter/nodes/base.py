@@ -61,6 +61,7 @@ from face_filter.nodes.common import (
 )
 from face_filter.nodes.faces import FaceOutputs
 from face_filter.pipeline.parameters import SettingsError
+from face_filter.pipeline.profiles import ProfileChoice, choose_profile, with_profile_defaults
 
 WARNING_THROTTLE_S = 5.0
 
@@ -125,10 +126,15 @@ class TrackingNode(Node):
     :meth:`_settings`, :meth:`_new_step`, :meth:`_create_outputs`, :meth:`_publish`."""
 
     STATUS_NAME = "filter"
+    PRODUCT = "landmarks"  # pipeline.profiles product whose profile values apply
 
     def __init__(self, node_name: str, table, **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
-        self.params = declare_all(self, table)
+        self.profile = self._checked(lambda: self._choose_profile(table))
+        self.get_logger().info(self.profile.log_line)
+        self.params = declare_all(
+            self, with_profile_defaults(table, self.profile.name, self.PRODUCT)
+        )
         self.settings = self._checked(lambda: self._settings(self.params))
         faces = self.settings.faces
         self.source = faces.source
@@ -155,6 +161,30 @@ class TrackingNode(Node):
         self.create_timer(node.diagnostics_period_s, self._publish_diagnostics)
         self.add_on_set_parameters_callback(self._validate_changes)
         self.add_post_set_parameters_callback(self._apply_changes)
+
+    def _choose_profile(self, table) -> ProfileChoice:
+        """The ``profile`` in force (``pipeline.profiles.choose_profile``) from the overrides
+        given to this node (``-p``, ``--params-file``) and the table defaults: ``auto`` looks at
+        the input topic after remapping, ``face_id_source``, ``faces_namespace`` and
+        ``hri.input``."""
+        given = {name: p.value for name, p in getattr(self, "_parameter_overrides", {}).items()}
+        values = {row.name: given.get(row.name, row.default) for row in table}
+        topic = self._profile_input_topic(values)
+        try:
+            topic = self.resolve_topic_name(topic)
+        except Exception:  # noqa: BLE001 - an unresolvable name is the subscription's error
+            pass
+        return choose_profile(
+            str(values.get("profile", "auto")),
+            input_topic=topic,
+            face_id_source=str(values.get("face_id_source", "none")),
+            faces_namespace=str(values.get("faces_namespace", "")),
+            hri_input=values.get("hri.input") is True,
+        )
+
+    def _profile_input_topic(self, values: dict) -> str:
+        """The (relative) input topic for the values about to be declared."""
+        return self.input_topic
 
     def _subscribe_inputs(self) -> None:
         """The input subscription (``none``, ``frame_id``) or the topic discovery

@@ -43,6 +43,7 @@ from face_filter.nodes.base import WARNING_THROTTLE_S, FaceTrack, TrackingNode
 from face_filter.nodes.common import StartupError, run_node
 from face_filter.nodes.faces import FaceOutputs, create_outputs, tf_broadcaster
 from face_filter.pipeline.head_pose import (
+    INPUT_TOPICS,
     HeadPoseStep,
     PoseOutput,
     head_pose_params,
@@ -69,6 +70,7 @@ class HeadPoseNode(TrackingNode):
     """The head-pose filter node, one pose tracker per face (module docstring)."""
 
     STATUS_NAME = "head pose filter"
+    PRODUCT = "head_pose"
 
     def __init__(self, node_name: str = "head_pose_node", **node_kwargs) -> None:
         self.numerical_resets = 0
@@ -93,6 +95,9 @@ class HeadPoseNode(TrackingNode):
     @property
     def input_topic(self) -> str:
         return self.settings.input_topic
+
+    def _profile_input_topic(self, values: dict) -> str:
+        return INPUT_TOPICS.get(values.get("model"), INPUT_TOPICS["rigid_head_3d"])
 
     def _settings(self, values: dict):
         return head_pose_settings(values)

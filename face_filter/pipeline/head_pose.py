@@ -71,6 +71,7 @@ from face_filter.pipeline.hri import (
 )
 from face_filter.pipeline.landmarks import estimate_cdr_of
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
+from face_filter.pipeline.profiles import profile_param
 
 FACE_MODEL_SOURCES = ("dataset", "estimated", "mean70")
 # RANSAC inlier bounds: 8 sigma of the default measurement noise (1 mm, 1 px), about where a
@@ -95,6 +96,7 @@ def head_pose_params() -> tuple[Param, ...]:
             read_only=True,
             field="filter_type",
         ),
+        profile_param(),
         Param(
             "model",
             d.model,

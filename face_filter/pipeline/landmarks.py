@@ -51,6 +51,7 @@ from face_filter.pipeline.common import (
     shared_groups,
 )
 from face_filter.pipeline.parameters import Param, SettingsError, by_name, grouped, resolve
+from face_filter.pipeline.profiles import profile_param
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
 ESTIMATE_FIELDS = ("x", "y", "z", *VARIANCE_FIELDS)
@@ -74,6 +75,7 @@ def landmark_params(preset_type: str | None = None) -> tuple[Param, ...]:
             read_only=True,
             field="filter_type",
         ),
+        profile_param(),
         Param(
             "model",
             d.model,

@@ -26,10 +26,13 @@ import yaml
 PARAMETERS_KEY = "ros__parameters"
 
 
-def read_params_files(paths: Sequence[Path | str], node_fqn: str) -> dict[str, Any]:
+def read_params_files(
+    paths: Sequence[Path | str], node_fqn: str, rules: Sequence[str] = ()
+) -> dict[str, Any]:
     """``{name: value}`` that the node ``node_fqn`` (``ukf_node`` or ``/ns/ukf_node``) gets from
-    the parameter files ``paths`` (module docstring), ``use_sim_time`` left out unless a file sets
-    it. ValueError (one line) for a file rcl cannot read."""
+    the parameter files ``paths`` and the ``-p`` ``rules`` (``NAME:=VALUE``, after the files, as
+    on a node's command line; module docstring), ``use_sim_time`` left out unless set. ValueError
+    (one line) for a file or rule rcl cannot read."""
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
@@ -42,14 +45,16 @@ def read_params_files(paths: Sequence[Path | str], node_fqn: str) -> dict[str, A
         except OSError as err:
             raise ValueError(f"cannot read parameter file {path}: {err.strerror}") from None
         args += ["--params-file", str(path)]
+    for rule in rules:
+        args += ["-p", rule]
     context = Context()
     try:
         rclpy.init(args=args, context=context)
-    except RuntimeError as err:  # rclpy's RCLError: rcl's YAML parser refused a file
-        files = " ".join(map(str, paths))
-        raise ValueError(
-            f"cannot read parameter file {files}: {' '.join(str(err).split())}"
-        ) from None
+    except RuntimeError as err:  # rclpy's RCLError: rcl's YAML parser refused a file or rule
+        what = f"parameter file {' '.join(map(str, paths))}" if paths else "parameter rules"
+        if rules:
+            what += f" / -p {' -p '.join(rules)}"
+        raise ValueError(f"cannot read {what}: {' '.join(str(err).split())}") from None
     try:
         node = Node(
             name,

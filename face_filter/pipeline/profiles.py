@@ -12,14 +12,27 @@ parameter table's defaults: ``value = user's value, else profile's value, else t
 
 Each product (``landmarks``: filter_node, ekf_node, ukf_node; ``head_pose``: head_pose_node) has
 its own values. :func:`profile_values` is the one accessor.
+
+The parameter ``profile`` (:func:`profile_param`: ``auto``, ``paper``, ``real_faces``) picks one;
+``auto`` (the default) is decided by :func:`choose_profile` from where the input comes from:
+``real_faces`` on the real-face path (per-face topics under ``/humans/faces`` — the layout
+``face-filter detect`` bags, ``landmark_detector_node`` and ROS4HRI's ``hri_face_detect`` share —,
+``face_id_source`` ``namespace``, ``hri.input``), ``paper`` otherwise (the synthetic publisher's
+``landmarks/measured``). :func:`apply_profile` merges the values.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, replace
 from typing import Any
 
+from face_filter.pipeline.parameters import Param
+
 PROFILE_NAMES = ("paper", "real_faces")
+PROFILE_CHOICES = ("auto", *PROFILE_NAMES)
 PRODUCTS = ("landmarks", "head_pose")
+REAL_FACES_NAMESPACE = "/humans/faces"
 
 # The values each profile sets, per product; absent names keep the table's default.
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
@@ -42,3 +55,91 @@ def profile_values(profile: str, product: str) -> dict[str, Any]:
     if product not in PRODUCTS:
         raise KeyError(f"unknown product {product!r}: expected one of {', '.join(PRODUCTS)}")
     return dict(PROFILES[profile][product])
+
+
+def profile_param() -> Param:
+    """The ``profile`` row both products declare (read-only: it decides the other defaults)."""
+    return Param(
+        "profile",
+        "auto",
+        "Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' "
+        "(measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when "
+        f"the input comes from per-face topics under {REAL_FACES_NAMESPACE}, face_id_source "
+        "'namespace' or hri.input; paper otherwise); a value the user sets always wins",
+        choices=PROFILE_CHOICES,
+        read_only=True,
+    )
+
+
+@dataclass(frozen=True)
+class ProfileChoice:
+    """The profile in force and why (``reason``: ``set`` or ``auto: ...``)."""
+
+    name: str
+    reason: str
+
+    @property
+    def log_line(self) -> str:
+        """The start-up line, e.g. ``profile real_faces (auto: input under /humans/faces)``."""
+        return f"profile {self.name} ({self.reason})"
+
+
+def under_namespace(topic: str, namespace: str = REAL_FACES_NAMESPACE) -> bool:
+    """True if the absolute ``topic`` lies under ``namespace`` (``/humans/faces/f0/...``)."""
+    prefix = namespace.rstrip("/") + "/"
+    return bool(namespace.strip("/")) and topic.startswith(prefix)
+
+
+def choose_profile(
+    requested: str,
+    *,
+    input_topic: str = "",
+    face_id_source: str = "none",
+    faces_namespace: str = REAL_FACES_NAMESPACE,
+    hri_input: bool = False,
+    recorded: str = "",
+) -> ProfileChoice:
+    """The profile for ``requested`` (``auto``, ``paper``, ``real_faces``): an explicit name is
+    kept; ``auto`` is ``real_faces`` when ``recorded`` (a bag's marker) says so, with
+    ``hri_input``, with ``face_id_source`` ``namespace``, or when ``input_topic`` (absolute, after
+    remapping) lies under :data:`REAL_FACES_NAMESPACE` or ``faces_namespace``; else ``paper``.
+    ValueError for an unknown name."""
+    if requested not in PROFILE_CHOICES:
+        raise ValueError(
+            f"invalid parameter 'profile' = {requested!r}: must be one of "
+            + ", ".join(repr(c) for c in PROFILE_CHOICES)
+        )
+    if requested != "auto":
+        return ProfileChoice(requested, "set")
+    if recorded in PROFILE_NAMES:
+        return ProfileChoice(recorded, "auto: recorded in the bag")
+    if hri_input:
+        return ProfileChoice("real_faces", "auto: hri.input")
+    if face_id_source == "namespace":
+        return ProfileChoice("real_faces", f"auto: per-face topics under {faces_namespace}")
+    for namespace in dict.fromkeys((REAL_FACES_NAMESPACE, faces_namespace)):
+        if under_namespace(input_topic, namespace):
+            return ProfileChoice("real_faces", f"auto: input under {namespace}")
+    shown = input_topic or "the input"
+    return ProfileChoice("paper", f"auto: {shown} is not under {REAL_FACES_NAMESPACE}")
+
+
+def apply_profile(
+    values: Mapping[str, Any], profile: str, product: str, table: Iterable[Param]
+) -> dict[str, Any]:
+    """``values`` (the user's) over ``profile``'s values for ``product`` (only the names
+    ``table`` declares): ``value = user's, else profile's, else the table default`` once the
+    table resolves it."""
+    names = {row.name for row in table}
+    merged = {k: v for k, v in profile_values(profile, product).items() if k in names}
+    merged.update(values)
+    return merged
+
+
+def with_profile_defaults(table: Iterable[Param], profile: str, product: str) -> tuple[Param, ...]:
+    """``table`` with the defaults ``profile`` sets for ``product`` (what a node declares, so
+    ``ros2 param get`` shows the value in force)."""
+    values = profile_values(profile, product)
+    return tuple(
+        replace(row, default=values[row.name]) if row.name in values else row for row in table
+    )

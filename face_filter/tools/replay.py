@@ -40,6 +40,7 @@ from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.outputs import new_folder
 from face_filter.pipeline.head_pose import (
+    INPUT_TOPICS,
     HeadPoseSettings,
     HeadPoseStep,
     head_pose_params,
@@ -48,6 +49,7 @@ from face_filter.pipeline.head_pose import (
     load_face_model,
 )
 from face_filter.pipeline.landmarks import (
+    INPUT_TOPIC,
     LandmarkSettings,
     LandmarkStep,
     landmark_params,
@@ -55,6 +57,7 @@ from face_filter.pipeline.landmarks import (
 )
 from face_filter.pipeline.parameters import SettingsError, undeclared
 from face_filter.pipeline.params_files import file_has_entry_for, read_params_files
+from face_filter.pipeline.profiles import ProfileChoice, apply_profile, choose_profile
 from face_filter.tools.bag_analysis import CLOUD_TYPE, absolute_topic
 
 DEFAULT_FILTERED_TOPIC = "/landmarks/filtered"
@@ -77,14 +80,20 @@ def _warn_on_stderr(text: str) -> None:
 
 
 def read_params_file(
-    path: Path, node_name: str, warn: Callable[[str], None] | None = _warn_on_stderr
+    path: Path | None,
+    node_name: str,
+    warn: Callable[[str], None] | None = _warn_on_stderr,
+    rules: Sequence[str] = (),
 ) -> dict[str, Any]:
-    """``{name: value}`` that the node ``node_name`` gets from ``path`` (read by rcl); ``warn``
-    gets one line if the file has no entry for it."""
+    """``{name: value}`` that the node ``node_name`` gets from ``path`` (None: no file) and the
+    ``-p NAME:=VALUE`` ``rules`` (read by rcl, as on the node's command line); ``warn`` gets one
+    line if the file has no entry for it."""
     fqn = absolute_topic(node_name)
-    if warn is not None and not file_has_entry_for(path, fqn):
+    if path is None and not rules:
+        return {}
+    if path is not None and warn is not None and not file_has_entry_for(path, fqn):
         warn(f"parameter file {path} has no entry for {fqn} (nor /**): a misspelt node-name key?")
-    return read_params_files([path], fqn)
+    return read_params_files([] if path is None else [path], fqn, rules)
 
 
 @dataclass(frozen=True)
@@ -93,6 +102,7 @@ class ReplaySettings:
 
     settings: LandmarkSettings | HeadPoseSettings
     node_name: str
+    profile: ProfileChoice = ProfileChoice("paper", "set")
 
     @property
     def pose_model(self) -> bool:
@@ -108,20 +118,38 @@ class ReplaySettings:
         return self.settings.config
 
     @property
+    def model_summary(self) -> str:
+        """The filter's own model for the summary line: One Euro's cutoffs, else the motion
+        model (a One Euro filter has no Kalman model)."""
+        if self.filter_type == "one_euro":
+            e = self.settings.one_euro
+            scaled = ", per face size" if e.scale_by_face_size else ""
+            return f"low-pass, min_cutoff {e.min_cutoff_hz:g} Hz, beta {e.beta:g}{scaled}"
+        return self.config.model
+
+    @property
     def parameters(self) -> Mapping[str, Any]:
         return self.settings.parameters
 
-    def make_step(self):
+    def make_step(self, camera=None):
         """The step the node builds for its one face (a pose model's face model and camera are
-        read from their files now, ValueError naming the file)."""
+        read from their files now, ValueError naming the file); ``camera`` (rigid_head_2d: the
+        bag's CameraInfo intrinsics) replaces the parameters' camera."""
         if not self.pose_model:
             return LandmarkStep.build(self.settings)
         return HeadPoseStep(
             self.settings,
             load_face_model(self.settings),
-            load_camera(self.settings),
+            camera if camera is not None else load_camera(self.settings),
             f"face_{self.settings.faces.face_id}",
         )
+
+    @property
+    def camera_from_parameters(self) -> bool:
+        """rigid_head_2d with intrinsics the user gave (``camera.*``, ``camera.path``,
+        ``dataset``): the bag's CameraInfo is not used."""
+        s = self.settings
+        return bool(s.camera.fx > 0 or s.camera.path or s.face_model.dataset)
 
     @property
     def default_measured_topic(self) -> str:
@@ -150,24 +178,36 @@ def replay_settings(
     values: Mapping[str, Any],
     node_name: str,
     warn: Callable[[str], None] | None = _warn_on_stderr,
+    measured_topic: str | None = None,
 ) -> ReplaySettings:
     """The settings the node ``node_name`` (``ekf_node``, ``ukf_node``, ``filter_node``,
     ``head_pose_node``) builds from the parameters ``values`` (e.g. :func:`read_params_file`'s),
     running ``filter_kind``; ValueError (one line naming the parameter) if it would not start.
     ``warn`` gets one line naming the parameters the node does not declare (ignored, as the node
-    ignores them)."""
+    ignores them). The ``profile`` (``pipeline.profiles``) fills what ``values`` leave out;
+    ``auto`` looks at ``measured_topic`` (None: the node's default input), as the node looks at
+    its input topic: ``real_faces`` under /humans/faces (a ``face-filter detect`` bag)."""
     values = dict(values or {})
     pose = node_name.rsplit("/", 1)[-1] == HEAD_POSE_NODE or (
         values.get("model") in POSE_MODEL_NAMES
     )
     preset = filter_kind if filter_kind in PRESET_EXECUTABLES and not pose else None
-    if pose:  # no ekf/ukf presets here: --filter is the filter_type unless the file sets one
+    if preset is None:  # no preset: --filter is the filter_type unless the file sets one
         values.setdefault("filter_type", filter_kind)
     table = head_pose_params() if pose else landmark_params(preset)
     unknown = undeclared(table, values)
     if unknown and warn is not None:
         warn(f"ignored parameter(s) {', '.join(unknown)}: {node_name} does not declare them")
+    default_input = INPUT_TOPICS.get(values.get("model"), INPUT_TOPIC) if pose else INPUT_TOPIC
     try:
+        profile = choose_profile(
+            str(values.get("profile", "auto")),
+            input_topic=absolute_topic(measured_topic or default_input),
+            face_id_source=str(values.get("face_id_source", "none")),
+            hri_input=values.get("hri.input") is True,
+        )
+        product = "head_pose" if pose else "landmarks"
+        values = apply_profile(values, profile.name, product, table)
         settings = head_pose_settings(values) if pose else landmark_settings(values, preset)
     except SettingsError as err:
         raise ValueError(str(err)) from None
@@ -180,7 +220,7 @@ def replay_settings(
         raise ValueError(
             f"replay runs one face: face_id_source must be 'none', got {settings.faces.source!r}"
         )
-    return ReplaySettings(settings, node_name)
+    return ReplaySettings(settings, node_name, profile)
 
 
 # --- the replay ---------------------------------------------------------------------------------
@@ -205,12 +245,14 @@ def replay_bag(
     measured_topic: str | None = None,
     filtered_topic: str = DEFAULT_FILTERED_TOPIC,
     progress: Callable[[int, int], None] | None = None,
+    warn: Callable[[str], None] | None = _warn_on_stderr,
 ) -> ReplayResult:
     """Filter ``measured_topic`` of ``bag`` (default ``/landmarks/measured``,
     ``/landmarks/measured_2d`` for ``rigid_head_2d``) into a new rosbag2 folder ``out`` (module
     docstring); the pose models also write :data:`POSE_TOPICS`. ``out`` appears whole or not at
     all (``outputs.new_folder``). ``progress(read, total)`` is called at the start, every 256
-    messages and at the end."""
+    messages and at the end. ``rigid_head_2d`` takes the intrinsics of the bag's first
+    CameraInfo unless the parameters give a camera; ``warn`` says when the bag has none."""
     if out.exists():
         raise FileExistsError(f"{out} exists; replay writes a new rosbag2 folder")
     topics = bag_topic_info(bag)
@@ -218,7 +260,7 @@ def replay_bag(
     filtered = absolute_topic(filtered_topic)
     outputs = {"landmarks": (filtered, CLOUD_TYPE)} | (POSE_TOPICS if settings.pose_model else {})
     _check_topics(topics, measured, [name for name, _ in outputs.values()])
-    step = settings.make_step()
+    step = settings.make_step(_bag_camera(bag, topics, settings, warn))
     result = ReplayResult(0, 0, 0, 0, step.tracker.counts)
     total = sum(info.message_count for info in topics.values())
     if progress:
@@ -254,6 +296,41 @@ def replay_bag(
         progress(result.copied, max(result.copied, total))
     result.tracker_counts = step.tracker.counts
     return result
+
+
+CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
+
+
+def _bag_camera(bag: Path, topics: dict, settings: ReplaySettings, warn):
+    """rigid_head_2d's intrinsics from the first CameraInfo of the bag with a valid K (the topic
+    ``/camera/camera_info`` first, as ``face-filter detect`` writes it), or None: the parameters'
+    camera (given by the user, or with one ``warn`` line the synthetic database's)."""
+    if not settings.pose_model or settings.config.model != "rigid_head_2d":
+        return None
+    if settings.camera_from_parameters:
+        return None
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import CameraInfo
+
+    from face_filter.pipeline.hri import camera_from_info
+
+    names = sorted(
+        (name for name, info in topics.items() if info.type_name == CAMERA_INFO_TYPE),
+        key=lambda name: (name != "/camera/camera_info", name),
+    )
+    for name in names:
+        for message in iter_bag_messages(bag, topics=[name]):
+            camera = camera_from_info(deserialize_message(message.data, CameraInfo))
+            if camera is not None:
+                return camera
+    if warn is not None:
+        warn(
+            "rigid_head_2d: the bag has no CameraInfo with a valid K"
+            + (f" (on {', '.join(names)})" if names else "")
+            + ": using the camera parameters' defaults (the synthetic database's camera); "
+            "pass -p camera.fx:=... camera.fy, camera.cx, camera.cy for this video"
+        )
+    return None
 
 
 def _check_topics(topics: dict, measured: str, outputs: Sequence[str]) -> None:

@@ -508,3 +508,40 @@ def test_a_measurement_in_another_frame_is_warned_or_rejected(harness, rule, pub
     assert (values["frame_mismatches"], values["rejected"]) == (
         ("1", "0") if rule == "warn" else ("0", "1")
     )
+
+
+# -- profile ----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "overrides, cli_args, profile, model",
+    [
+        ({}, [], "paper", "random_walk"),
+        ({"face_id_source": "namespace"}, [], "real_faces", "constant_velocity"),
+        (
+            {},
+            ["--ros-args", "-r", "landmarks/measured:=/humans/faces/f1/landmarks/measured"],
+            "real_faces",
+            "constant_velocity",
+        ),
+        ({"face_id_source": "namespace", "model": "random_walk"}, [], "real_faces", "random_walk"),
+        ({"face_id_source": "namespace", "profile": "paper"}, [], "paper", "random_walk"),
+        ({"profile": "real_faces"}, [], "real_faces", "constant_velocity"),
+    ],
+)
+def test_profile_auto_follows_the_input_and_the_user_s_value_wins(
+    ros_context, overrides, cli_args, profile, model
+):
+    from face_filter.pipeline.profiles import PROFILES
+
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    node = FilterNode(
+        "ukf", "ukf_node", context=ros_context, parameter_overrides=params, cli_args=cli_args
+    )
+    try:
+        assert node.profile.name == profile
+        assert node.settings.model == model
+        # the declared value is the one in force (ros2 param get shows it)
+        assert node.get_parameter("model").value == model
+        sigma_a = PROFILES[profile]["landmarks"].get("acceleration_noise_std", 1.0)
+        assert node.settings.config.acceleration_noise_std == sigma_a
+    finally:
+        node.destroy_node()

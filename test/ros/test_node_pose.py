@@ -318,3 +318,27 @@ def test_an_absurd_finite_coordinate_is_rejected_and_counted(ros_context):
         pose_from_message(h.poses[-1])[0], oracle.filter.position_m, rtol=1e-12
     )
     assert "max_abs_coordinate_m" in h.node.last_rejection
+
+
+@pytest.mark.parametrize(
+    "overrides, profile",
+    [
+        ({}, "paper"),
+        ({"face_id_source": "namespace"}, "real_faces"),
+        ({"profile": "real_faces"}, "real_faces"),
+    ],
+)
+def test_head_pose_node_resolves_its_profile_from_the_input(ros_context, overrides, profile):
+    from face_filter.pipeline.profiles import PROFILES
+
+    node = HeadPoseNode(
+        "head_pose_node",
+        context=ros_context,
+        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+    )
+    try:
+        assert node.profile.name == profile
+        for name, value in PROFILES[profile]["head_pose"].items():  # the camera helper's values
+            assert node.params[name] == value
+    finally:
+        node.destroy_node()
