@@ -525,3 +525,108 @@ def test_node_and_replay_warn_alike_on_a_misspelt_node_key_and_an_undeclared_nam
     assert f"{typo} has no entry for /ukf_node" in node_warnings[0] + node_warnings[1]
     assert "ignored parameter(s) ukf.alfa" in replay_warnings[1]
     assert f"{typo} has no entry for /ukf_node" in replay_warnings[0]
+
+
+# -- replay as a tool: no file needed, -p, CameraInfo, the summary ------------------------------
+
+
+def _estimates(out: Path) -> np.ndarray:
+    clouds = [deserialize_message(m.data, PointCloud2) for m in iter_bag_messages(out, [FILTERED])]
+    return np.stack([cloud_to_points(c, ("x", "y", "z")) for c in clouds])
+
+
+@pytest.mark.parametrize(
+    "kind, model", [("one_euro", "low-pass, min_cutoff 1 Hz, beta 0"), ("hybrid", "random_walk")]
+)
+def test_every_filter_replays_without_a_params_file_and_names_its_own_model(
+    tmp_path, input_bag, capsys, kind, model
+):
+    args = ["replay", str(input_bag), "--filter", kind, "--out"]
+    assert main([*args, str(tmp_path / kind)]) == 0
+    summary = capsys.readouterr().out.splitlines()
+    assert (
+        summary[0] == "face-filter replay: profile paper (auto: /landmarks/measured is not under "
+        "/humans/faces)"
+    )
+    assert summary[-2].startswith(f"{kind} ({model}, fast, profile paper): 33 measurements")
+    # the filter named ran: One Euro at its defaults is another estimate than the EKF's
+    assert main(["replay", str(input_bag), "--filter", "ekf", "--out", str(tmp_path / "ekf")]) == 0
+    mine, ekf = _estimates(tmp_path / kind), _estimates(tmp_path / "ekf")
+    assert mine.shape == ekf.shape
+    if kind == "one_euro":
+        assert np.nanmax(np.abs(mine - ekf)) > 1e-4  # 0.1 mm: far above float32 rounding
+
+
+def test_dash_p_sets_parameters_as_a_file_does(tmp_path, input_bag, capsys):
+    path = tmp_path / "cv.yaml"
+    path.write_text(
+        "ukf_node:\n  ros__parameters:\n    model: constant_velocity\n"
+        "    acceleration_noise_std: 0.3\n"
+    )
+    base = ["replay", str(input_bag), "--filter", "ukf", "--out"]
+    assert main([*base, str(tmp_path / "file"), "--params-file", str(path)]) == 0
+    rules = ["-p", "model:=constant_velocity", "-p", "acceleration_noise_std:=0.3"]
+    assert main([*base, str(tmp_path / "rules"), *rules]) == 0
+    out = capsys.readouterr().out
+    assert out.count("ukf (constant_velocity, fast, profile paper)") == 2
+    np.testing.assert_array_equal(_estimates(tmp_path / "file"), _estimates(tmp_path / "rules"))
+    # one line naming -p for a rule that is not NAME:=VALUE, and for a bad value
+    assert main([*base, str(tmp_path / "bad"), "-p", "model=constant_velocity"]) == 2
+    assert main([*base, str(tmp_path / "bad2"), "-p", "acceleration_noise_std:=-1.0"]) == 2
+    errors = capsys.readouterr().err.strip().splitlines()
+    assert errors[0] == (
+        "face-filter replay: error: -p 'model=constant_velocity': expected NAME:=VALUE "
+        "(e.g. -p profile:=paper)"
+    )
+    assert errors[1].startswith(
+        "face-filter replay: error: invalid parameter 'acceleration_noise_std' = -1.0"
+    )
+    assert not (tmp_path / "bad").exists() and not (tmp_path / "bad2").exists()
+
+
+def _bag_2d(folder: Path, camera_info: bool) -> tuple[Path, tuple[float, ...]]:
+    """30 frames of user 1 video 1 seen by a camera other than the synthetic database's
+    (fx, fy 1.4x, principal point moved), as 2D measurements, with that camera's CameraInfo."""
+    from sensor_msgs.msg import CameraInfo
+
+    from face_filter.core.pose_models import project
+    from face_filter.data.sequence import ground_truth_m, open_database
+    from face_filter.io.pointcloud import pixels_to_cloud
+
+    camera = open_database().camera()
+    fx, fy = (1.4 * float(f) for f in camera.focal_length)
+    cx, cy = (float(c) + d for c, d in zip(camera.principal_point, (40.0, -25.0)))
+    truth_px = project(ground_truth_m(open_database(), 1, 1)[:30], [fx, fy], [cx, cy])
+    with Rosbag2Writer(folder) as writer:
+        writer.add_topic("/landmarks/measured_2d", CLOUD)
+        if camera_info:
+            writer.add_topic("/camera/camera_info", "sensor_msgs/msg/CameraInfo")
+        for k, px in enumerate(truth_px):
+            stamp_ns = T0_NS + k * FRAME_NS
+            if camera_info:
+                info = CameraInfo(width=1280, height=720)
+                info.k = [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0]
+                writer.write("/camera/camera_info", serialize_message(info), stamp_ns)
+            cloud = pixels_to_cloud(px, stamp_ns, "camera_optical_frame")
+            writer.write("/landmarks/measured_2d", serialize_message(cloud), stamp_ns)
+    return folder, (fx, fy, cx, cy)
+
+
+def test_the_2d_pose_replay_takes_the_bag_s_camera_info_and_warns_without_one(tmp_path, capsys):
+    bag, (fx, fy, cx, cy) = _bag_2d(tmp_path / "with_info", camera_info=True)
+    base = ["--node-name", "head_pose_node", "--filter", "ekf", "-p", "model:=rigid_head_2d"]
+    assert main(["replay", str(bag), *base, "--out", str(tmp_path / "bag_k")]) == 0
+    given = [
+        f"camera.{n}:={float(v)!r}" for n, v in zip(("fx", "fy", "cx", "cy"), (fx, fy, cx, cy))
+    ]
+    rules = [arg for rule in given for arg in ("-p", rule)]
+    assert main(["replay", str(bag), *base, *rules, "--out", str(tmp_path / "given_k")]) == 0
+    assert "warning" not in capsys.readouterr().err
+    np.testing.assert_array_equal(_estimates(tmp_path / "bag_k"), _estimates(tmp_path / "given_k"))
+    bare, _ = _bag_2d(tmp_path / "no_info", camera_info=False)
+    assert main(["replay", str(bare), *base, "--out", str(tmp_path / "synthetic_k")]) == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "no CameraInfo" in warnings[0] and "camera.fx" in warnings[0]
+    # the synthetic camera's estimate of the same pixels is another face position
+    off = _estimates(tmp_path / "synthetic_k") - _estimates(tmp_path / "bag_k")
+    assert np.nanmax(np.abs(off)) > 0.01  # m: a 1.4x focal length moves the face by ~0.2 m
