@@ -131,6 +131,20 @@ ekf_node:
     one_euro.d_cutoff: 1.0
     # one_euro only: MediaPipe-style speed in face sizes/s (face size = mean of the cloud's x and y extents), so one beta fits near and far faces
     one_euro.scale_by_face_size: false
+    # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
+    coordinates: cartesian
+    # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
+    image_depth.image_acceleration_std: 0.5
+    # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
+    image_depth.depth_acceleration_std: 0.2
+    # image_depth: white acceleration std of each landmark's relief (depth less the face's), m/s^2 ([1e-06, 10000.0])
+    image_depth.relief_acceleration_std: 0.01
+    # image_depth: memory of the face's size in metres (depth x image size), which turns the image size into a depth, s ([0.001, 10000.0])
+    image_depth.scale_time_constant_s: 3.0
+    # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
+    image_depth.noise_time_constant_s: 3.0
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    image_depth.lead_s: 0.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -220,6 +234,20 @@ ukf_node:
     one_euro.d_cutoff: 1.0
     # one_euro only: MediaPipe-style speed in face sizes/s (face size = mean of the cloud's x and y extents), so one beta fits near and far faces
     one_euro.scale_by_face_size: false
+    # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
+    coordinates: cartesian
+    # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
+    image_depth.image_acceleration_std: 0.5
+    # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
+    image_depth.depth_acceleration_std: 0.2
+    # image_depth: white acceleration std of each landmark's relief (depth less the face's), m/s^2 ([1e-06, 10000.0])
+    image_depth.relief_acceleration_std: 0.01
+    # image_depth: memory of the face's size in metres (depth x image size), which turns the image size into a depth, s ([0.001, 10000.0])
+    image_depth.scale_time_constant_s: 3.0
+    # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
+    image_depth.noise_time_constant_s: 3.0
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    image_depth.lead_s: 0.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -309,6 +337,20 @@ filter_node:
     one_euro.d_cutoff: 1.0
     # one_euro only: MediaPipe-style speed in face sizes/s (face size = mean of the cloud's x and y extents), so one beta fits near and far faces
     one_euro.scale_by_face_size: false
+    # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
+    coordinates: cartesian
+    # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
+    image_depth.image_acceleration_std: 0.5
+    # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
+    image_depth.depth_acceleration_std: 0.2
+    # image_depth: white acceleration std of each landmark's relief (depth less the face's), m/s^2 ([1e-06, 10000.0])
+    image_depth.relief_acceleration_std: 0.01
+    # image_depth: memory of the face's size in metres (depth x image size), which turns the image size into a depth, s ([0.001, 10000.0])
+    image_depth.scale_time_constant_s: 3.0
+    # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
+    image_depth.noise_time_constant_s: 3.0
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    image_depth.lead_s: 0.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)

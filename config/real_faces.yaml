@@ -1,18 +1,20 @@
 # Parameters for real faces from MediaPipe (face-filter detect, landmark_detector_node), measured in
-# docs/results/REAL_VIDEO.md (jitter against lag): the constant-velocity model beat the default
-# random walk on every clip (less jitter at less lag), and sigma_a = 0.1 m/s^2, tuned on one clip,
-# cut the jitter to 0.12-0.13 x raw at 20-25 ms lag on the other two. The nodes' defaults stay the
-# paper's random walk. Use: --ros-args --params-file config/real_faces.yaml, or
-# face-filter replay ... --params-file config/real_faces.yaml.
+# docs/results/REAL_VIDEO.md (the jitter-latency frontier, bench/real_video/frontier.py): the
+# landmarks filtered in image coordinates with one depth for the face fused from the measured depths
+# and the face's image size, noise estimated from the stream (coordinates: image_depth). This is
+# what profile real_faces sets, which 'auto' picks on topics under /humans/faces: the file is for a
+# filter whose input is elsewhere (-p profile:=real_faces does the same). The paper's reproduction
+# keeps the tables' defaults (profile paper). Use: --ros-args --params-file config/real_faces.yaml,
+# or face-filter replay ... --params-file config/real_faces.yaml.
 ekf_node:
   ros__parameters:
     model: constant_velocity
-    acceleration_noise_std: 0.1
+    coordinates: image_depth
 ukf_node:
   ros__parameters:
     model: constant_velocity
-    acceleration_noise_std: 0.1
+    coordinates: image_depth
 filter_node:
   ros__parameters:
     model: constant_velocity
-    acceleration_noise_std: 0.1
+    coordinates: image_depth

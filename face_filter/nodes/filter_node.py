@@ -73,11 +73,10 @@ class FilterNode(TrackingNode):
                 ) from None
             raise
         kind = self.settings.filter_type
-        details = (
-            ""
-            if kind == "one_euro"
-            else f" / {self.settings.model} / {self.settings.implementation}"
-        )
+        model = self.settings.model
+        if self.settings.image_depth is not None:
+            model = f"image_depth ({model})"
+        details = "" if kind == "one_euro" else f" / {model} / {self.settings.implementation}"
         wrapped = (
             " + gating/Huber/adaptive" if isinstance(self.tracker_filter, RobustFilter) else ""
         )

@@ -29,6 +29,7 @@ import numpy as np
 
 from face_filter.core.filters import FILTER_TYPES, LandmarkFilter, make_filter
 from face_filter.core.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS, HybridFilter
+from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
 from face_filter.core.robust import RobustFilter, RobustOptions, sigmas_to_probability
@@ -50,6 +51,7 @@ from face_filter.pipeline.common import (
     face_params,
     shared_groups,
 )
+from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS
 from face_filter.pipeline.parameters import Param, SettingsError, by_name, grouped, resolve
 from face_filter.pipeline.profiles import profile_param
 
@@ -302,6 +304,7 @@ def landmark_params(preset_type: str | None = None) -> tuple[Param, ...]:
             "cloud's x and y extents), so one beta fits near and far faces",
             field="one_euro.scale_by_face_size",
         ),
+        *IMAGE_DEPTH_PARAMS,
         *INPUT_PARAMS,
         *DIAGNOSTICS_PARAMS,
         *QOS_PARAMS,
@@ -331,6 +334,7 @@ class LandmarkSettings:
     robust: RobustOptions
     hybrid: HybridBand
     one_euro: OneEuroConfig
+    image_depth: ImageDepthConfig | None  # None: coordinates 'cartesian'
     input: InputSettings
     node: NodeSettings
     faces: FaceSettings
@@ -381,6 +385,16 @@ def landmark_settings(
         raise SettingsError(
             "adaptive.forgetting needs implementation 'fast' (it scales the batched covariance)"
         )
+    image_depth = None
+    if (
+        resolved["coordinates"] == "image_depth" and filter_type != "one_euro"
+    ):  # One Euro: no model
+        if robust.enabled or implementation != "fast":
+            raise SettingsError(
+                "invalid parameter 'coordinates' = 'image_depth': it runs with implementation "
+                "'fast' and no gating.*, robust.huber_k or adaptive.forgetting"
+            )
+        image_depth = ImageDepthConfig(**grouped(table, resolved, "image_depth"))
     config = grouped(table, resolved, "config")
     if config["measurement_noise_std"] == 0.0 and config["process_noise_std"] == 0.0:
         raise SettingsError(
@@ -395,6 +409,7 @@ def landmark_settings(
         robust=robust,
         hybrid=hybrid,
         one_euro=OneEuroConfig(**grouped(table, resolved, "one_euro")),
+        image_depth=image_depth,
         parameters=resolved,
         **shared_groups(table, resolved),
     )
@@ -423,6 +438,10 @@ def landmark_table(preset_type: str | None = None) -> dict[str, Param]:
 def make_landmark_tracker(settings: LandmarkSettings) -> LandmarkTracker:
     """The tracker of ``settings`` (module docstring)."""
     n = settings.n_landmarks
+    if settings.image_depth is not None:  # linear in its coordinates: one filter for every kind
+        return settings.timing.tracker(
+            ImageDepthFilter(settings.image_depth, n, settings.filter_type)
+        )
     if settings.filter_type == "one_euro":
         landmark_filter = OneEuroLandmarks(settings.one_euro, n)
     elif settings.filter_type == "hybrid":
@@ -451,6 +470,8 @@ def apply_live(tracker: LandmarkTracker, settings: LandmarkSettings) -> None:
     landmark_filter = tracker.filter
     if isinstance(landmark_filter, OneEuroLandmarks):
         landmark_filter.set_config(settings.one_euro)
+    elif isinstance(landmark_filter, ImageDepthFilter):
+        landmark_filter.set_config(settings.image_depth)
     else:
         landmark_filter.set_config(settings.config)
     core = landmark_filter.inner if isinstance(landmark_filter, RobustFilter) else landmark_filter

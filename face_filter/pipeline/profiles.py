@@ -39,9 +39,10 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
     "paper": {"landmarks": {}, "head_pose": {}},
     "real_faces": {
         "landmarks": {
-            # config/real_faces.yaml of the earlier real-video study (docs/results/REAL_VIDEO.md)
+            # image coordinates + one fused depth, noise from the stream: the best causal method
+            # of the frontier in docs/results/REAL_VIDEO.md (bench/real_video/frontier.py)
+            "coordinates": "image_depth",
             "model": "constant_velocity",
-            "acceleration_noise_std": 0.1,
         },
         "head_pose": {},
     },

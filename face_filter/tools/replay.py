@@ -125,6 +125,8 @@ class ReplaySettings:
             e = self.settings.one_euro
             scaled = ", per face size" if e.scale_by_face_size else ""
             return f"low-pass, min_cutoff {e.min_cutoff_hz:g} Hz, beta {e.beta:g}{scaled}"
+        if getattr(self.settings, "image_depth", None) is not None:
+            return "image_depth, constant_velocity"
         return self.config.model
 
     @property

@@ -1,0 +1,304 @@
+"""Landmarks filtered in image coordinates and one shared depth (``coordinates: image_depth``).
+
+A monocular face detector (MediaPipe's face mesh through ``face-filter detect``) measures where a
+landmark is *in the image* far better than *how far* it is: the depth comes from a size prior
+(the distance between the irises), and its noise, common to every landmark, is 20× the lateral
+noise in metres on the clips of docs/results/REAL_VIDEO.md. A filter on x, y, z per landmark
+smooths both with one setting. This one splits the measurement into what is measured well and
+what is not, and filters each with its own model:
+
+- image coordinates a_i = x_i / z_i, b_i = y_i / z_i (normalised: pixels over the focal length,
+  no intrinsics needed), one constant-velocity Kalman filter per coordinate, white acceleration
+  σ_ab (1/s²);
+- one face depth Z (m), a constant-velocity Kalman filter (σ_Z, m/s²) fed by two measurements of
+  it, fused by their variances: the mean of the measured depths, Z_m = mean_i (z_i − r̂_i), and the
+  depth from the face's image size, Z_s = k / s with s = sqrt(mean_i((a_i − ā)² + (b_i − b̄)²
+  + ((z_i − z̄) / z̄)²)) (the mesh's spread, head-turn invariant since it includes the relief) and
+  k, the face's size in metres, the running mean of Z_m·s (time constant τ_k). The 54 points'
+  spread is a less noisy size than two iris centres;
+- the relief r_i = z_i − z̄ (m, the face's own shape), a constant-velocity filter with σ_r.
+
+Measurement noise is estimated from the stream, so no camera needs tuning: per group (image
+coordinates, each depth, relief) the variance σ² of white noise from the second differences
+Δ²m of the last three measurements, σ̂² = (median |Δ²m| / 0.6745)² / 6 (Δ² of white noise has
+variance 6σ²), the median over the group's channels, averaged over time with memory τ_n. The
+published estimate is x̂_i = (â_i + ℓ·ȧ_i) Ẑ_i, ŷ_i = (b̂_i + ℓ·ḃ_i) Ẑ_i, Ẑ_i = Ẑ + r̂_i: ℓ
+(``lead_s``) extrapolates the image coordinates along their estimated velocity to offset the
+filter's delay (the depth is not extrapolated: its velocity is the noisier). Every model
+is linear in these coordinates, so the EKF and the UKF are the same filter here.
+
+Position variances (published): var z_i = P_Z + P_r,i; var x_i = Ẑ_i² P_a,i + â_i² var z_i (and
+y alike). NIS per landmark: the innovations of a_i, b_i and of z_i (against Ẑ + r̂_i) over their
+predicted variances, 3 degrees of freedom.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from face_filter.core.filters.base import visible_landmarks
+
+MAD_TO_STD = 0.6745  # median |N(0, 1)|
+D2_VARIANCE = 6.0  # Var(Δ²w) / Var(w) for white w
+
+
+@dataclass(frozen=True)
+class ImageDepthConfig:
+    """Parameters of :class:`ImageDepthFilter` (SI units; module docstring for the symbols)."""
+
+    image_acceleration_std: float = 0.5  # σ_ab, 1/s²
+    depth_acceleration_std: float = 0.2  # σ_Z, m/s²
+    relief_acceleration_std: float = 0.01  # σ_r, m/s²
+    scale_time_constant_s: float = 3.0  # τ_k
+    noise_time_constant_s: float = 3.0  # τ_n
+    lead_s: float = 0.0  # ℓ
+    initial_image_noise_std: float = 1.0e-3  # σ before the stream gave one, 1 (≈ 1 px at f 1000)
+    initial_depth_noise_std: float = 2.0e-3  # m
+
+    def __post_init__(self) -> None:
+        for name in (
+            "image_acceleration_std",
+            "depth_acceleration_std",
+            "relief_acceleration_std",
+            "initial_image_noise_std",
+            "initial_depth_noise_std",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("scale_time_constant_s", "noise_time_constant_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not self.lead_s >= 0:
+            raise ValueError(f"lead_s must be >= 0, got {self.lead_s}")
+
+    def with_changes(self, **changes) -> ImageDepthConfig:
+        return replace(self, **changes)
+
+
+class ConstantVelocityChannels:
+    """C independent constant-velocity Kalman filters of scalars, [p, v] each, in closed form:
+    F = [[1, Δt], [0, 1]], Q = σ² [[Δt³/3, Δt²/2], [Δt²/2, Δt]] (white acceleration of spectral
+    density σ²), H = [1, 0]. Arrays: p, v, P00, P01, P11 of shape (C,)."""
+
+    def __init__(self, channels: int) -> None:
+        self.p = np.zeros(channels)
+        self.v = np.zeros(channels)
+        self.P00 = np.zeros(channels)
+        self.P01 = np.zeros(channels)
+        self.P11 = np.zeros(channels)
+        self.started = np.zeros(channels, dtype=bool)
+
+    def start(self, which: np.ndarray, m: np.ndarray, r: float, velocity_var: float) -> None:
+        """p = m, v = 0, P = diag(r, velocity_var) for the channels ``which``."""
+        self.p = np.where(which, m, self.p)
+        self.v = np.where(which, 0.0, self.v)
+        self.P00 = np.where(which, r, self.P00)
+        self.P01 = np.where(which, 0.0, self.P01)
+        self.P11 = np.where(which, velocity_var, self.P11)
+        self.started |= which
+
+    def predict(self, dt: float, q: float) -> None:
+        self.p = self.p + dt * self.v
+        P00 = self.P00 + 2 * dt * self.P01 + dt * dt * self.P11 + q * dt**3 / 3
+        P01 = self.P01 + dt * self.P11 + q * dt * dt / 2
+        self.P00, self.P01, self.P11 = P00, P01, self.P11 + q * dt
+
+    def update(self, m: np.ndarray, r: float, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Correct the channels ``which`` with m (variance r); (innovation, its variance S)."""
+        which = which & self.started
+        S = self.P00 + r
+        y = np.where(which, np.where(which, m, 0.0) - self.p, 0.0)
+        k0 = np.where(which, self.P00 / S, 0.0)
+        k1 = np.where(which, self.P01 / S, 0.0)
+        self.p = self.p + k0 * y
+        self.v = self.v + k1 * y
+        P00, P01, P11 = self.P00, self.P01, self.P11
+        self.P00 = P00 - k0 * P00
+        self.P01 = P01 - k0 * P01
+        self.P11 = P11 - k1 * P01
+        return np.where(which, y, np.nan), S
+
+
+class StreamNoise:
+    """White-noise variance of a group of channels from its measurements' second differences
+    (module docstring): σ̂² = (median |Δ²m| / 0.6745)² / 6 per frame, averaged with memory
+    τ_n (a frame's weight 1 − exp(−Δt/τ_n)); ``initial`` until the first three frames."""
+
+    def __init__(self, initial_var: float, time_constant_s: float) -> None:
+        self.var = float(initial_var)
+        self.time_constant_s = float(time_constant_s)
+        self.history: list[np.ndarray] = []
+        self.frames = 0
+
+    def add(self, m: np.ndarray, dt: float) -> None:
+        self.history = [*self.history[-2:], np.asarray(m, dtype=float)]
+        if len(self.history) < 3:
+            return
+        d2 = self.history[2] - 2 * self.history[1] + self.history[0]
+        d2 = np.abs(d2[np.isfinite(d2)])
+        if d2.size == 0:
+            return
+        frame_var = (np.median(d2) / MAD_TO_STD) ** 2 / D2_VARIANCE
+        if not frame_var > 0:
+            return
+        self.frames += 1
+        weight = max(1.0 - np.exp(-dt / self.time_constant_s), 1.0 / self.frames)
+        self.var += weight * (frame_var - self.var)
+
+    def forget(self) -> None:
+        self.history = []
+
+
+class ImageDepthFilter:
+    """The filter of the module docstring behind the ``LandmarkFilterAPI``; ``kind`` is the
+    filter_type it stands for (``ekf``, ``ukf``, ``hybrid``: the same linear filter)."""
+
+    sqrt_fallbacks = 0  # no matrix square roots
+
+    def __init__(self, config: ImageDepthConfig, n_landmarks: int, kind: str = "ukf") -> None:
+        self.config = config
+        self.n_landmarks = int(n_landmarks)
+        self.kind = kind
+        self.batch_shape: tuple[int, ...] = ()
+        self.reset()
+
+    def set_config(self, config: ImageDepthConfig) -> None:
+        self.config = config
+        for noise in (self.image_noise, self.depth_noise, self.size_noise, self.relief_noise):
+            noise.time_constant_s = config.noise_time_constant_s
+
+    def reset(self) -> None:
+        c, n = self.config, self.n_landmarks
+        self.image = ConstantVelocityChannels(2 * n)
+        self.depth = ConstantVelocityChannels(1)
+        self.relief = ConstantVelocityChannels(n)
+        image_var, depth_var = c.initial_image_noise_std**2, c.initial_depth_noise_std**2
+        self.image_noise = StreamNoise(image_var, c.noise_time_constant_s)
+        self.depth_noise = StreamNoise(depth_var, c.noise_time_constant_s)
+        self.size_noise = StreamNoise(depth_var, c.noise_time_constant_s)
+        self.relief_noise = StreamNoise(depth_var / 4, c.noise_time_constant_s)
+        self.size_m = np.nan  # k
+        self.initialized = np.zeros(n, dtype=bool)
+        self.dt_s = 0.0
+
+    def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
+        self.reset()
+        self.update(z, mask)
+
+    def predict(self, dt_s: float) -> None:
+        c, dt = self.config, float(dt_s)
+        self.dt_s = dt
+        self.image.predict(dt, c.image_acceleration_std**2)
+        self.depth.predict(dt, c.depth_acceleration_std**2)
+        self.relief.predict(dt, c.relief_acceleration_std**2)
+
+    # -- the measurement in the filter's coordinates ---------------------------------------------
+    def _split(self, z: np.ndarray, visible: np.ndarray):
+        """(a, b) (2N,), relief (N,), Z_m, Z_s (NaN: not measured this frame)."""
+        zz = np.where(visible, z[:, 2], np.nan)
+        ok = visible & (zz > 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a = np.where(ok, z[:, 0] / zz, np.nan)
+            b = np.where(ok, z[:, 1] / zz, np.nan)
+        if not ok.any():
+            return np.concatenate([a, b]), np.full(self.n_landmarks, np.nan), np.nan, np.nan
+        mean_z = float(np.mean(zz[ok]))
+        relief = np.where(ok, zz - mean_z, np.nan)
+        known = self.relief.started
+        # the face's depth: the mean measured depth less the relief already known
+        depth_m = float(np.mean(np.where(known[ok], zz[ok] - self.relief.p[ok], mean_z)))
+        depth_s = np.nan
+        if ok.all():
+            spread = (a - a.mean()) ** 2 + (b - b.mean()) ** 2 + (relief / mean_z) ** 2
+            s = float(np.sqrt(np.mean(spread)))
+            if s > 0:
+                k = mean_z * s
+                if np.isfinite(self.size_m):
+                    weight = 1.0 - np.exp(-self.dt_s / self.config.scale_time_constant_s)
+                    self.size_m += weight * (k - self.size_m)
+                else:
+                    self.size_m = k
+                depth_s = self.size_m / s
+        return np.concatenate([a, b]), relief, depth_m, depth_s
+
+    def update(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Correct with z (N, 3) m; per-landmark NIS (N,) (module docstring), NaN if no update."""
+        z = np.asarray(z, dtype=float)
+        visible = visible_landmarks(z, mask)
+        ab, relief, depth_m, depth_s = self._split(z, visible)
+        dt = self.dt_s if self.dt_s > 0 else 1.0 / 30
+        self.image_noise.add(ab, dt)
+        self.relief_noise.add(relief, dt)
+        self.depth_noise.add(np.array([depth_m]), dt)
+        self.size_noise.add(np.array([depth_s]), dt)
+        r_ab, r_rel = self.image_noise.var, self.relief_noise.var
+        depth, r_depth = self._fused_depth(depth_m, depth_s)
+        seen_ab = np.isfinite(ab)
+        old = np.concatenate([self.initialized, self.initialized]) & seen_ab
+        z_prior = self.depth.p[0] + self.relief.p
+        z_var_prior = self.depth.P00[0] + self.relief.P00
+        y_ab, s_ab = self.image.update(ab, r_ab, old)
+        y_rel, _ = self.relief.update(relief, r_rel, old[: self.n_landmarks])
+        seen = seen_ab[: self.n_landmarks]
+        nis = np.full(self.n_landmarks, np.nan)
+        tracked = seen & self.initialized
+        if self.depth.started[0] and np.isfinite(depth):
+            y_z = np.where(tracked, z[:, 2] - z_prior, np.nan)
+            n = self.n_landmarks
+            nis = y_ab[:n] ** 2 / s_ab[:n] + y_ab[n:] ** 2 / s_ab[n:]
+            nis = nis + y_z**2 / (z_var_prior + self.depth_noise.var + r_rel)
+            self.depth.update(np.array([depth]), r_depth, np.array([True]))
+        new_ab = seen_ab & ~self.image.started
+        velocity_var = (1.0 / dt) ** 2 * r_ab * 4
+        self.image.start(new_ab, np.where(new_ab, ab, 0.0), r_ab, velocity_var)
+        new_rel = seen & ~self.relief.started
+        self.relief.start(new_rel, np.where(new_rel, relief, 0.0), r_rel, r_rel / dt**2)
+        if not self.depth.started[0] and np.isfinite(depth):
+            self.depth.start(np.array([True]), np.array([depth]), r_depth, r_depth / dt**2)
+        self.initialized |= seen
+        return np.where(tracked, nis, np.nan)
+
+    def _fused_depth(self, depth_m: float, depth_s: float) -> tuple[float, float]:
+        """The two depth measurements fused by their variances: (Z, its variance)."""
+        r_m, r_s = self.depth_noise.var, self.size_noise.var
+        if not np.isfinite(depth_s):
+            return depth_m, r_m
+        if not np.isfinite(depth_m):
+            return depth_s, r_s
+        w_m, w_s = 1.0 / r_m, 1.0 / r_s
+        return (w_m * depth_m + w_s * depth_s) / (w_m + w_s), 1.0 / (w_m + w_s)
+
+    # -- outputs ---------------------------------------------------------------------------------
+    @property
+    def _published(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        lead, n = self.config.lead_s, self.n_landmarks
+        ab = self.image.p + lead * self.image.v
+        z = self.depth.p[0] + self.relief.p
+        return ab[:n], ab[n:], z
+
+    @property
+    def positions(self) -> np.ndarray:
+        a, b, z = self._published
+        out = np.stack([a * z, b * z, z], axis=-1)
+        return np.where(self.initialized[:, None] & self.depth.started[0], out, np.nan)
+
+    @property
+    def position_variances(self) -> np.ndarray:
+        a, b, z = self._published
+        n = self.n_landmarks
+        var_z = self.depth.P00[0] + self.relief.P00
+        var_x = z**2 * self.image.P00[:n] + a**2 * var_z
+        var_y = z**2 * self.image.P00[n:] + b**2 * var_z
+        out = np.stack([var_x, var_y, var_z], axis=-1)
+        return np.where(self.initialized[:, None] & self.depth.started[0], out, np.nan)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.positions
+
+    @property
+    def P(self) -> np.ndarray:
+        var = self.position_variances
+        return var[..., :, None] * np.eye(3)

@@ -1,0 +1,102 @@
+"""core.image_depth: landmarks in image coordinates and one fused depth, noise from the stream."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from face_filter.core.image_depth import (
+    ConstantVelocityChannels,
+    ImageDepthConfig,
+    ImageDepthFilter,
+    StreamNoise,
+)
+from face_filter.core.tracker import LandmarkTracker
+from face_filter.pipeline.landmarks import landmark_settings, make_landmark_tracker
+from face_filter.pipeline.profiles import apply_profile
+
+N, T, DT = 54, 300, 1 / 30
+
+
+def face_sequence(seed: int = 3):
+    """A rigid 54-point face 0.6 m away drifting sideways and slowly in depth (the truth), and
+    its measurement as a monocular detector gives it: 1 mm lateral noise per point and a depth
+    noise of 6 mm common to every point (a size prior's), with the lateral positions scaled by
+    the noisy depth as a back-projection does."""
+    rng = np.random.default_rng(seed)
+    shape = rng.normal(0.0, 0.04, (N, 3)) * [1.0, 1.0, 0.3]
+    t = np.arange(T) * DT
+    centre = np.stack([0.05 * np.sin(t), 0.02 * t, 0.6 + 0.03 * np.sin(0.5 * t)], axis=-1)
+    truth = centre[:, None, :] + shape[None]
+    depth_error = rng.normal(0.0, 0.006, (T, 1))
+    ratio = (truth[..., 2] + depth_error) / truth[..., 2]
+    measured = truth * ratio[..., None] + rng.normal(0.0, 0.001, (T, N, 3)) * [1, 1, 0]
+    return truth, measured
+
+
+def run(landmark_filter, measured):
+    tracker = LandmarkTracker(landmark_filter)
+    out = np.empty_like(measured)
+    for k, z in enumerate(measured):
+        tracker.process(z, int(round(k * DT * 1e9)))
+        out[k] = landmark_filter.positions
+    return out
+
+
+def test_the_depth_common_noise_is_removed_and_the_error_falls():
+    truth, measured = face_sequence()
+    est = run(ImageDepthFilter(ImageDepthConfig(), N), measured)
+    settle = slice(60, None)  # after the noise and size estimates have settled (2 s)
+    raw_z = np.sqrt(np.mean((measured[settle, :, 2] - truth[settle, :, 2]) ** 2))
+    est_z = np.sqrt(np.mean((est[settle, :, 2] - truth[settle, :, 2]) ** 2))
+    raw_xy = np.sqrt(np.mean((measured[settle, :, :2] - truth[settle, :, :2]) ** 2))
+    est_xy = np.sqrt(np.mean((est[settle, :, :2] - truth[settle, :, :2]) ** 2))
+    # the depth is fused from 54 points' spread: well below the 6 mm common error
+    assert est_z < 0.5 * raw_z
+    assert est_xy < 0.8 * raw_xy
+
+
+def test_stream_noise_recovers_a_white_noise_variance():
+    rng = np.random.default_rng(7)
+    sigma = 2.0e-3
+    noise = StreamNoise(1.0, time_constant_s=1e6)  # plain average over the frames
+    for _ in range(400):
+        noise.add(0.3 + rng.normal(0.0, sigma, 108), DT)
+    # the per-frame median of 108 |Δ²| has a relative std ~ 1.25/sqrt(108) = 0.12 in sigma,
+    # i.e. 0.24 in sigma^2; averaged over 398 frames: 0.012; 5 of those
+    assert noise.var == pytest.approx(sigma**2, rel=0.06)
+
+
+def test_constant_velocity_channels_track_a_ramp_without_bias():
+    ch = ConstantVelocityChannels(3)
+    ch.start(np.ones(3, bool), np.zeros(3), 1e-6, 1.0)
+    for k in range(1, 200):
+        ch.predict(DT, 1e-4)
+        ch.update(np.full(3, 0.5 * k * DT), 1e-6, np.ones(3, bool))
+    np.testing.assert_allclose(ch.v, 0.5, rtol=1e-3)
+    assert np.all(ch.P00 > 0) and np.all(ch.P00 * ch.P11 - ch.P01**2 > 0)
+
+
+def test_the_real_faces_profile_builds_it_for_every_kalman_type_and_one_euro_ignores_it():
+    from face_filter.pipeline.landmarks import landmark_params
+
+    for kind in ("ekf", "ukf", "hybrid"):
+        values = apply_profile({"filter_type": kind}, "real_faces", "landmarks", landmark_params())
+        tracker = make_landmark_tracker(landmark_settings(values))
+        assert isinstance(tracker.filter, ImageDepthFilter) and tracker.filter.kind == kind
+    values = apply_profile(
+        {"filter_type": "one_euro"}, "real_faces", "landmarks", landmark_params()
+    )
+    assert type(make_landmark_tracker(landmark_settings(values)).filter).__name__ == (
+        "OneEuroLandmarks"
+    )
+    with pytest.raises(ValueError, match="'coordinates' = 'image_depth'"):
+        landmark_settings({"coordinates": "image_depth", "robust.huber_k": 1.5})
+
+
+def test_occluded_frames_are_predicted_through():
+    truth, measured = face_sequence()
+    measured[100:105] = np.nan
+    est = run(ImageDepthFilter(ImageDepthConfig(), N), measured)
+    assert np.isfinite(est).all()
+    assert np.sqrt(np.mean((est[106:] - truth[106:]) ** 2)) < 0.01
