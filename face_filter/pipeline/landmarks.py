@@ -52,7 +52,7 @@ from face_filter.pipeline.common import (
     shared_groups,
 )
 from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS
-from face_filter.pipeline.parameters import Param, SettingsError, by_name, grouped, resolve
+from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 from face_filter.pipeline.profiles import profile_param
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
@@ -428,11 +428,6 @@ def _robust_options(table, resolved: Mapping[str, Any]) -> RobustOptions:
     if sigmas:
         options["gate_probability"] = sigmas_to_probability(sigmas)
     return RobustOptions(**options)
-
-
-def landmark_table(preset_type: str | None = None) -> dict[str, Param]:
-    """``{name: row}`` of :func:`landmark_params`."""
-    return by_name(landmark_params(preset_type))
 
 
 def make_landmark_tracker(settings: LandmarkSettings) -> LandmarkTracker:
