@@ -2,10 +2,10 @@
 
 A monocular face detector (MediaPipe's face mesh through ``face-filter detect``) measures where a
 landmark is *in the image* far better than *how far* it is: the depth comes from a size prior
-(the distance between the irises), and its noise, common to every landmark, is 20× the lateral
-noise in metres on the clips of docs/results/REAL_VIDEO.md. A filter on x, y, z per landmark
-smooths both with one setting. This one splits the measurement into what is measured well and
-what is not, and filters each with its own model:
+(the distance between the irises), and its noise, common to every landmark, has 26–29× the
+lateral noise's second-difference power in metres on the clips of docs/results/REAL_VIDEO.md. A
+filter on x, y, z per landmark smooths both with one setting. This one splits the measurement
+into what is measured well and what is not, and filters each with its own model:
 
 - image coordinates a_i = x_i / z_i, b_i = y_i / z_i (normalised: pixels over the focal length,
   no intrinsics needed), one constant-velocity Kalman filter per coordinate, white acceleration
@@ -39,8 +39,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from face_filter.core.filters.base import visible_landmarks
+from face_filter.core.fixed_lag import FixedLagChannels
 
 MAD_TO_STD = 0.6745  # median |N(0, 1)|
+_GROUPS = ("image", "depth", "relief")  # the ConstantVelocityChannels attributes
 D2_VARIANCE = 6.0  # Var(Δ²w) / Var(w) for white w
 
 
@@ -157,11 +159,14 @@ class ImageDepthFilter:
 
     sqrt_fallbacks = 0  # no matrix square roots
 
-    def __init__(self, config: ImageDepthConfig, n_landmarks: int, kind: str = "ukf") -> None:
+    def __init__(
+        self, config: ImageDepthConfig, n_landmarks: int, kind: str = "ukf", lag_frames: int = 0
+    ) -> None:
         self.config = config
         self.n_landmarks = int(n_landmarks)
         self.kind = kind
         self.batch_shape: tuple[int, ...] = ()
+        self.lag_frames = int(lag_frames)
         self.reset()
 
     def set_config(self, config: ImageDepthConfig) -> None:
@@ -182,6 +187,7 @@ class ImageDepthFilter:
         self.size_m = np.nan  # k
         self.initialized = np.zeros(n, dtype=bool)
         self.dt_s = 0.0
+        self.windows = {name: FixedLagChannels(self.lag_frames) for name in _GROUPS}
 
     def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
         self.reset()
@@ -193,6 +199,8 @@ class ImageDepthFilter:
         self.image.predict(dt, c.image_acceleration_std**2)
         self.depth.predict(dt, c.depth_acceleration_std**2)
         self.relief.predict(dt, c.relief_acceleration_std**2)
+        for name, window in self.windows.items():
+            window.predicted(getattr(self, name), dt)
 
     # -- the measurement in the filter's coordinates ---------------------------------------------
     def _split(self, z: np.ndarray, visible: np.ndarray):
@@ -258,6 +266,8 @@ class ImageDepthFilter:
         if not self.depth.started[0] and np.isfinite(depth):
             self.depth.start(np.array([True]), np.array([depth]), r_depth, r_depth / dt**2)
         self.initialized |= seen
+        for name, window in self.windows.items():
+            window.filtered(getattr(self, name))
         return np.where(tracked, nis, np.nan)
 
     def _fused_depth(self, depth_m: float, depth_s: float) -> tuple[float, float]:
@@ -271,28 +281,39 @@ class ImageDepthFilter:
         return (w_m * depth_m + w_s * depth_s) / (w_m + w_s), 1.0 / (w_m + w_s)
 
     # -- outputs ---------------------------------------------------------------------------------
-    @property
-    def _published(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        lead, n = self.config.lead_s, self.n_landmarks
-        ab = self.image.p + lead * self.image.v
-        z = self.depth.p[0] + self.relief.p
-        return ab[:n], ab[n:], z
+    def _cloud(self, image, depth, relief, lead: float) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (N, 3) and their variances from the three groups' states (module
+        docstring), NaN where not known."""
+        n = self.n_landmarks
+        ab = image.p + lead * image.v
+        a, b = ab[:n], ab[n:]
+        z = depth.p[0] + relief.p
+        var_z = depth.P00[0] + relief.P00
+        positions = np.stack([a * z, b * z, z], axis=-1)
+        variances = np.stack(
+            [z**2 * image.P00[:n] + a**2 * var_z, z**2 * image.P00[n:] + b**2 * var_z, var_z],
+            axis=-1,
+        )
+        known = (self.initialized & self.depth.started[0])[:, None]
+        return np.where(known, positions, np.nan), np.where(known, variances, np.nan)
 
     @property
     def positions(self) -> np.ndarray:
-        a, b, z = self._published
-        out = np.stack([a * z, b * z, z], axis=-1)
-        return np.where(self.initialized[:, None] & self.depth.started[0], out, np.nan)
+        """The causal estimate x_t|t (with the lead)."""
+        return self._cloud(self.image, self.depth, self.relief, self.config.lead_s)[0]
 
     @property
     def position_variances(self) -> np.ndarray:
-        a, b, z = self._published
-        n = self.n_landmarks
-        var_z = self.depth.P00[0] + self.relief.P00
-        var_x = z**2 * self.image.P00[:n] + a**2 * var_z
-        var_y = z**2 * self.image.P00[n:] + b**2 * var_z
-        out = np.stack([var_x, var_y, var_z], axis=-1)
-        return np.where(self.initialized[:, None] & self.depth.started[0], out, np.nan)
+        return self._cloud(self.image, self.depth, self.relief, self.config.lead_s)[1]
+
+    def lagged(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The fixed-lag answer x_{t−L}|t for the measurement ``lag_frames`` steps back
+        (:mod:`face_filter.core.fixed_lag`): (positions, variances), None until L steps exist;
+        with L = 0 the causal estimate."""
+        states = [self.windows[name].smoothed() for name in _GROUPS]
+        if any(state is None for state in states):
+            return None
+        return self._cloud(*states, lead=0.0 if self.lag_frames else self.config.lead_s)
 
     @property
     def x(self) -> np.ndarray:
