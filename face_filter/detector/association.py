@@ -1,11 +1,16 @@
-"""Face ids across frames: nearest centroid with a gate.
+"""Face ids across frames: nearest predicted centroid with a gate.
 
 Each detection is summarised by the centroid c of its image points (u, v) and its size a, the
-diagonal of their bounding box. Each open track keeps its last detection's centroid and size.
-In every frame, (track, detection) pairs are taken greedily in order of increasing centroid
-distance ‖c_det − c_track‖; a pair is accepted if both are still free and the distance is below
-``gate`` · a_track (default 0.5, the rule of ROS4HRI's ``hri_face_detect``: half the face's
-diagonal). Detections left over open new tracks with fresh ids (``f00000``, ``f00001``, … as
+diagonal of their bounding box. Each open track keeps its last detection's centroid and size and
+a velocity v (px per frame: the centroid's displacement between its detections over the frames
+between them, averaged with the previous v at weight 1/2), and predicts its centroid k frames
+after its last detection as ĉ = c_track + k·v (constant velocity, so a face that was hidden moves
+on while unseen). In every frame, (track, detection) pairs are taken greedily in order of
+increasing distance ‖c_det − ĉ_track‖; a pair is accepted if both are still free and the distance
+is below ``gate`` · a_track (default 0.5, the rule of ROS4HRI's ``hri_face_detect``: half the
+face's diagonal). Two faces crossing keep their ids: the hidden one's track is looked for where
+it has gone, not where it was last seen (docs/results/REAL_VIDEO.md). Detections left over open
+new tracks with fresh ids (``f00000``, ``f00001``, … as
 ``hri_face_detect``'s deterministic ids; an id is never reused). A track that has gone
 ``max_missed`` consecutive frames without a detection is closed, so a face that comes back later
 gets a new id. With one face in view the rule reduces to "the same face while it moves less than
@@ -28,6 +33,19 @@ class _Track:
     centroid: np.ndarray
     size: float
     missed: int = 0
+    velocity: np.ndarray | None = None  # px per frame; None until a second detection
+
+    def predicted(self) -> np.ndarray:
+        """ĉ = c + k·v, k = frames since the last detection (this frame included)."""
+        if self.velocity is None:
+            return self.centroid
+        return self.centroid + (self.missed + 1) * self.velocity
+
+    def matched(self, centroid: np.ndarray, size: float) -> None:
+        """The track's detection of this frame: new velocity, centroid and size."""
+        step = (centroid - self.centroid) / (self.missed + 1)
+        self.velocity = step if self.velocity is None else 0.5 * (self.velocity + step)
+        self.centroid, self.size, self.missed = centroid, size, 0
 
 
 def centroid_and_size(points_uv: np.ndarray) -> tuple[np.ndarray, float]:
@@ -68,9 +86,10 @@ class FaceAssociator:
     def step(self, detections: list[np.ndarray]) -> list[str]:
         """The face id of each detection ((N, 2+) image points) of one frame, in their order."""
         summaries = [centroid_and_size(d) for d in detections]
+        predicted = [track.predicted() for track in self._tracks]
         pairs = sorted(
-            (float(np.linalg.norm(c - track.centroid)), t, d)
-            for t, track in enumerate(self._tracks)
+            (float(np.linalg.norm(c - predicted[t])), t, d)
+            for t in range(len(self._tracks))
             for d, (c, _) in enumerate(summaries)
         )
         ids: list[str | None] = [None] * len(detections)
@@ -81,8 +100,7 @@ class FaceAssociator:
                 continue
             taken.add(t)
             ids[d] = track.face_id
-            track.centroid, track.size = summaries[d]
-            track.missed = 0
+            track.matched(*summaries[d])
         for t, track in enumerate(self._tracks):
             if t not in taken:
                 track.missed += 1

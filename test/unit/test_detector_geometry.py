@@ -117,3 +117,39 @@ def test_association_closes_a_track_after_max_missed_frames():
     assert a.step([_face(101, 100)]) == ["f00001"]  # missed 3: closed, a new id
     with pytest.raises(ValueError, match="gate > 0"):
         FaceAssociator(gate=0.0)
+
+
+def crossing_frames() -> list[list[tuple[str, np.ndarray]]]:
+    """Two 200 px faces sliding past each other at 6 px per frame (REAL_VIDEO.md's crossing):
+    A from x = 100 rightwards, B from x = 496 leftwards, B hidden behind A in frames 27-44; A at
+    frame 40 stands exactly where B was last seen (frame 26), the case a last-centroid gate
+    gives to B's id."""
+    frames = []
+    for k in range(60):
+        faces = [("A", _face(100 + 6 * k, 120, size=200))]
+        if not 27 <= k <= 44:
+            faces.append(("B", _face(496 - 6 * k, 120, size=200)))
+        frames.append(faces)
+    return frames
+
+
+def test_two_crossing_faces_keep_their_ids():
+    a = FaceAssociator()  # gate 0.5, max_missed 15, as detect and the node run it
+    ids_of: dict[str, set[str]] = {"A": set(), "B": set()}
+    for faces in crossing_frames():
+        for (who, _), face_id in zip(faces, a.step([points for _, points in faces])):
+            ids_of[who].add(face_id)
+    assert ids_of["A"] == {"f00000"}  # A keeps its id through and after the crossing
+    # B, unseen 18 frames (> max_missed 15), comes back under a new id, never under A's
+    assert ids_of["B"] == {"f00001", "f00002"}
+
+
+def test_a_track_predicts_a_hidden_face_along_its_velocity():
+    a = FaceAssociator(gate=0.5, max_missed=5)
+    for k in range(5):
+        assert a.step([_face(100 + 10 * k, 100)]) == ["f00000"]
+    for _ in range(3):
+        assert a.step([]) == []
+    # 4 frames after its last detection (at x 140) the face is at x 180: 40 px from its last
+    # centroid, beyond the 28 px gate, but on the predicted one
+    assert a.step([_face(180, 100)]) == ["f00000"]
