@@ -29,6 +29,9 @@ setting is chosen on the *other* clips only (least mean J among the settings who
 one frame, plus the fixed lag's L frames, on every tuning clip; the least-lag setting if none is)
 and reported on the clip.
 
+The filters' mean NIS per degree of freedom (innovations over the variances they state; NaN for
+One Euro, which states none) comes with every point.
+
 Writes ``OUT/real_video_frontier.json`` (every point, the rotated picks), prints a Markdown table
 and, with ``--figure``, J against lag per clip (log J). One core: the clips run one after the
 other.
@@ -193,8 +196,11 @@ def run(kind: str, values: dict, lag: int, clip: dict) -> np.ndarray:
     else:
         tracker = make_landmark_tracker(settings)
     out = np.full(z.shape, np.nan)
+    nis = []
     for k, (zk, stamp) in enumerate(zip(z, stamps)):
         outcome = tracker.process(zk, int(stamp))
+        if outcome.nis is not None:
+            nis.append(outcome.nis)
         if not outcome.has_estimate:
             continue
         if lag:
@@ -203,6 +209,8 @@ def run(kind: str, values: dict, lag: int, clip: dict) -> np.ndarray:
                 out[k - lag] = answer[0]
         else:
             out[k] = tracker.filter.positions
+    finite = np.concatenate(nis)[np.isfinite(np.concatenate(nis))] if nis else np.array([])
+    run.nis_per_dof = float(finite.mean() / 3) if finite.size else float("nan")
     return out
 
 
@@ -216,6 +224,7 @@ def frontier(clips: dict[str, dict], progress) -> dict:
             for name, clip in clips.items():
                 est = run(kind, values, lag, clip)
                 row[name] = score(est, clip["z"], clip["period_s"], clip["K"], lag)
+                row[name]["nis_per_dof"] = run.nis_per_dof  # the filter's mean NIS / 3
                 progress()
             points[method].append(row)
     return points
@@ -245,8 +254,8 @@ def markdown(picks: dict) -> str:
     for clip, rows in picks.items():
         lines += [
             f"\n**{clip}** (settings chosen on the other clips)\n",
-            "| method | J | J_px | lag ms | setting |",
-            "|---|---|---|---|---|",
+            "| method | J | J_px | lag ms | NIS/dof | setting |",
+            "|---|---|---|---|---|---|",
         ]
         for method, r in rows.items():
             shown = {
@@ -257,6 +266,7 @@ def markdown(picks: dict) -> str:
             }
             lines.append(
                 f"| {method} | {r['J']:.3f} | {r['J_px']:.3f} | {r['lag_ms']:.1f} | "
+                f"{r['nis_per_dof']:.2f} | "
                 f"{', '.join(f'{k} {v}' for k, v in shown.items()) or 'defaults'} |"
             )
     return "\n".join(lines)

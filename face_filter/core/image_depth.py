@@ -27,9 +27,12 @@ published estimate is x̂_i = (â_i + ℓ·ȧ_i) Ẑ_i, ŷ_i = (b̂_i + ℓ·ḃ
 filter's delay (the depth is not extrapolated: its velocity is the noisier). Every model
 is linear in these coordinates, so the EKF and the UKF are the same filter here.
 
-Position variances (published): var z_i = P_Z + P_r,i; var x_i = Ẑ_i² P_a,i + â_i² var z_i (and
-y alike). NIS per landmark: the innovations of a_i, b_i and of z_i (against Ẑ + r̂_i) over their
-predicted variances, 3 degrees of freedom.
+Position variances (published): var z_i = c_z (P_Z + P_r,i); var x_i = Ẑ_i² c_ab P_a,i + â_i²
+var z_i (and y alike). NIS per landmark: the innovations of a_i, b_i and of z_i (against
+Ẑ + r̂_i) over their predicted variances times c_ab, c_z, 3 degrees of freedom. The factors are
+the running mean NIS per degree of freedom of each group (memory τ_n): a detector's noise is not
+white (MediaPipe's is correlated over frames), so the variances a white-noise model states are
+off by a factor that the innovations measure; the calibration leaves the gains alone.
 """
 
 from __future__ import annotations
@@ -188,6 +191,8 @@ class ImageDepthFilter:
         self.initialized = np.zeros(n, dtype=bool)
         self.dt_s = 0.0
         self.windows = {name: FixedLagChannels(self.lag_frames) for name in _GROUPS}
+        self.scale_ab = self.scale_z = 1.0  # variance calibration factors (_calibrated_nis)
+        self.calibration_frames = 0
 
     def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
         self.reset()
@@ -254,9 +259,8 @@ class ImageDepthFilter:
         tracked = seen & self.initialized
         if self.depth.started[0] and np.isfinite(depth):
             y_z = np.where(tracked, z[:, 2] - z_prior, np.nan)
-            n = self.n_landmarks
-            nis = y_ab[:n] ** 2 / s_ab[:n] + y_ab[n:] ** 2 / s_ab[n:]
-            nis = nis + y_z**2 / (z_var_prior + self.depth_noise.var + r_rel)
+            nis_z = y_z**2 / (z_var_prior + self.depth_noise.var + r_rel)
+            nis = self._calibrated_nis(y_ab**2 / s_ab, nis_z, dt)
             self.depth.update(np.array([depth]), r_depth, np.array([True]))
         new_ab = seen_ab & ~self.image.started
         velocity_var = (1.0 / dt) ** 2 * r_ab * 4
@@ -269,6 +273,23 @@ class ImageDepthFilter:
         for name, window in self.windows.items():
             window.filtered(getattr(self, name))
         return np.where(tracked, nis, np.nan)
+
+    def _calibrated_nis(self, nis_ab: np.ndarray, nis_z: np.ndarray, dt: float) -> np.ndarray:
+        """Per-landmark NIS (3 dof) with the innovation variances scaled by the calibration
+        factors c_ab, c_z learnt so far; then c ← c + w (mean NIS per dof of the frame − c), the
+        memory τ_n. The published variances carry the same factors, so the spread the filter
+        states matches the innovations it sees (its gains are not changed)."""
+        n = self.n_landmarks
+        nis = (nis_ab[:n] + nis_ab[n:]) / self.scale_ab + nis_z / self.scale_z
+        self.calibration_frames += 1
+        weight = max(
+            1.0 - np.exp(-dt / self.config.noise_time_constant_s), 1.0 / self.calibration_frames
+        )
+        frame_ab, frame_z = np.nanmean(nis_ab), np.nanmean(nis_z)
+        if np.isfinite(frame_ab) and np.isfinite(frame_z):
+            self.scale_ab += weight * (frame_ab - self.scale_ab)
+            self.scale_z += weight * (frame_z - self.scale_z)
+        return nis
 
     def _fused_depth(self, depth_m: float, depth_s: float) -> tuple[float, float]:
         """The two depth measurements fused by their variances: (Z, its variance)."""
@@ -288,11 +309,11 @@ class ImageDepthFilter:
         ab = image.p + lead * image.v
         a, b = ab[:n], ab[n:]
         z = depth.p[0] + relief.p
-        var_z = depth.P00[0] + relief.P00
+        var_z = self.scale_z * (depth.P00[0] + relief.P00)
+        var_a, var_b = self.scale_ab * image.P00[:n], self.scale_ab * image.P00[n:]
         positions = np.stack([a * z, b * z, z], axis=-1)
         variances = np.stack(
-            [z**2 * image.P00[:n] + a**2 * var_z, z**2 * image.P00[n:] + b**2 * var_z, var_z],
-            axis=-1,
+            [z**2 * var_a + a**2 * var_z, z**2 * var_b + b**2 * var_z, var_z], axis=-1
         )
         known = (self.initialized & self.depth.started[0])[:, None]
         return np.where(known, positions, np.nan), np.where(known, variances, np.nan)

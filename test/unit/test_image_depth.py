@@ -100,3 +100,26 @@ def test_occluded_frames_are_predicted_through():
     est = run(ImageDepthFilter(ImageDepthConfig(), N), measured)
     assert np.isfinite(est).all()
     assert np.sqrt(np.mean((est[106:] - truth[106:]) ** 2)) < 0.01
+
+
+def test_the_stated_variances_match_the_innovations_even_for_correlated_noise():
+    """Noise correlated over frames (AR(1), ρ 0.7, as a detector's is) fools the white-noise
+    estimate from second differences; the NIS calibration brings the mean NIS per degree of
+    freedom to ~1 (the issue's band [0.7, 1.4]) while the estimate itself is unchanged."""
+    truth, _ = face_sequence()
+    rng = np.random.default_rng(11)
+    noise = np.zeros_like(truth)
+    for k in range(1, T):
+        noise[k] = 0.7 * noise[k - 1] + rng.normal(0.0, 0.001, (N, 3))
+    measured = truth + noise
+    landmark_filter = ImageDepthFilter(ImageDepthConfig(), N)
+    tracker = LandmarkTracker(landmark_filter)
+    nis = []
+    for k, z in enumerate(measured):
+        outcome = tracker.process(z, int(round(k * DT * 1e9)))
+        if k >= T // 2:
+            nis.append(outcome.nis)
+    per_dof = np.nanmean(nis) / 3
+    assert 0.7 <= per_dof <= 1.4
+    # the white-noise model's variances were off by more than 20 %: the calibration is at work
+    assert abs(np.log(landmark_filter.scale_ab)) > 0.2
