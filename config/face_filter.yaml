@@ -133,6 +133,8 @@ ekf_node:
     one_euro.scale_by_face_size: false
     # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
     coordinates: cartesian
+    # image_depth: answer each measurement L frames later with the fixed-lag RTS smoother over those frames (the estimate keeps the stamp of the measurement it answers and is published L frames after it); 0 = the causal filter, frames ([0, 10]; read-only)
+    fixed_lag_frames: 0
     # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
     image_depth.image_acceleration_std: 0.5
     # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
@@ -236,6 +238,8 @@ ukf_node:
     one_euro.scale_by_face_size: false
     # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
     coordinates: cartesian
+    # image_depth: answer each measurement L frames later with the fixed-lag RTS smoother over those frames (the estimate keeps the stamp of the measurement it answers and is published L frames after it); 0 = the causal filter, frames ([0, 10]; read-only)
+    fixed_lag_frames: 0
     # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
     image_depth.image_acceleration_std: 0.5
     # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
@@ -339,6 +343,8 @@ filter_node:
     one_euro.scale_by_face_size: false
     # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
     coordinates: cartesian
+    # image_depth: answer each measurement L frames later with the fixed-lag RTS smoother over those frames (the estimate keeps the stamp of the measurement it answers and is published L frames after it); 0 = the causal filter, frames ([0, 10]; read-only)
+    fixed_lag_frames: 0
     # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
     image_depth.image_acceleration_std: 0.5
     # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])

@@ -4,7 +4,13 @@ landmarks filtered in image coordinates and one shared depth
 
 from __future__ import annotations
 
-from face_filter.core.image_depth import ImageDepthConfig
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
+from face_filter.core.tracker import UPDATED
 from face_filter.pipeline.parameters import Param
 
 COORDINATES = ("cartesian", "image_depth")
@@ -20,6 +26,17 @@ IMAGE_DEPTH_PARAMS = (
         "estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro "
         "ignores it",
         choices=COORDINATES,
+        read_only=True,
+        field="",
+    ),
+    Param(
+        "fixed_lag_frames",
+        0,
+        "image_depth: answer each measurement L frames later with the fixed-lag RTS smoother "
+        "over those frames (the estimate keeps the stamp of the measurement it answers and is "
+        "published L frames after it); 0 = the causal filter, frames",
+        low=0,
+        high=10,
         read_only=True,
         field="",
     ),
@@ -75,3 +92,25 @@ IMAGE_DEPTH_PARAMS = (
         field="image_depth.lead_s",
     ),
 )
+
+
+class LaggedAnswers:
+    """The headers of the last L + 1 measurements of one face, so the fixed-lag answer to
+    measurement t − L goes out with ``header[t − L]``; a restart of the tracker starts over."""
+
+    def __init__(self, lag_frames: int) -> None:
+        self.lag = int(lag_frames)
+        self.headers: deque[Any] = deque(maxlen=self.lag + 1)
+
+    def answer(
+        self, landmark_filter: ImageDepthFilter, status: str, header: Any
+    ) -> tuple[np.ndarray, np.ndarray, Any] | None:
+        """(positions, variances, the header they answer) after a processed measurement with
+        ``header`` and tracker ``status``; None while fewer than L + 1 frames are held."""
+        if status != UPDATED:
+            self.headers.clear()
+        self.headers.append(header)
+        lagged = landmark_filter.lagged()
+        if lagged is None or len(self.headers) <= self.lag:
+            return None
+        return lagged[0], lagged[1], self.headers[0]

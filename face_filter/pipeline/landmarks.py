@@ -51,7 +51,7 @@ from face_filter.pipeline.common import (
     face_params,
     shared_groups,
 )
-from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS
+from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS, LaggedAnswers
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 from face_filter.pipeline.profiles import profile_param
 
@@ -386,9 +386,13 @@ def landmark_settings(
             "adaptive.forgetting needs implementation 'fast' (it scales the batched covariance)"
         )
     image_depth = None
-    if (
-        resolved["coordinates"] == "image_depth" and filter_type != "one_euro"
-    ):  # One Euro: no model
+    lag = resolved["fixed_lag_frames"]
+    if lag and (resolved["coordinates"] != "image_depth" or filter_type == "one_euro"):
+        raise SettingsError(
+            f"invalid parameter 'fixed_lag_frames' = {lag}: the fixed-lag smoother runs with "
+            "coordinates 'image_depth' (ekf, ukf, hybrid)"
+        )
+    if resolved["coordinates"] == "image_depth" and filter_type != "one_euro":  # no model
         if robust.enabled or implementation != "fast":
             raise SettingsError(
                 "invalid parameter 'coordinates' = 'image_depth': it runs with implementation "
@@ -434,8 +438,9 @@ def make_landmark_tracker(settings: LandmarkSettings) -> LandmarkTracker:
     """The tracker of ``settings`` (module docstring)."""
     n = settings.n_landmarks
     if settings.image_depth is not None:  # linear in its coordinates: one filter for every kind
+        lag = settings.parameters.get("fixed_lag_frames", 0)
         return settings.timing.tracker(
-            ImageDepthFilter(settings.image_depth, n, settings.filter_type)
+            ImageDepthFilter(settings.image_depth, n, settings.filter_type, lag)
         )
     if settings.filter_type == "one_euro":
         landmark_filter = OneEuroLandmarks(settings.one_euro, n)
@@ -526,11 +531,18 @@ class LandmarkOutput:
 
 
 def track_points(
-    tracker: LandmarkTracker, z_m: np.ndarray, msg: Any, frame_mismatch: str = ""
+    tracker: LandmarkTracker, z_m: np.ndarray, msg: Any, frame_mismatch: str = "", lagged=None
 ) -> LandmarkOutput:
-    """``tracker.process`` the decoded ``z_m`` of ``msg`` at its stamp, and encode the answer."""
+    """``tracker.process`` the decoded ``z_m`` of ``msg`` at its stamp, and encode the answer
+    (``lagged``, a ``pipeline.image_depth.LaggedAnswers``: the fixed-lag answer to the
+    measurement L frames back, with its header, or nothing yet)."""
     outcome = tracker.process(z_m, cloud_stamp_ns(msg))
-    estimate = estimate_cdr(tracker.filter, msg.header) if outcome.has_estimate else None
+    if not outcome.has_estimate:
+        return LandmarkOutput(outcome, None, frame_mismatch)
+    if lagged is None:
+        return LandmarkOutput(outcome, estimate_cdr(tracker.filter, msg.header), frame_mismatch)
+    answer = lagged.answer(tracker.filter, outcome.status, msg.header)
+    estimate = None if answer is None else estimate_cdr_of(*answer)
     return LandmarkOutput(outcome, estimate, frame_mismatch)
 
 
@@ -564,6 +576,8 @@ class LandmarkStep:
         self.tracker = tracker
         self.settings = settings
         self.frame_rule = FrameRule(settings.input)
+        lag = settings.parameters.get("fixed_lag_frames", 0)
+        self.lagged = LaggedAnswers(lag) if lag else None
 
     @classmethod
     def build(cls, settings: LandmarkSettings) -> LandmarkStep:
@@ -574,7 +588,7 @@ class LandmarkStep:
         s = self.settings
         z_m = decode_points(msg, s.n_landmarks, s.input.max_abs_coordinate_m)
         frame_mismatch = self.frame_rule.check(msg.header.frame_id)
-        return track_points(self.tracker, z_m, msg, frame_mismatch)
+        return track_points(self.tracker, z_m, msg, frame_mismatch, self.lagged)
 
     def update_settings(self, settings: LandmarkSettings) -> None:
         """A live change: the new settings into the running tracker."""

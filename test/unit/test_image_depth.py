@@ -123,3 +123,34 @@ def test_the_stated_variances_match_the_innovations_even_for_correlated_noise():
     assert 0.7 <= per_dof <= 1.4
     # the white-noise model's variances were off by more than 20 %: the calibration is at work
     assert abs(np.log(landmark_filter.scale_ab)) > 0.2
+
+
+def test_fixed_lag_answers_keep_the_stamp_of_the_measurement_they_answer():
+    from face_filter.io.pointcloud import landmarks_to_cloud
+    from face_filter.io.pointcloud_cdr import parse_pointcloud2
+    from face_filter.pipeline.landmarks import LandmarkStep
+
+    truth, measured = face_sequence()
+    values = {"coordinates": "image_depth", "fixed_lag_frames": 2}
+    step = LandmarkStep.build(landmark_settings(values, "ukf"))
+    causal = LandmarkStep.build(landmark_settings({"coordinates": "image_depth"}, "ukf"))
+    stamps, answered, errors = [], [], {"lag": [], "causal": []}
+    for k, z in enumerate(measured[:120]):
+        stamp_ns = 1_000_000_000 + k * 33_333_333
+        msg = landmarks_to_cloud(z, stamp_ns, "camera_optical_frame")
+        stamps.append(stamp_ns)
+        out, now = step.process(msg), causal.process(msg)
+        if out.estimate is None:
+            assert k < 2  # the first two measurements wait for their two later frames
+            continue
+        cloud = parse_pointcloud2(out.estimate)
+        answered.append(cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec)
+        if k >= 60:
+            est = np.frombuffer(cloud.data, "<f4").reshape(-1, 6)[:, :3]
+            errors["lag"].append(np.mean((est - truth[k - 2]) ** 2))
+            est = np.frombuffer(parse_pointcloud2(now.estimate).data, "<f4").reshape(-1, 6)
+            errors["causal"].append(np.mean((est[:, :3] - truth[k]) ** 2))
+    assert answered == stamps[:-2]  # published 2 frames later, with the answered stamp
+    assert np.mean(errors["lag"]) < np.mean(errors["causal"])  # the future frames help
+    with pytest.raises(ValueError, match="'fixed_lag_frames' = 1"):
+        landmark_settings({"fixed_lag_frames": 1}, "ukf")  # cartesian: no fixed lag
