@@ -4,17 +4,19 @@ Each detection is summarised by the centroid c of its image points (u, v) and it
 diagonal of their bounding box. Each open track keeps its last detection's centroid and size and
 a velocity v (px per frame: the centroid's displacement between its detections over the frames
 between them, averaged with the previous v at weight 1/2), and predicts its centroid k frames
-after its last detection as ĉ = c_track + k·v (constant velocity, so a face that was hidden moves
-on while unseen). In every frame, (track, detection) pairs are taken greedily in order of
-increasing distance ‖c_det − ĉ_track‖; a pair is accepted if both are still free and the distance
-is below ``gate`` · a_track (default 0.5, the rule of ROS4HRI's ``hri_face_detect``: half the
-face's diagonal). Two faces crossing keep their ids: the hidden one's track is looked for where
-it has gone, not where it was last seen (docs/results/REAL_VIDEO.md). Detections left over open
-new tracks with fresh ids (``f00000``, ``f00001``, … as
-``hri_face_detect``'s deterministic ids; an id is never reused). A track that has gone
-``max_missed`` consecutive frames without a detection is closed, so a face that comes back later
-gets a new id. With one face in view the rule reduces to "the same face while it moves less than
-half its size between frames".
+after its last detection as ĉ = c_track + min(k, K)·v (constant velocity: a hidden face moves on
+while unseen, for at most K = 3 frames). In every frame, (track, detection) pairs are taken
+greedily in order of increasing distance ‖c_det − ĉ_track‖; a pair is accepted if both are still
+free and the distance is below ``gate`` · a_track (default 0.5, the rule of ROS4HRI's
+``hri_face_detect``: half the face's diagonal). The tracks and detections left are then paired
+the same way on the tracks' last centroids (a face that left the image comes back where it left,
+not where it was going). So two faces crossing keep their ids: the hidden one's track is looked
+for first where it has gone, not where it was last seen (docs/results/REAL_VIDEO.md). Detections
+left over open new tracks with fresh ids (``f00000``, ``f00001``, … as ``hri_face_detect``'s
+deterministic ids; an id is never reused). A track that has gone ``max_missed`` consecutive
+frames without a detection is closed, so a face that comes back later gets a new id. With one
+face in view the rule reduces to "the same face while it moves less than half its size between
+frames".
 """
 
 from __future__ import annotations
@@ -25,6 +27,10 @@ import numpy as np
 
 DEFAULT_GATE = 0.5
 DEFAULT_MAX_MISSED = 15
+# A hidden face moves on along its velocity for at most this many frames: long enough to leave
+# the place where another face now is, short enough that a face which left the image comes back
+# where it left (the astronaut sequence's exit and return, 50 frames later)
+PREDICTED_FRAMES = 3
 
 
 @dataclass
@@ -36,10 +42,10 @@ class _Track:
     velocity: np.ndarray | None = None  # px per frame; None until a second detection
 
     def predicted(self) -> np.ndarray:
-        """ĉ = c + k·v, k = frames since the last detection (this frame included)."""
+        """ĉ = c + min(k, K)·v, k = frames since the last detection (this frame included)."""
         if self.velocity is None:
             return self.centroid
-        return self.centroid + (self.missed + 1) * self.velocity
+        return self.centroid + min(self.missed + 1, PREDICTED_FRAMES) * self.velocity
 
     def matched(self, centroid: np.ndarray, size: float) -> None:
         """The track's detection of this frame: new velocity, centroid and size."""
@@ -83,17 +89,15 @@ class FaceAssociator:
         """The ids of the open tracks (seen in the last ``max_missed`` frames), oldest first."""
         return [track.face_id for track in self._tracks]
 
-    def step(self, detections: list[np.ndarray]) -> list[str]:
-        """The face id of each detection ((N, 2+) image points) of one frame, in their order."""
-        summaries = [centroid_and_size(d) for d in detections]
-        predicted = [track.predicted() for track in self._tracks]
+    def _match(self, summaries, where, ids: list, taken: set[int]) -> None:
+        """Greedy nearest pairs of free tracks (at ``where``) and free detections, gated."""
         pairs = sorted(
-            (float(np.linalg.norm(c - predicted[t])), t, d)
+            (float(np.linalg.norm(c - where[t])), t, d)
             for t in range(len(self._tracks))
+            if t not in taken
             for d, (c, _) in enumerate(summaries)
+            if ids[d] is None
         )
-        ids: list[str | None] = [None] * len(detections)
-        taken: set[int] = set()
         for distance, t, d in pairs:
             track = self._tracks[t]
             if t in taken or ids[d] is not None or distance >= self.gate * track.size:
@@ -101,6 +105,15 @@ class FaceAssociator:
             taken.add(t)
             ids[d] = track.face_id
             track.matched(*summaries[d])
+
+    def step(self, detections: list[np.ndarray]) -> list[str]:
+        """The face id of each detection ((N, 2+) image points) of one frame, in their order."""
+        summaries = [centroid_and_size(d) for d in detections]
+        ids: list[str | None] = [None] * len(detections)
+        taken: set[int] = set()
+        # first where each face has gone, then, for what is left, where it was last seen
+        for where in ([t.predicted() for t in self._tracks], [t.centroid for t in self._tracks]):
+            self._match(summaries, where, ids, taken)
         for t, track in enumerate(self._tracks):
             if t not in taken:
                 track.missed += 1

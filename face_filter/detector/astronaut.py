@@ -14,7 +14,9 @@ frames 205–235). The truth of each face-mesh point in frame t is A_t applied t
 point on the unmoved photograph (static mode), so the detector's own error and the filters'
 error are both measured against it. It covers in-plane rotation, scale, translation and the face
 leaving and re-entering the image; not 3D head rotation, expressions, lighting, blur or
-occlusion by objects (the photograph is rigid and planar).
+occlusion by objects (the photograph is rigid and planar). ``--degrade`` adds what a camera does:
+a turn of the planar face (±15° about the vertical, a homography applied to the truth too),
+motion blur, flicker, sensor noise and JPEG compression (issue #23, item 8).
 
 ``python -m face_filter.detector.astronaut --out FILE.npz [--frames N]`` writes the
 :class:`~face_filter.detector.mesh.Detections` of the sequence (tracking mode, as ``face-filter
@@ -68,20 +70,70 @@ def apply_affine(affine: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points[None, :, :2] @ np.swapaxes(affine[:, :, :2], 1, 2) + affine[:, None, :, 2]
 
 
-def render(image: np.ndarray, affine: np.ndarray):
-    """Yield (stamp ns, frame) of the warped photograph, 30 fps."""
+def turn_homographies(t: np.ndarray, centre: np.ndarray, focal_px: float) -> np.ndarray:
+    """``--degrade``'s head turn: H_t = K R_y(φ_t) K⁻¹ (T, 3, 3), the image of the (planar)
+    photograph turned by φ_t = 15° · sin(2π t / 170) about the vertical axis through the face's
+    centre, seen by a pinhole of focal ``focal_px`` centred there."""
+    phi = np.radians(15.0) * np.sin(2 * math.pi * np.asarray(t, dtype=float) / 170)
+    K = np.array([[focal_px, 0, centre[0]], [0, focal_px, centre[1]], [0, 0, 1.0]])
+    out = np.empty((phi.size, 3, 3))
+    for k, p in enumerate(phi):
+        R = np.array([[math.cos(p), 0, math.sin(p)], [0, 1, 0], [-math.sin(p), 0, math.cos(p)]])
+        out[k] = K @ R @ np.linalg.inv(K)
+    return out
+
+
+def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(T, N, 2) = H_t applied to (T, N, 2) points."""
+    h = np.concatenate([points, np.ones(points.shape[:-1] + (1,))], axis=-1) @ np.swapaxes(H, 1, 2)
+    return h[..., :2] / h[..., 2:]
+
+
+def degrade(frame: np.ndarray, k: int, speed_px: np.ndarray, rng) -> np.ndarray:
+    """A camera's damage to frame k: motion blur along the face's motion over half a frame
+    period (a line kernel of |v|/2 px), flicker (gain 1 + 0.06 sin(2π k / 23)), sensor noise
+    (σ 3 grey levels) and JPEG compression at quality 70."""
+    import cv2
+
+    length = int(round(0.5 * float(np.hypot(*speed_px))))
+    out = frame.astype(np.float32)
+    if length >= 2:
+        kernel = np.zeros((length, length), np.float32)
+        kernel[length // 2, :] = 1.0 / length
+        angle = math.degrees(math.atan2(speed_px[1], speed_px[0]))
+        rotation = cv2.getRotationMatrix2D(((length - 1) / 2, (length - 1) / 2), angle, 1.0)
+        kernel = cv2.warpAffine(kernel, rotation, (length, length))
+        out = cv2.filter2D(out, -1, kernel / max(kernel.sum(), 1e-9))
+    out = out * (1 + 0.06 * math.sin(2 * math.pi * k / 23)) + rng.normal(0, 3.0, out.shape)
+    frame = np.clip(out, 0, 255).astype(np.uint8)
+    ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 70])
+    return cv2.imdecode(jpeg, cv2.IMREAD_UNCHANGED) if ok else frame
+
+
+def render(image: np.ndarray, affine: np.ndarray, turns: np.ndarray | None = None, truth=None):
+    """Yield (stamp ns, frame) of the warped photograph, 30 fps; with ``turns`` (``--degrade``)
+    also turned by H_t and degraded (:func:`degrade`, the speed from ``truth``'s centroid)."""
     import cv2
 
     height, width = image.shape[:2]
+    rng = np.random.default_rng(23)
     for k, a in enumerate(affine):
-        frame = cv2.warpAffine(
-            image, a, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
-        )
+        if turns is None:
+            frame = cv2.warpAffine(
+                image, a, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+            )
+        else:
+            full = turns[k] @ np.vstack([a, [0.0, 0.0, 1.0]])
+            frame = cv2.warpPerspective(image, full, (width, height), flags=cv2.INTER_LINEAR)
+            centre = truth[:, :, :].mean(axis=1)
+            speed = centre[k] - centre[max(k - 1, 0)]
+            frame = degrade(frame, k, speed, rng)
         yield round(k * 1e9 / FPS), frame
 
 
-def build(frames: int = DEFAULT_FRAMES, progress=None) -> dict[str, np.ndarray]:
-    """Render and detect the sequence; the arrays of the module docstring."""
+def build(frames: int = DEFAULT_FRAMES, progress=None, degraded: bool = False) -> dict:
+    """Render and detect the sequence; the arrays of the module docstring (``degraded``: turned
+    and damaged as a camera would, :func:`turn_homographies`, :func:`degrade`)."""
     import skimage.data
 
     from face_filter.detector.mesh import FaceMeshDetector, detect_frames
@@ -96,9 +148,14 @@ def build(frames: int = DEFAULT_FRAMES, progress=None) -> dict[str, np.ndarray]:
     affine = motion(np.arange(frames), centre)
     truth = apply_affine(affine, reference[:, :2])
     height, width = image.shape[:2]
+    turns = None
+    if degraded:
+        turns = turn_homographies(np.arange(frames), centre, float(width))
+        truth = apply_homography(turns, truth)
     inside = (truth >= MARGIN_PX) & (truth <= np.array([width, height]) - 1 - MARGIN_PX)
+    frames_iter = render(image, affine, turns, truth)
     with FaceMeshDetector(max_faces=1) as detector:
-        detections = detect_frames(render(image, affine), detector, "astronaut", FPS, progress)
+        detections = detect_frames(frames_iter, detector, "astronaut", FPS, progress)
     return {
         "truth_px": truth,
         "affine": affine,
@@ -112,11 +169,17 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m face_filter.detector.astronaut")
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--frames", type=int, default=DEFAULT_FRAMES)
+    p.add_argument(
+        "--degrade",
+        action="store_true",
+        help="turn the face (±15°) and damage the frames as a camera would (blur, flicker, "
+        "noise, JPEG)",
+    )
     args = p.parse_args(argv)
     os.environ.setdefault("GLOG_minloglevel", "2")
     from face_filter.detector.mesh import save_detections
 
-    result = build(args.frames)
+    result = build(args.frames, degraded=args.degrade)
     extra = {k: v for k, v in result.items() if k != "detections"}
     save_detections(args.out, result["detections"], **extra)
     return 0

@@ -153,3 +153,14 @@ def test_a_track_predicts_a_hidden_face_along_its_velocity():
     # 4 frames after its last detection (at x 140) the face is at x 180: 40 px from its last
     # centroid, beyond the 28 px gate, but on the predicted one
     assert a.step([_face(180, 100)]) == ["f00000"]
+
+
+def test_a_face_that_left_comes_back_where_it_left_under_its_id():
+    a = FaceAssociator(gate=0.5, max_missed=30)
+    for k in range(6):  # moving right fast, 15 px a frame, then out of the image
+        assert a.step([_face(400 + 15 * k, 100)]) == ["f00000"]
+    for _ in range(20):
+        assert a.step([]) == []
+    # back at the edge it left from (x 475): far from where it was going (x 520), near its
+    # last centroid
+    assert a.step([_face(470, 100)]) == ["f00000"]
