@@ -14,7 +14,9 @@ semantics (first message, occlusion, stale and jumping stamps) live in
 
 - Output: PointCloud2 with x, y, z and the position variances ``var_x``, ``var_y``, ``var_z``
   (m², FLOAT32), header copied from the measurement it answers. Nothing is published for a
-  dropped (stale) message.
+  dropped (stale) message. With ``fixed_lag_frames`` L (``coordinates`` ``image_depth``) the
+  answer to a measurement is its fixed-lag smoothed estimate, published L measurements later
+  (nothing for the first L after a start).
 - Malformed messages, several faces, ``~/reset``, the frame check: :mod:`face_filter.nodes.base`.
 - ``/diagnostics`` every ``diagnostics_period_s``: input rate, processing latency, counts, mean
   NIS, square-root fallbacks, and where the filter keeps them the gate's rejected / restarted

@@ -19,8 +19,6 @@ from rclpy.parameter import Parameter
 from ros_env import spin_until
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
 from face_filter.core.pose_filters import make_pose_filter
 from face_filter.core.pose_models import PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker
@@ -178,9 +176,20 @@ def test_namespace_three_faces_each_equal_to_a_single_face_run_and_dropped_after
         client.client.count_publishers(f"/humans/faces/{f}/landmarks/filtered") == 0
         for f in SCHEDULE
     )
-    config = FilterConfig(model="constant_velocity")
+    # per-face topics under /humans/faces: profile auto is real_faces, and each face's outputs
+    # are a single-face run of what that profile builds
+    from face_filter.pipeline.landmarks import (
+        landmark_params,
+        landmark_settings,
+        make_landmark_tracker,
+    )
+    from face_filter.pipeline.profiles import apply_profile
+
+    assert node.profile.name == "real_faces"
+    values = {"filter_type": "ukf", "model": "constant_velocity", "n_landmarks": N}
+    values = apply_profile(values, "real_faces", "landmarks", landmark_params())
     for face, face_messages in frames.items():
-        oracle = LandmarkTracker(make_filter("ukf", config, N))
+        oracle = make_landmark_tracker(landmark_settings(values))
         received = client.outputs[face]
         assert_leading_frames_only_missing(received, face_messages)
         for stamp_ns, z in face_messages:
