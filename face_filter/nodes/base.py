@@ -131,11 +131,11 @@ class TrackingNode(Node):
     def __init__(self, node_name: str, table, **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
         self.profile = self._checked(lambda: self._choose_profile(table))
-        self.get_logger().info(self.profile.log_line)
         self.params = declare_all(
             self, with_profile_defaults(table, self.profile.name, self.PRODUCT)
         )
         self.settings = self._checked(lambda: self._settings(self.params))
+        self.get_logger().info(self.profile.log_line)  # after the checks: an error is one line
         faces = self.settings.faces
         self.source = faces.source
         self._prepare()
