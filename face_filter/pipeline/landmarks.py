@@ -29,6 +29,7 @@ import numpy as np
 
 from face_filter.core.filters import FILTER_TYPES, LandmarkFilter, make_filter
 from face_filter.core.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS, HybridFilter
+from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
 from face_filter.core.robust import RobustFilter, RobustOptions, sigmas_to_probability
@@ -50,7 +51,9 @@ from face_filter.pipeline.common import (
     face_params,
     shared_groups,
 )
+from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS, LaggedAnswers
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
+from face_filter.pipeline.profiles import profile_param
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
 ESTIMATE_FIELDS = ("x", "y", "z", *VARIANCE_FIELDS)
@@ -74,6 +77,7 @@ def landmark_params(preset_type: str | None = None) -> tuple[Param, ...]:
             read_only=True,
             field="filter_type",
         ),
+        profile_param(),
         Param(
             "model",
             d.model,
@@ -300,6 +304,7 @@ def landmark_params(preset_type: str | None = None) -> tuple[Param, ...]:
             "cloud's x and y extents), so one beta fits near and far faces",
             field="one_euro.scale_by_face_size",
         ),
+        *IMAGE_DEPTH_PARAMS,
         *INPUT_PARAMS,
         *DIAGNOSTICS_PARAMS,
         *QOS_PARAMS,
@@ -329,6 +334,7 @@ class LandmarkSettings:
     robust: RobustOptions
     hybrid: HybridBand
     one_euro: OneEuroConfig
+    image_depth: ImageDepthConfig | None  # None: coordinates 'cartesian'
     input: InputSettings
     node: NodeSettings
     faces: FaceSettings
@@ -379,6 +385,20 @@ def landmark_settings(
         raise SettingsError(
             "adaptive.forgetting needs implementation 'fast' (it scales the batched covariance)"
         )
+    image_depth = None
+    lag = resolved["fixed_lag_frames"]
+    if lag and (resolved["coordinates"] != "image_depth" or filter_type == "one_euro"):
+        raise SettingsError(
+            f"invalid parameter 'fixed_lag_frames' = {lag}: the fixed-lag smoother runs with "
+            "coordinates 'image_depth' (ekf, ukf, hybrid)"
+        )
+    if resolved["coordinates"] == "image_depth" and filter_type != "one_euro":  # no model
+        if robust.enabled or implementation != "fast":
+            raise SettingsError(
+                "invalid parameter 'coordinates' = 'image_depth': it runs with implementation "
+                "'fast' and no gating.*, robust.huber_k or adaptive.forgetting"
+            )
+        image_depth = ImageDepthConfig(**grouped(table, resolved, "image_depth"))
     config = grouped(table, resolved, "config")
     if config["measurement_noise_std"] == 0.0 and config["process_noise_std"] == 0.0:
         raise SettingsError(
@@ -393,6 +413,7 @@ def landmark_settings(
         robust=robust,
         hybrid=hybrid,
         one_euro=OneEuroConfig(**grouped(table, resolved, "one_euro")),
+        image_depth=image_depth,
         parameters=resolved,
         **shared_groups(table, resolved),
     )
@@ -416,6 +437,11 @@ def _robust_options(table, resolved: Mapping[str, Any]) -> RobustOptions:
 def make_landmark_tracker(settings: LandmarkSettings) -> LandmarkTracker:
     """The tracker of ``settings`` (module docstring)."""
     n = settings.n_landmarks
+    if settings.image_depth is not None:  # linear in its coordinates: one filter for every kind
+        lag = settings.parameters.get("fixed_lag_frames", 0)
+        return settings.timing.tracker(
+            ImageDepthFilter(settings.image_depth, n, settings.filter_type, lag)
+        )
     if settings.filter_type == "one_euro":
         landmark_filter = OneEuroLandmarks(settings.one_euro, n)
     elif settings.filter_type == "hybrid":
@@ -444,6 +470,8 @@ def apply_live(tracker: LandmarkTracker, settings: LandmarkSettings) -> None:
     landmark_filter = tracker.filter
     if isinstance(landmark_filter, OneEuroLandmarks):
         landmark_filter.set_config(settings.one_euro)
+    elif isinstance(landmark_filter, ImageDepthFilter):
+        landmark_filter.set_config(settings.image_depth)
     else:
         landmark_filter.set_config(settings.config)
     core = landmark_filter.inner if isinstance(landmark_filter, RobustFilter) else landmark_filter
@@ -503,11 +531,18 @@ class LandmarkOutput:
 
 
 def track_points(
-    tracker: LandmarkTracker, z_m: np.ndarray, msg: Any, frame_mismatch: str = ""
+    tracker: LandmarkTracker, z_m: np.ndarray, msg: Any, frame_mismatch: str = "", lagged=None
 ) -> LandmarkOutput:
-    """``tracker.process`` the decoded ``z_m`` of ``msg`` at its stamp, and encode the answer."""
+    """``tracker.process`` the decoded ``z_m`` of ``msg`` at its stamp, and encode the answer
+    (``lagged``, a ``pipeline.image_depth.LaggedAnswers``: the fixed-lag answer to the
+    measurement L frames back, with its header, or nothing yet)."""
     outcome = tracker.process(z_m, cloud_stamp_ns(msg))
-    estimate = estimate_cdr(tracker.filter, msg.header) if outcome.has_estimate else None
+    if not outcome.has_estimate:
+        return LandmarkOutput(outcome, None, frame_mismatch)
+    if lagged is None:
+        return LandmarkOutput(outcome, estimate_cdr(tracker.filter, msg.header), frame_mismatch)
+    answer = lagged.answer(tracker.filter, outcome.status, msg.header)
+    estimate = None if answer is None else estimate_cdr_of(*answer)
     return LandmarkOutput(outcome, estimate, frame_mismatch)
 
 
@@ -541,6 +576,8 @@ class LandmarkStep:
         self.tracker = tracker
         self.settings = settings
         self.frame_rule = FrameRule(settings.input)
+        lag = settings.parameters.get("fixed_lag_frames", 0)
+        self.lagged = LaggedAnswers(lag) if lag else None
 
     @classmethod
     def build(cls, settings: LandmarkSettings) -> LandmarkStep:
@@ -551,7 +588,7 @@ class LandmarkStep:
         s = self.settings
         z_m = decode_points(msg, s.n_landmarks, s.input.max_abs_coordinate_m)
         frame_mismatch = self.frame_rule.check(msg.header.frame_id)
-        return track_points(self.tracker, z_m, msg, frame_mismatch)
+        return track_points(self.tracker, z_m, msg, frame_mismatch, self.lagged)
 
     def update_settings(self, settings: LandmarkSettings) -> None:
         """A live change: the new settings into the running tracker."""

@@ -1,0 +1,116 @@
+"""The ``coordinates`` parameter and the ``image_depth.*`` rows of the landmark filter nodes:
+landmarks filtered in image coordinates and one shared depth
+(:class:`face_filter.core.image_depth.ImageDepthFilter`), the real-face profile's filter."""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
+from face_filter.core.tracker import UPDATED
+from face_filter.pipeline.parameters import Param
+
+COORDINATES = ("cartesian", "image_depth")
+_D = ImageDepthConfig()
+
+IMAGE_DEPTH_PARAMS = (
+    Param(
+        "coordinates",
+        "cartesian",
+        "What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or "
+        "'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the "
+        "measured depths and the face's image size, and each landmark's relief; noise "
+        "estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro "
+        "ignores it",
+        choices=COORDINATES,
+        read_only=True,
+        field="",
+    ),
+    Param(
+        "fixed_lag_frames",
+        0,
+        "image_depth: answer each measurement L frames later with the fixed-lag RTS smoother "
+        "over those frames (the estimate keeps the stamp of the measurement it answers and is "
+        "published L frames after it); 0 = the causal filter, frames",
+        low=0,
+        high=10,
+        read_only=True,
+        field="",
+    ),
+    Param(
+        "image_depth.image_acceleration_std",
+        _D.image_acceleration_std,
+        "image_depth: white acceleration std of x/z and y/z, 1/s^2",
+        low=1.0e-6,
+        high=1.0e4,
+        field="image_depth.image_acceleration_std",
+    ),
+    Param(
+        "image_depth.depth_acceleration_std",
+        _D.depth_acceleration_std,
+        "image_depth: white acceleration std of the face's depth, m/s^2",
+        low=1.0e-6,
+        high=1.0e4,
+        field="image_depth.depth_acceleration_std",
+    ),
+    Param(
+        "image_depth.relief_acceleration_std",
+        _D.relief_acceleration_std,
+        "image_depth: white acceleration std of each landmark's relief (depth less the face's), "
+        "m/s^2",
+        low=1.0e-6,
+        high=1.0e4,
+        field="image_depth.relief_acceleration_std",
+    ),
+    Param(
+        "image_depth.scale_time_constant_s",
+        _D.scale_time_constant_s,
+        "image_depth: memory of the face's size in metres (depth x image size), which turns the "
+        "image size into a depth, s",
+        low=1.0e-3,
+        high=1.0e4,
+        field="image_depth.scale_time_constant_s",
+    ),
+    Param(
+        "image_depth.noise_time_constant_s",
+        _D.noise_time_constant_s,
+        "image_depth: memory of the measurement noise estimated from the stream, s",
+        low=1.0e-3,
+        high=1.0e4,
+        field="image_depth.noise_time_constant_s",
+    ),
+    Param(
+        "image_depth.lead_s",
+        _D.lead_s,
+        "image_depth: the image coordinates are published extrapolated this far along their "
+        "velocity (offsets the filter's delay; 0 = off), s",
+        low=0.0,
+        high=1.0,
+        field="image_depth.lead_s",
+    ),
+)
+
+
+class LaggedAnswers:
+    """The headers of the last L + 1 measurements of one face, so the fixed-lag answer to
+    measurement t − L goes out with ``header[t − L]``; a restart of the tracker starts over."""
+
+    def __init__(self, lag_frames: int) -> None:
+        self.lag = int(lag_frames)
+        self.headers: deque[Any] = deque(maxlen=self.lag + 1)
+
+    def answer(
+        self, landmark_filter: ImageDepthFilter, status: str, header: Any
+    ) -> tuple[np.ndarray, np.ndarray, Any] | None:
+        """(positions, variances, the header they answer) after a processed measurement with
+        ``header`` and tracker ``status``; None while fewer than L + 1 frames are held."""
+        if status != UPDATED:
+            self.headers.clear()
+        self.headers.append(header)
+        lagged = landmark_filter.lagged()
+        if lagged is None or len(self.headers) <= self.lag:
+            return None
+        return lagged[0], lagged[1], self.headers[0]
