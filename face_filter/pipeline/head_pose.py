@@ -71,6 +71,7 @@ from face_filter.pipeline.hri import (
 )
 from face_filter.pipeline.landmarks import estimate_cdr_of
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
+from face_filter.pipeline.profiles import profile_param
 
 FACE_MODEL_SOURCES = ("dataset", "estimated", "mean70")
 # RANSAC inlier bounds: 8 sigma of the default measurement noise (1 mm, 1 px), about where a
@@ -78,6 +79,7 @@ FACE_MODEL_SOURCES = ("dataset", "estimated", "mean70")
 DEFAULT_RANSAC_THRESHOLD_M = 0.008
 DEFAULT_RANSAC_THRESHOLD_PX = 8.0
 CAMERA_INTRINSICS = ("camera.fx", "camera.fy", "camera.cx", "camera.cy")
+CAMERA_INFO_TOPIC = "/camera/camera_info"
 INPUT_TOPICS = {"rigid_head_3d": "landmarks/measured", "rigid_head_2d": "landmarks/measured_2d"}
 _DEFAULTS = PoseFilterConfig()
 _CAMERA_RULE = "all of camera.fx, fy, cx, cy > 0, or all 0"
@@ -95,6 +97,7 @@ def head_pose_params() -> tuple[Param, ...]:
             read_only=True,
             field="filter_type",
         ),
+        profile_param(),
         Param(
             "model",
             d.model,
@@ -149,6 +152,14 @@ def head_pose_params() -> tuple[Param, ...]:
             high=10_000,
             read_only=True,
             field="face_model.estimation_frames",
+        ),
+        Param(
+            "camera.info_topic",
+            CAMERA_INFO_TOPIC,
+            "rigid_head_2d: the camera's sensor_msgs/CameraInfo, whose K replaces the camera.* "
+            "fallback (the detector's and a camera driver's /camera/camera_info)",
+            read_only=True,
+            field="camera.info_topic",
         ),
         Param(
             "camera.path",
@@ -339,8 +350,10 @@ class RansacSettings:
 
 @dataclass(frozen=True)
 class CameraSettings:
-    """rigid_head_2d's intrinsics (px; all 0 = from ``path`` or the dataset's file)."""
+    """rigid_head_2d's intrinsics (px; all 0 = from ``path`` or the dataset's file), the fallback
+    until a CameraInfo arrives on ``info_topic``."""
 
+    info_topic: str = CAMERA_INFO_TOPIC
     path: str = ""
     fx: float = 0.0
     fy: float = 0.0
@@ -643,8 +656,7 @@ class HeadPoseStep:
         except ValueError as err:
             raise MalformedCloudError(str(err)) from None
         frame_mismatch = self.frame_rule.check(msg.header.frame_id)
-        stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        return self._run(z, msg.header, stamp_ns, frame_mismatch)
+        return self._run(z, msg.header, cloud_stamp_ns(msg), frame_mismatch)
 
     def set_camera(self, camera) -> None:
         """New intrinsics (a CameraInfo) for this face's filter and the landmarks output."""

@@ -35,6 +35,7 @@ from face_filter.io.bag import TopicInfo, describe_bag, iter_bag_messages
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
 from face_filter.outputs import output_folder
 from face_filter.tools.bag_figures import plot_landmark_tracks, plot_mse_over_time
+from face_filter.tools.processes import stop_behind
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 TRUTH_SUFFIX = "landmarks/ground_truth"
@@ -87,11 +88,15 @@ def select_topics(
     )
     if measured:
         measured = _checked_topic(measured, topics)
+        if measured == truth:
+            raise AnalysisError(f"--measured {measured} is the ground truth; choose another topic")
     else:
         found = [t for t in landmark_clouds if t.endswith(MEASURED_SUFFIX) and t != truth]
         measured = found[0] if len(found) == 1 else None
     if estimates:
         chosen = tuple(dict.fromkeys(_checked_topic(t, topics) for t in estimates))
+        if truth in chosen:
+            raise AnalysisError(f"--estimate {truth} is the ground truth; it cannot be scored")
     else:
         chosen = tuple(landmark_clouds)
     chosen = tuple(t for t in chosen if t not in (truth, measured))
@@ -180,7 +185,9 @@ class StreamingScorer:
                 f"max_pending and track_every must be >= 1, got {max_pending}, {track_every}"
             )
         self.selection = selection
-        self.landmark_index = np.asarray(landmarks, dtype=int) - 1
+        self.landmarks = [int(n) for n in landmarks]
+        # numbers beyond int64 (no cloud has that many points) are refused by _check_landmarks
+        self.landmark_index = np.asarray([min(n, 2**62) for n in self.landmarks]) - 1
         self.csv = csv
         self.track_every = track_every
         self.truth = TruthCounts()
@@ -196,7 +203,10 @@ class StreamingScorer:
             msg = deserialize_message(cdr, PointCloud2)
             points_m = cloud_to_points(msg)
             stamp_ns = cloud_stamp_ns(msg)
-        except (MalformedCloudError, RuntimeError, ValueError) as err:
+        except (MalformedCloudError, RuntimeError, ValueError, TypeError) as err:
+            stop = stop_behind(err)
+            if stop is not None:  # a signal inside the deserialiser, not a malformed message
+                raise stop from None
             self._reject(topic, counts, str(err))
             return
         if topic == self.selection.truth:
@@ -226,7 +236,7 @@ class StreamingScorer:
 
     def _check_landmarks(self, count: int) -> None:
         """AnalysisError when a chosen landmark is not among the ground truth's ``count``."""
-        beyond = [int(i) + 1 for i in self.landmark_index if i >= count]
+        beyond = [n for n in self.landmarks if n > count]
         if beyond:
             raise AnalysisError(
                 f"--landmarks {','.join(map(str, beyond))}: the ground truth has {count} "
@@ -373,8 +383,10 @@ def analyze_bag(
     so far and the number to read (at the start, every 256 messages and at the end); ``on_warning``
     receives each reader warning (a truncated file). OUT is written whole or not at all
     (``outputs.output_folder``); without ``figures`` it gets no figures/ (an earlier one is
-    removed). Raises BagError or AnalysisError for input that cannot be analysed, OutputError
-    for an OUT that cannot be written."""
+    removed). Malformed messages are counted and reported in one warning (count and first
+    reason). Raises BagError or AnalysisError for input that cannot be analysed, including one
+    where nothing could be scored (every estimate rejected or unmatched; OUT is then left as it
+    was), OutputError for an OUT that cannot be written."""
     if not landmarks or min(landmarks) < 1:
         raise AnalysisError(f"--landmarks are 1-based numbers, got {list(landmarks)}")
     with warnings.catch_warnings(record=True) as caught:
@@ -403,6 +415,11 @@ def analyze_bag(
                     progress,
                 )
         warning_texts = _reader_warnings([*read_warnings, *caught])
+        rejection = rejection_text(scorer)
+        if not any(s.mse_mm2 for s in scorer.scores.values()):
+            raise AnalysisError(f"nothing scored: {rejection or _why_unmatched(scorer)}")
+        if rejection:
+            warning_texts.append(rejection)
         for text in warning_texts:
             if on_warning:
                 on_warning(text)
@@ -410,6 +427,28 @@ def analyze_bag(
         summary = summary_of(scorer, bag, topics, warning_texts, figure_paths)
         (stage / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return AnalysisResult(summary, topics)
+
+
+def rejection_text(scorer: StreamingScorer) -> str:
+    """``N malformed message(s) rejected, first: TOPIC: REASON`` (as replay says it), or ""."""
+    total = scorer.truth.rejected + sum(s.rejected for s in scorer.scores.values())
+    if not total:
+        return ""
+    return f"{total} malformed message(s) rejected, first: {scorer.rejections[0]}"
+
+
+def _why_unmatched(scorer: StreamingScorer) -> str:
+    """Why no estimate was scored, when none was rejected."""
+    truth = scorer.selection.truth
+    if not scorer.truth_frames:
+        return f"{truth} has no message"
+    received = {t: s.received for t, s in scorer.scores.items()}
+    if not any(received.values()):
+        return f"no message on {', '.join(received)}"
+    return (
+        f"no message of {', '.join(received)} has the header stamp of a {truth} message "
+        f"({scorer.truth_frames} ground-truth frames)"
+    )
 
 
 def _plot(scorer: StreamingScorer, fig_dir: Path) -> list[Path]:

@@ -183,8 +183,8 @@ def test_the_layer_check_sees_the_dispatcher_and_the_commands():
 
 def test_only_the_entry_points_import_the_detector():
     """docs/ARCHITECTURE.md: detector/ is a front end that only the face-filter command, the
-    live landmark_detector_node and annotate VIDEO (which runs detect's code, through
-    tools.annotate_input alone) import."""
+    live landmark_detector_node (with its detector_params and detector_support) and annotate
+    VIDEO (which runs detect's code, through tools.annotate_input alone) import."""
     graph = import_graph()
     importers = {
         module
@@ -195,7 +195,9 @@ def test_only_the_entry_points_import_the_detector():
     assert "face_filter.nodes.landmark_detector_node" in importers
     assert any(m.startswith("face_filter.cli") for m in importers)
     entry_points = {m for m in importers if m.startswith("face_filter.cli")}
-    assert importers - entry_points == {
+    node = {  # the node and the two modules it is split into
         "face_filter.nodes.landmark_detector_node",
-        "face_filter.tools.annotate_input",
+        "face_filter.nodes.detector_params",
+        "face_filter.nodes.detector_support",
     }
+    assert importers - entry_points == node | {"face_filter.tools.annotate_input"}
