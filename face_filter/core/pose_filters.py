@@ -42,7 +42,7 @@ from face_filter.core.pose_models import (
 from face_filter.core.rotations import quat_from_matrix, weighted_quat_mean_and_residuals
 
 POSE_FILTER_KINDS = ("ekf", "ukf")
-POSE_IMPLEMENTATIONS = ("fast", "reference")
+POSE_IMPLEMENTATIONS = ("fast", "numpy", "compiled", "reference")
 #: Placeholder pose of a head not yet initialised: 1 m in front of the camera (keeps π defined).
 _PLACEHOLDER_POSITION_M = np.array([0.0, 0.0, 1.0])
 _EYE6 = np.eye(6)
@@ -464,13 +464,27 @@ def make_pose_filter(
     implementation: str = "fast",
     batch_shape: tuple[int, ...] = (),
 ) -> PoseFilter:
-    """A pose filter: ``kind`` ekf|ukf, ``implementation`` fast (batched numpy) | reference
-    (filterpy UKF; filterpy's EKF adds K y to the state with no ``state_add`` hook, so it has no
-    manifold form). ``camera`` (focal_length, principal_point in px) is required by
-    ``rigid_head_2d``."""
+    """A pose filter: ``kind`` ekf|ukf, ``implementation`` fast (``compiled`` when numba imports
+    and ``FACE_FILTER_POSE_KERNEL`` is not ``numpy``, else ``numpy``) | numpy (batched numpy,
+    this module) | compiled (``pose_compiled``, the numba kernels) | reference (filterpy UKF;
+    filterpy's EKF adds K y to the state with no ``state_add`` hook, so it has no manifold form).
+    ``camera`` (focal_length, principal_point in px) is required by ``rigid_head_2d``."""
     if kind not in POSE_FILTER_KINDS:
         raise ValueError(f"filter kind must be one of {POSE_FILTER_KINDS}, got {kind!r}")
-    if implementation == "fast":
+    if implementation in ("fast", "compiled"):
+        from face_filter.core import pose_compiled
+
+        choice = pose_compiled.kernel_choice()
+        if implementation == "compiled" or choice == "numba":
+            if not pose_compiled.available():
+                raise ValueError("the compiled pose filters need numba, which does not import")
+            implementation = "compiled"
+        elif choice == "auto" and pose_compiled.available():
+            implementation = "compiled"
+        if implementation == "compiled":
+            return pose_compiled.COMPILED[kind](config, face_model_m, camera, batch_shape)
+        implementation = "numpy"
+    if implementation == "numpy":
         return _FAST[kind](config, face_model_m, camera, batch_shape)
     if implementation == "reference":
         if kind != "ukf":

@@ -1,0 +1,187 @@
+"""The pose EKF and UKF with their predict and update compiled (``pose_kernel``, numba): the same
+filters as ``pose_filters.PoseEKF`` / ``PoseUKF`` (same API, batch shapes, initialisation and
+outputs, results equal to rounding), 10-100x cheaper per step.
+
+The state lives in two arrays the kernels change in place: x (B, 13) = [T, q, v, ω] and P (B, 12,
+12), B the flattened batch. ``state`` is a ``HeadState`` built from x when read (and cached until
+the next step), and setting it writes x, so the shared code of ``PoseFilter`` (reset,
+initialisation, outputs) runs unchanged.
+
+``available()`` says whether numba imports; ``make_pose_filter`` falls back to the numpy filters
+when it does not, or when the environment variable ``FACE_FILTER_POSE_KERNEL`` is ``numpy``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from face_filter.core.filters.base import merwe_weights
+from face_filter.core.pose_filters import PoseEKF, PoseFilter, PoseUKF
+from face_filter.core.pose_models import ERROR_STATE_DIM, HeadState
+
+KERNEL_ENV = "FACE_FILTER_POSE_KERNEL"
+KERNEL_CHOICES = ("auto", "numba", "numpy")
+STATE_WIDTH = 13
+
+
+def kernel_choice() -> str:
+    """``FACE_FILTER_POSE_KERNEL`` (auto | numba | numpy; empty = auto); ValueError naming the
+    variable for another value."""
+    value = os.environ.get(KERNEL_ENV, "") or "auto"
+    if value not in KERNEL_CHOICES:
+        raise ValueError(
+            f"invalid environment variable {KERNEL_ENV} = {value!r}: expected one of "
+            f"{', '.join(KERNEL_CHOICES)}"
+        )
+    return value
+
+
+def available() -> bool:
+    """True when numba imports (the compiled kernels can run)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _kernels():
+    from face_filter.core import pose_kernel
+
+    return pose_kernel
+
+
+def _raise_for(status: int) -> None:
+    """The numpy path's LinAlgError for a kernel's failure code (``pose_kernel``)."""
+    k = _kernels()
+    if status >= k.SINGULAR:
+        raise np.linalg.LinAlgError("Singular matrix")
+    raise np.linalg.LinAlgError("Matrix is not positive definite")
+
+
+class _Compiled(PoseFilter):
+    """State as kernel arrays (module docstring); subclasses call the kernels."""
+
+    _x: np.ndarray
+    _state_cache: HeadState | None = None
+
+    def __init__(self, config, face_model_m, camera=None, batch_shape=()) -> None:
+        super().__init__(config, face_model_m, camera, batch_shape)
+        self._face_c = np.ascontiguousarray(self.face_model_m, dtype=float)
+
+    @property
+    def state(self) -> HeadState:
+        cached = self._state_cache
+        if cached is None:
+            x = self._x.reshape(self.batch_shape + (STATE_WIDTH,))
+            cached = self._state_cache = HeadState(
+                x[..., 0:3].copy(), x[..., 3:7].copy(), x[..., 7:10].copy(), x[..., 10:13].copy()
+            )
+        return cached
+
+    @state.setter
+    def state(self, value: HeadState) -> None:
+        x = np.empty(self.batch_shape + (STATE_WIDTH,))
+        x[..., 0:3] = value.position_m
+        x[..., 3:7] = value.quat
+        x[..., 7:10] = value.velocity_m_s
+        x[..., 10:13] = value.angular_velocity_rad_s
+        self._x = x.reshape(-1, STATE_WIDTH)
+        self._state_cache = value
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(x, P) flattened over the batch for a kernel to change in place: P is a new copy (as
+        the numpy path builds a new P each step, an array read from ``P`` before stays as it
+        was; ``state`` always returns copies)."""
+        P = self.P = np.array(self.P, dtype=float)
+        self._state_cache = None
+        return self._x, P.reshape(-1, ERROR_STATE_DIM, ERROR_STATE_DIM)
+
+    def _active(self) -> np.ndarray:
+        return self.initialized.reshape(-1)
+
+    def _noise(self) -> tuple[float, float]:
+        c = self.config
+        return c.acceleration_noise_std**2, c.angular_acceleration_noise_std**2
+
+    def update(self, z: np.ndarray) -> np.ndarray:
+        """``PoseFilter.update``; when every head is initialised, straight to the kernel."""
+        if self.initialized.all():
+            return self._correct(self._checked(z))
+        return super().update(z)
+
+    def _correct(self, z: np.ndarray) -> np.ndarray:
+        x, P = self._arrays()
+        nis = np.full(x.shape[0], np.nan)
+        zb = np.ascontiguousarray(z).reshape((x.shape[0],) + z.shape[-2:])
+        status = self._update_kernel(x, P, zb, self._active(), nis)
+        if status:
+            _raise_for(status)
+        return nis.reshape(self.batch_shape)
+
+    def _update_kernel(self, x, P, z, active, nis) -> int:
+        k, m = _kernels(), self.model
+        r_inv = 1.0 / m.measurement_variance()
+        face = self._face_model()
+        if m.measurement_dim == 3:
+            return self._kernel_3d(k, x, P, z, face, r_inv, active, nis)
+        return self._kernel_2d(
+            k, x, P, z, face, m.focal_length_px, m.principal_point_px, r_inv, active, nis
+        )
+
+    def _face_model(self) -> np.ndarray:
+        return self._face_c
+
+
+class CompiledPoseEKF(_Compiled, PoseEKF):
+    """``PoseEKF`` on ``pose_kernel.ekf_*``."""
+
+    def predict(self, dt_s: float) -> None:
+        x, P = self._arrays()
+        var_a, var_alpha = self._noise()
+        _kernels().ekf_predict(x, P, float(dt_s), var_a, var_alpha, self._active())
+
+    @staticmethod
+    def _kernel_3d(k, x, P, z, face, r_inv, active, nis) -> int:
+        return k.ekf_update_3d(x, P, z, face, r_inv, active, nis)
+
+    @staticmethod
+    def _kernel_2d(k, x, P, z, face, focal, principal, r_inv, active, nis) -> int:
+        return k.ekf_update_2d(x, P, z, face, focal, principal, r_inv, active, nis)
+
+
+class CompiledPoseUKF(_Compiled, PoseUKF):
+    """``PoseUKF`` on ``pose_kernel.ukf_*``."""
+
+    def _weights(self) -> tuple[np.ndarray, np.ndarray, float]:
+        c = self.config
+        key = (c.alpha, c.beta, c.kappa)
+        cached = getattr(self, "_weights_cache", None)
+        if cached is None or cached[0] != key:
+            cached = self._weights_cache = (key, merwe_weights(ERROR_STATE_DIM, *key))
+        return cached[1]
+
+    def predict(self, dt_s: float) -> None:
+        x, P = self._arrays()
+        var_a, var_alpha = self._noise()
+        Wm, Wc, spread = self._weights()
+        status = _kernels().ukf_predict(
+            x, P, float(dt_s), var_a, var_alpha, Wm, Wc, float(spread), self._active()
+        )
+        if status:
+            _raise_for(status)
+
+    def _kernel_3d(self, k, x, P, z, face, r_inv, active, nis) -> int:
+        Wm, Wc, spread = self._weights()
+        return k.ukf_update_3d(x, P, z, face, r_inv, Wm, Wc, float(spread), active, nis)
+
+    def _kernel_2d(self, k, x, P, z, face, focal, principal, r_inv, active, nis) -> int:
+        Wm, Wc, spread = self._weights()
+        return k.ukf_update_2d(
+            x, P, z, face, focal, principal, r_inv, Wm, Wc, float(spread), active, nis
+        )
+
+
+COMPILED = {"ekf": CompiledPoseEKF, "ukf": CompiledPoseUKF}
