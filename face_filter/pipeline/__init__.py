@@ -8,8 +8,10 @@
   cloud under the input contract.
 - :mod:`~face_filter.pipeline.landmarks`: the landmark product (ekf, ukf, hybrid, one_euro,
   robust wrappers): table, ``LandmarkSettings``, tracker builder, ``LandmarkStep``.
-- :mod:`~face_filter.pipeline.head_pose`: the head-pose product (rigid_head_3d / rigid_head_2d):
-  table, ``HeadPoseSettings``, face model and camera loading, ``HeadPoseStep``, geometry_msgs.
+- :mod:`~face_filter.pipeline.head_pose_settings`: the head-pose product's table,
+  ``HeadPoseSettings``, face model and camera loading.
+- :mod:`~face_filter.pipeline.head_pose`: the head-pose step (rigid_head_3d / rigid_head_2d):
+  ``HeadPoseStep``, a camera frame's faces in one batched step, geometry_msgs.
 - :mod:`~face_filter.pipeline.params_files`: parameter files as rcl reads them.
 
 Nodes (:mod:`face_filter.nodes`), ``face-filter replay`` and the tests call these; the layer
