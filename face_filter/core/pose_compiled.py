@@ -66,6 +66,7 @@ class _Compiled(PoseFilter):
 
     _x: np.ndarray
     _state_cache: HeadState | None = None
+    _estimates_cache: tuple | None = None
 
     def __init__(self, config, face_model_m, camera=None, batch_shape=()) -> None:
         super().__init__(config, face_model_m, camera, batch_shape)
@@ -96,7 +97,7 @@ class _Compiled(PoseFilter):
         the numpy path builds a new P each step, an array read from ``P`` before stays as it
         was; ``state`` always returns copies)."""
         P = self.P = np.array(self.P, dtype=float)
-        self._state_cache = None
+        self._state_cache = self._estimates_cache = None
         return self._x, P.reshape(-1, ERROR_STATE_DIM, ERROR_STATE_DIM)
 
     def _active(self) -> np.ndarray:
@@ -105,6 +106,38 @@ class _Compiled(PoseFilter):
     def _noise(self) -> tuple[float, float]:
         c = self.config
         return c.acceleration_noise_std**2, c.angular_acceleration_noise_std**2
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self._estimates()[0]
+
+    @property
+    def position_variances(self) -> np.ndarray:
+        return self._estimates()[1]
+
+    def _estimates(self) -> tuple[np.ndarray, np.ndarray]:
+        """(positions, position_variances) of ``PoseFilter`` from one kernel call, kept until
+        the state changes; NaN for uninitialised heads."""
+        cached = self._estimates_cache
+        if cached is not None and cached[0] is self._x and cached[1] is self.P:
+            return cached[2]
+        shape = (self._x.shape[0], self.n_landmarks, 3)
+        positions, variances = np.empty(shape), np.empty(shape)
+        P = np.ascontiguousarray(self.P, dtype=float).reshape(-1, 12, 12)
+        _kernels().landmark_estimates(self._x, P, self._face_c, positions, variances)
+        out = (
+            self._masked(positions.reshape(self.batch_shape + shape[1:])),
+            self._masked(variances.reshape(self.batch_shape + shape[1:])),
+        )
+        self._estimates_cache = (self._x, self.P, out)
+        return out
+
+    def _predict_kernel(self, x, P, dt_s: float, active) -> None:
+        raise NotImplementedError
+
+    def predict(self, dt_s: float) -> None:
+        x, P = self._arrays()
+        self._predict_kernel(x, P, float(dt_s), self._active())
 
     def update(self, z: np.ndarray) -> np.ndarray:
         """``PoseFilter.update``; when every head is initialised, straight to the kernel."""
@@ -138,10 +171,9 @@ class _Compiled(PoseFilter):
 class CompiledPoseEKF(_Compiled, PoseEKF):
     """``PoseEKF`` on ``pose_kernel.ekf_*``."""
 
-    def predict(self, dt_s: float) -> None:
-        x, P = self._arrays()
+    def _predict_kernel(self, x, P, dt_s: float, active) -> None:
         var_a, var_alpha = self._noise()
-        _kernels().ekf_predict(x, P, float(dt_s), var_a, var_alpha, self._active())
+        _kernels().ekf_predict(x, P, dt_s, var_a, var_alpha, active)
 
     @staticmethod
     def _kernel_3d(k, x, P, z, face, r_inv, active, nis) -> int:
@@ -163,12 +195,11 @@ class CompiledPoseUKF(_Compiled, PoseUKF):
             cached = self._weights_cache = (key, merwe_weights(ERROR_STATE_DIM, *key))
         return cached[1]
 
-    def predict(self, dt_s: float) -> None:
-        x, P = self._arrays()
+    def _predict_kernel(self, x, P, dt_s: float, active) -> None:
         var_a, var_alpha = self._noise()
         Wm, Wc, spread = self._weights()
         status = _kernels().ukf_predict(
-            x, P, float(dt_s), var_a, var_alpha, Wm, Wc, float(spread), self._active()
+            x, P, dt_s, var_a, var_alpha, Wm, Wc, float(spread), active
         )
         if status:
             _raise_for(status)
@@ -185,3 +216,35 @@ class CompiledPoseUKF(_Compiled, PoseUKF):
 
 
 COMPILED = {"ekf": CompiledPoseEKF, "ukf": CompiledPoseUKF}
+
+
+def batch_key(pose_filter) -> tuple | None:
+    """What filters must share to step together in :func:`step_filters` (class, config, face
+    model, camera), None for a filter that cannot (not compiled, batched itself, or with a head
+    not initialised)."""
+    if not isinstance(pose_filter, _Compiled) or pose_filter.batch_shape:
+        return None
+    if not pose_filter.initialized:
+        return None
+    camera = pose_filter.camera
+    return type(pose_filter), pose_filter.config, id(pose_filter.face_model_m), id(camera)
+
+
+def step_filters(filters: list, dt_s: float, zs: list) -> list[np.ndarray]:
+    """``predict(dt_s)`` then ``update(z)`` of each one-head filter (all of one
+    :func:`batch_key`), as one kernel call each over their stacked states: bit for bit each
+    filter's own step (the kernels loop over heads). Returns each NIS (0-d). On LinAlgError no
+    filter has changed."""
+    first = filters[0]
+    x = np.concatenate([f._x for f in filters])
+    P = np.stack([f.P for f in filters])
+    z = np.stack([first._checked(zk) for zk in zs])
+    active = np.ones(len(filters), dtype=bool)
+    nis = np.full(len(filters), np.nan)
+    first._predict_kernel(x, P, float(dt_s), active)
+    status = first._update_kernel(x, P, z, active, nis)
+    if status:
+        _raise_for(status)
+    for i, f in enumerate(filters):
+        f._x, f.P, f._state_cache = x[i : i + 1], P[i], None
+    return [nis[i : i + 1].reshape(()) for i in range(len(filters))]

@@ -694,3 +694,35 @@ def ukf_update_2d(x, P, z, model, focal, principal, r_inv, Wm, Wc, spread, activ
         if not ok:
             return SINGULAR + b
     return 0
+
+
+# -- outputs --------------------------------------------------------------------------------------
+@_jit
+def landmark_estimates(x, P, model, positions, variances):
+    """p_i = R m_i + T and diag(J_i P J_iᵀ), J_i = [I, −[a_i]×], a_i = R m_i, per head:
+    var_j = P_TT[j, j] − 2 r_j · P_Tθ[j, :] + r_j P_θθ r_jᵀ with r_j row j of [a_i]×."""
+    R = np.empty((3, 3))
+    r = np.empty((3, 3))
+    for b in range(x.shape[0]):
+        _rotation(x[b, 3:7], R)
+        Pb = P[b]
+        for i in range(model.shape[0]):
+            m0, m1, m2 = model[i, 0], model[i, 1], model[i, 2]
+            a0 = R[0, 0] * m0 + R[0, 1] * m1 + R[0, 2] * m2
+            a1 = R[1, 0] * m0 + R[1, 1] * m1 + R[1, 2] * m2
+            a2 = R[2, 0] * m0 + R[2, 1] * m1 + R[2, 2] * m2
+            positions[b, i, 0] = a0 + x[b, 0]
+            positions[b, i, 1] = a1 + x[b, 1]
+            positions[b, i, 2] = a2 + x[b, 2]
+            r[0, 0], r[0, 1], r[0, 2] = 0.0, -a2, a1
+            r[1, 0], r[1, 1], r[1, 2] = a2, 0.0, -a0
+            r[2, 0], r[2, 1], r[2, 2] = -a1, a0, 0.0
+            for j in range(3):
+                cross_term = 0.0
+                quad = 0.0
+                for k in range(3):
+                    cross_term += r[j, k] * Pb[j, 3 + k]
+                    for q in range(3):
+                        quad += r[j, k] * Pb[3 + k, 3 + q] * r[j, q]
+                variances[b, i, j] = Pb[j, j] - 2.0 * cross_term + quad
+    return 0

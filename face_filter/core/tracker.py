@@ -163,8 +163,22 @@ class LandmarkTracker:
             return self._start(z, stamp_ns, GAP_RESET)
         dt_s = self.dt_s if self.dt_s > 0 else elapsed_ns / NS_PER_S
         self.filter.predict(dt_s)
-        nis = self.filter.update(z)
-        self.last_stamp_ns = stamp_ns
+        return self.record_update(stamp_ns, dt_s, self.filter.update(z))
+
+    def next_dt(self, stamp_ns: int) -> float | None:
+        """The Δt :meth:`process` would predict over for a message stamped ``stamp_ns``; None
+        when it would not predict (a start, a reset, a stale drop or a gap reset)."""
+        if self.last_stamp_ns is None:
+            return None
+        elapsed_ns = int(stamp_ns) - self.last_stamp_ns
+        if elapsed_ns <= 0 or (self.max_gap_s > 0 and elapsed_ns > seconds_to_ns(self.max_gap_s)):
+            return None
+        return self.dt_s if self.dt_s > 0 else elapsed_ns / NS_PER_S
+
+    def record_update(self, stamp_ns: int, dt_s: float, nis: np.ndarray) -> TrackOutcome:
+        """What :meth:`process` does after its predict + update, for a filter stepped elsewhere
+        (several faces' filters batched into one step, ``pipeline.head_pose.process_frame``)."""
+        self.last_stamp_ns = int(stamp_ns)
         self.counts.add(UPDATED)
         return TrackOutcome(UPDATED, dt_s, nis)
 

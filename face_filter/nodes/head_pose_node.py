@@ -35,20 +35,24 @@ import sys
 import time
 from collections.abc import Sequence
 
-from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import CameraInfo, PointCloud2
 
 from face_filter.core.faces import TooManyFacesError, face_topic
 from face_filter.io.pointcloud import MalformedCloudError
+from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.nodes.base import WARNING_THROTTLE_S, FaceTrack, TrackingNode
-from face_filter.nodes.common import StartupError, run_node
+from face_filter.nodes.common import StartupError, drain_queued, executor_name, run_node
 from face_filter.nodes.faces import FaceOutputs, create_outputs, tf_broadcaster
 from face_filter.pipeline.head_pose import (
     HeadPoseStep,
+    Measurement,
     PoseOutput,
+    Wanted,
     head_pose_params,
     head_pose_settings,
     load_camera,
     load_face_model,
+    process_frame,
 )
 from face_filter.pipeline.hri import (
     LANDMARKS_TOPIC,
@@ -76,6 +80,10 @@ class HeadPoseNode(TrackingNode):
         self.landmark_subscriptions: dict[str, object] = {}
         self.tracked_pub = None
         self._tracked_sent: list[str] | None = None
+        self._pending: list[tuple[FaceTrack, Measurement, float]] = []
+        self._collecting = False
+        self._defer = executor_name() != "events"
+        self._flush_guard = None
         super().__init__(node_name, head_pose_params(), **node_kwargs)
         self.tf = tf_broadcaster(self, self.settings.faces.broadcast_tf)
         s = self.settings
@@ -117,13 +125,123 @@ class HeadPoseNode(TrackingNode):
                 "install, or `make venv` which builds it)"
             )
 
-    # -- ROS4HRI input -----------------------------------------------------------------------
+    # -- a camera frame's faces, batched ---------------------------------------------------
     def _subscribe_inputs(self) -> None:
-        if self.source != "hri":
+        """The faces of a camera frame arrive together; their messages are queued and stepped
+        as one frame (:meth:`_flush`): the one input topic (``face_id_source`` none, frame_id)
+        is drained in its callback, which then flushes; per-face topics (namespace, hri.input)
+        queue, and a guard condition flushes once the executor has run the subscriptions ready
+        with them. Under the events executor every callback flushes at once."""
+        if self._defer:
+            self._flush_guard = self.create_guard_condition(self._flush)
+        if self.source == "hri":
+            topic = tracked_topic(self.settings.faces.namespace)
+            self.create_subscription(IdsList, topic, self._on_tracked, 10)
+        elif self.source == "namespace" or not self._defer:
             super()._subscribe_inputs()
+        else:
+            subscription = None
+
+            def on_message(cdr: bytes) -> None:
+                self._collecting = True
+                try:
+                    self._handle_measurement(cdr, None)
+                    drain_queued(subscription, lambda c: self._handle_measurement(c, None))
+                finally:
+                    self._collecting = False
+                self._flush()
+
+            subscription = self.create_subscription(
+                PointCloud2, self.input_topic, on_message, self.qos, raw=True
+            )
+
+    def _handle_measurement(self, cdr: bytes, face_id: str | None) -> None:
+        """Parse and decode one cloud (a malformed one is rejected here) and queue it."""
+        start_s = time.perf_counter()
+        self.received += 1
+        self.window.received += 1
+        try:
+            face, msg = self._face_of(parse_pointcloud2(cdr), face_id)
+            measurement = face.step.measure(msg)
+        except (MalformedCloudError, TooManyFacesError) as err:
+            self._reject(str(err))
             return
-        topic = tracked_topic(self.settings.faces.namespace)
-        self.create_subscription(IdsList, topic, self._on_tracked, 10)
+        self._queue(face, measurement, start_s)
+
+    def _queue(self, face: FaceTrack, measurement: Measurement, start_s: float) -> None:
+        self._pending.append((face, measurement, start_s))
+        if self._collecting:
+            return
+        if self._flush_guard is None:
+            self._flush()
+        elif len(self._pending) == 1:
+            self._flush_guard.trigger()
+
+    def _flush(self) -> None:
+        """Every queued message, grouped into camera frames by stamp (a face's messages keep
+        their order: one that would come before its face's message in an earlier group starts
+        a new group), each frame through :func:`process_frame`."""
+        pending, self._pending = self._pending, []
+        groups: list[list[tuple[FaceTrack, Measurement, float]]] = []
+        group_of_stamp: dict[int, int] = {}
+        last_group: dict[int, int] = {}
+        for item in pending:
+            face_key, stamp = id(item[0]), item[1].stamp_ns
+            g = group_of_stamp.get(stamp)
+            if g is None or last_group.get(face_key, -1) > g:
+                g = group_of_stamp[stamp] = len(groups)
+                groups.append([])
+            groups[g].append(item)
+            last_group[face_key] = max(last_group.get(face_key, -1), g)
+        for items in groups:
+            self._process_frame(items)
+
+    def _process_frame(self, items: list[tuple[FaceTrack, Measurement, float]]) -> None:
+        """One camera frame's faces: one batched step, the outputs that have a subscriber, one
+        TFMessage for all faces' REP-155 frames."""
+        live = [item for item in items if self._is_live(item[0])]
+        tf_wanted = self._tf_wanted()
+        wanted = [self._wanted(face, tf_wanted) for face, _, _ in live]
+        outputs = process_frame([(face.step, m) for face, m, _ in live], wanted)
+        transforms = []
+        for (face, _, start_s), output in zip(live, outputs):
+            if output.frame_mismatch:
+                self.frame_mismatches += 1
+                self.get_logger().warning(
+                    f"{output.frame_mismatch} ({self.frame_mismatches} so far)",
+                    throttle_duration_sec=WARNING_THROTTLE_S,
+                )
+            outcome = self._publish(face, output)
+            if output.frames is not None:
+                transforms.extend(output.frames)
+            if outcome is not None:
+                self.window.add_processed(time.perf_counter() - start_s, outcome)
+        if transforms and self.tf is not None:
+            self.tf.sendTransform(transforms)
+
+    def _is_live(self, face: FaceTrack) -> bool:
+        """The face is still held (hri.input may have retired it while its message waited)."""
+        return face is self.single or self.faces.entries.get(face.face_id) is face
+
+    def _tf_wanted(self) -> bool:
+        if self.tf is None:
+            return False
+        publisher = getattr(self.tf, "pub_tf", None) or getattr(self.tf, "publisher", None)
+        return publisher is None or publisher.get_subscription_count() > 0
+
+    @staticmethod
+    def _wanted(face: FaceTrack, tf_wanted: bool) -> Wanted:
+        """The outputs of ``face`` with a subscriber (and /tf's frames when /tf has one)."""
+        o = face.outputs
+        return Wanted(
+            landmarks=_has_subscriber(o.landmarks),
+            pose=_has_subscriber(o.pose),
+            transform=_has_subscriber(o.transform),
+            frames=tf_wanted,
+            hri_landmarks=_has_subscriber(o.hri_landmarks),
+        )
+
+    # -- ROS4HRI input -----------------------------------------------------------------------
 
     def _on_tracked(self, msg) -> None:
         """Follow the detector's tracked list: subscribe to each new face's landmarks, retire
@@ -151,19 +269,17 @@ class HeadPoseNode(TrackingNode):
                 self._retire(face_id, face, "(left the tracked list)")
 
     def _handle_landmarks(self, msg, face_id: str) -> None:
-        """One hri_msgs/FacialLandmarks of a tracked face: the face's step, then publish."""
+        """One hri_msgs/FacialLandmarks of a tracked face: decoded and queued (:meth:`_queue`)."""
         start_s = time.perf_counter()
         self.received += 1
         self.window.received += 1
         try:
             face = self.faces.seen(face_id, self._now_ns())
-            output = face.step.process_hri(msg)
+            measurement = face.step.measure_hri(msg)
         except (MalformedCloudError, TooManyFacesError) as err:
             self._reject(f"face {face_id!r}: {err}")
             return
-        outcome = self._publish(face, output)
-        if outcome is not None:
-            self.window.add_processed(time.perf_counter() - start_s, outcome)
+        self._queue(face, measurement, start_s)
 
     def _on_camera_info(self, msg) -> None:
         """New intrinsics (K) and image size into every face (and the faces to come)."""
@@ -252,11 +368,14 @@ class HeadPoseNode(TrackingNode):
             face.outputs.landmarks.publish(output.landmarks)
         if output.pose is not None:
             face.outputs.pose.publish(output.pose)
+        if output.transform is not None:
             face.outputs.transform.publish(output.transform)
-            if self.tf is not None and output.frames is not None:
-                self.tf.sendTransform(list(output.frames))
-            if self.tracked_pub is not None and face.face_id not in (self._tracked_sent or ()):
-                self._publish_tracked()
+        if (
+            output.has_pose
+            and self.tracked_pub is not None
+            and face.face_id not in (self._tracked_sent or ())
+        ):
+            self._publish_tracked()
         if output.hri_landmarks is not None and face.outputs.hri_landmarks is not None:
             face.outputs.hri_landmarks.publish(output.hri_landmarks)
         return output.outcome
@@ -276,6 +395,10 @@ class HeadPoseNode(TrackingNode):
                     f"{roll:.3f} {yaw:.3f} {pitch:.3f}"
                 )
         return values
+
+
+def _has_subscriber(publisher) -> bool:
+    return publisher is not None and publisher.get_subscription_count() > 0
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -30,12 +30,14 @@ FacialLandmarks.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 
+from face_filter.core import pose_compiled
 from face_filter.core.pose_filters import PoseFilter, make_pose_filter
 from face_filter.core.pose_tracking import EnrollingPoseTracker
 from face_filter.core.ransac import RansacPoseGate
@@ -137,6 +139,32 @@ class PoseOutput:
     frame_mismatch: str = ""
     frames: tuple[TransformStamped, TransformStamped] | None = None
     hri_landmarks: Any = None
+    #: The face has a pose (whether or not its messages were built).
+    has_pose: bool = False
+
+
+@dataclass(frozen=True)
+class Wanted:
+    """Which outputs a step builds: a node asks for those with a subscriber; replay for all."""
+
+    landmarks: bool = True
+    pose: bool = True
+    transform: bool = True
+    frames: bool = True
+    hri_landmarks: bool = True
+
+
+EVERYTHING = Wanted()
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A decoded message: z (N, d), its header, stamp (ns) and frame-check text."""
+
+    z: np.ndarray
+    header: Any
+    stamp_ns: int
+    frame_mismatch: str
 
 
 class HeadPoseStep:
@@ -196,23 +224,53 @@ class HeadPoseStep:
             return decode_pixels(msg, s.n_landmarks)
         return decode_points(msg, s.n_landmarks, s.input.max_abs_coordinate_m)
 
-    def process(self, msg: Any) -> PoseOutput:
+    def process(self, msg: Any, wanted: Wanted = EVERYTHING) -> PoseOutput:
         """One measurement cloud (``landmarks/measured`` or ``landmarks/measured_2d``)."""
+        measurement = self.measure(msg)
+        return self.finish(measurement, self.track(measurement), wanted)
+
+    def process_hri(self, msg: Any, wanted: Wanted = EVERYTHING) -> PoseOutput:
+        """One hri_msgs/FacialLandmarks (``hri.input``), as :meth:`process`."""
+        measurement = self.measure_hri(msg)
+        return self.finish(measurement, self.track(measurement), wanted)
+
+    def measure(self, msg: Any) -> Measurement:
+        """A cloud decoded and its frame checked; MalformedCloudError before any state changes."""
         z = self._decode(msg)
         frame_mismatch = self.frame_rule.check(msg.header.frame_id)
-        return self._run(z, msg.header, cloud_stamp_ns(msg), frame_mismatch)
+        return Measurement(z, msg.header, cloud_stamp_ns(msg), frame_mismatch)
 
-    def process_hri(self, msg: Any) -> PoseOutput:
-        """One hri_msgs/FacialLandmarks (``hri.input``): pixels from the normalised points, NaN
-        for c = 0; its image size becomes the output's. MalformedCloudError (one line) for a
-        message without image size or 70 points."""
+    def measure_hri(self, msg: Any) -> Measurement:
+        """One hri_msgs/FacialLandmarks: pixels from the normalised points, NaN for c = 0; its
+        image size becomes the output's. MalformedCloudError (one line) for a message without
+        image size or 70 points."""
         try:
             z, self.image_size = pixels_from_landmarks(msg)
         except ValueError as err:
             raise MalformedCloudError(str(err)) from None
         frame_mismatch = self.frame_rule.check(msg.header.frame_id)
         stamp_ns = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-        return self._run(z, msg.header, stamp_ns, frame_mismatch)
+        return Measurement(z, msg.header, stamp_ns, frame_mismatch)
+
+    def track(self, measurement: Measurement) -> TrackOutcome | str:
+        """The tracker's step on a measurement; a numerical failure's text (the tracker reset)
+        instead of an outcome."""
+        try:
+            return self.tracker.process(measurement.z, measurement.stamp_ns)
+        except np.linalg.LinAlgError as err:
+            self.tracker.reset()
+            return str(err)
+
+    def batch_key(self, measurement: Measurement) -> tuple | None:
+        """What this face's step shares with the faces it can be batched with
+        (:func:`process_frame`): Δt and ``pose_compiled.batch_key``; None when its tracker would
+        not just predict and update (a start, a reset, a drop, RANSAC, enrollment, numpy)."""
+        tracker = self.tracker
+        if type(tracker) is not LandmarkTracker:
+            return None
+        key = pose_compiled.batch_key(tracker.filter)
+        dt_s = tracker.next_dt(measurement.stamp_ns) if key is not None else None
+        return None if dt_s is None else (dt_s, *key)
 
     def set_camera(self, camera) -> None:
         """New intrinsics (a CameraInfo) for this face's filter and the landmarks output."""
@@ -222,15 +280,18 @@ class HeadPoseStep:
             tracker.filter.camera = camera
             tracker.filter.set_config(tracker.filter.config)
 
-    def _run(self, z: np.ndarray, header: Any, stamp_ns: int, frame_mismatch: str) -> PoseOutput:
-        tracker = self.tracker
-        try:
-            outcome = tracker.process(z, stamp_ns)
-        except np.linalg.LinAlgError as err:
-            tracker.reset()
-            return PoseOutput(None, numerical_failure=str(err), frame_mismatch=frame_mismatch)
+    def finish(
+        self, measurement: Measurement, tracked: TrackOutcome | str, wanted: Wanted = EVERYTHING
+    ) -> PoseOutput:
+        """The outputs of a tracked measurement (those ``wanted``); the divergence check
+        resets the tracker whatever is wanted, so the state does not depend on it."""
+        header, frame_mismatch = measurement.header, measurement.frame_mismatch
+        if isinstance(tracked, str):
+            return PoseOutput(None, numerical_failure=tracked, frame_mismatch=frame_mismatch)
+        outcome = tracked
         if not outcome.has_estimate:
             return PoseOutput(outcome, frame_mismatch=frame_mismatch)
+        tracker = self.tracker
         pose_filter = tracker.filter
         positions, variances = pose_filter.positions, pose_filter.position_variances
         if pose_filter.initialized and not _representable(positions, variances, pose_filter.P):
@@ -241,20 +302,30 @@ class HeadPoseStep:
                 "float32)",
                 frame_mismatch=frame_mismatch,
             )
-        landmarks = estimate_cdr_of(positions, variances, header)
+        landmarks = estimate_cdr_of(positions, variances, header) if wanted.landmarks else None
         if not pose_filter.initialized:
             return PoseOutput(outcome, landmarks, frame_mismatch=frame_mismatch)
         hri = self.settings.hri
         R, T = pose_filter.rotation, pose_filter.position_m
-        frames = rep155_frames(R, T, self.sellion_m, header, self.face_id, hri.frame_prefix)
+        frames = pose = transform = None
+        if wanted.frames or (hri.rep155_pose and wanted.transform):
+            frames = rep155_frames(R, T, self.sellion_m, header, self.face_id, hri.frame_prefix)
         if hri.rep155_pose:
-            pose = rep155_pose(R, T, pose_filter.pose_covariance, self.sellion_m, header)
-            transform = frames[0]
+            if wanted.pose:
+                pose = rep155_pose(R, T, pose_filter.pose_covariance, self.sellion_m, header)
+            transform = frames[0] if wanted.transform else None
         else:
-            pose = pose_with_covariance(pose_filter, header)
-            transform = pose_transform(pose_filter, header, self.child_frame_id)
+            if wanted.pose:
+                pose = pose_with_covariance(pose_filter, header)
+            if wanted.transform:
+                transform = pose_transform(pose_filter, header, self.child_frame_id)
         hri_landmarks = None
-        if self.with_70 and self.image_size is not None and self.camera is not None:
+        if (
+            wanted.hri_landmarks
+            and self.with_70
+            and self.image_size is not None
+            and self.camera is not None
+        ):
             hri_landmarks = facial_landmarks(positions, self.camera, self.image_size, header)
         return PoseOutput(
             outcome,
@@ -262,8 +333,9 @@ class HeadPoseStep:
             pose,
             transform,
             frame_mismatch=frame_mismatch,
-            frames=frames,
+            frames=frames if wanted.frames else None,
             hri_landmarks=hri_landmarks,
+            has_pose=True,
         )
 
     def landmark_tracker(self) -> LandmarkTracker | None:
@@ -287,3 +359,39 @@ class HeadPoseStep:
         tracker = self.landmark_tracker()
         gated = tracker.filter.gated_total if tracker is not None else 0
         return {"ransac_gated_landmarks": str(gated)}
+
+
+def process_frame(
+    items: Sequence[tuple[HeadPoseStep, Measurement]], wanted: Sequence[Wanted] | None = None
+) -> list[PoseOutput]:
+    """The faces of one camera frame: each (step, measurement) gives what ``step.finish(m,
+    step.track(m))`` gives, in order, but the faces whose trackers just predict and update with
+    the same Δt, kind and model (:meth:`HeadPoseStep.batch_key`) step together, one batched
+    kernel call (``pose_compiled.step_filters``, bit for bit each face's own step). A face
+    listed twice, or a batch whose kernel fails numerically, is stepped one face at a time."""
+    tracked: list[TrackOutcome | str | None] = [None] * len(items)
+    groups: dict[tuple, list[int]] = {}
+    if len({id(step) for step, _ in items}) == len(items):
+        for i, (step, measurement) in enumerate(items):
+            key = step.batch_key(measurement)
+            if key is not None:
+                groups.setdefault(key, []).append(i)
+    for key, members in groups.items():
+        if len(members) < 2:
+            continue
+        trackers = [items[i][0].tracker for i in members]
+        try:
+            nis = pose_compiled.step_filters(
+                [t.filter for t in trackers], key[0], [items[i][1].z for i in members]
+            )
+        except np.linalg.LinAlgError:
+            continue  # stepped one at a time below, which resets the failing face
+        for i, tracker, nis_i in zip(members, trackers, nis):
+            tracked[i] = tracker.record_update(items[i][1].stamp_ns, key[0], nis_i)
+    outputs = []
+    for i, (step, measurement) in enumerate(items):
+        result = tracked[i] if tracked[i] is not None else step.track(measurement)
+        outputs.append(
+            step.finish(measurement, result, EVERYTHING if wanted is None else wanted[i])
+        )
+    return outputs
