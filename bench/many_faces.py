@@ -21,10 +21,18 @@ by the scheduler), lost messages (sent, never answered: must be 0), median and p
 (publish → answer, ms). The nodes restart for each N (``n_landmarks`` is read-only); F grows
 1 → 4 → 8 on the same nodes.
 
-Target: 8 faces × 478 landmarks at 30 Hz with 0 lost and ≤ 30 % of one core for the landmark
-node.
+All faces of a tick share its stamp (``time.time_ns()``), as a detector's faces of one camera
+frame do: the head-pose node groups them by stamp into one batched step; each answer is
+identified by its face (topic) and stamp. ``head_pose_numpy`` (``--nodes``) is the same
+head-pose node on the numpy pose filters (``FACE_FILTER_POSE_KERNEL=numpy``), the compiled
+kernel's before in the same run.
+
+Targets: 8 faces × 478 landmarks at 30 Hz with 0 lost and ≤ 30 % of one core for the landmark
+node; the head-pose node's CPU per message ≤ the landmark node's at 8 × 70, 0 lost; 64 faces × 70
+at 30 Hz within one core, 0 lost (issue 25).
 
     .venv/bin/python bench/many_faces.py [--quick] [--faces 1 4 8] [--landmarks 54 70 478]
+        [--nodes landmark head_pose head_pose_numpy]
 """
 
 from __future__ import annotations
@@ -64,7 +72,10 @@ FRAMES_PER_FACE = 60
 NODES = {
     "landmark": ("@ukf_node", "/lm/faces"),
     "head_pose": ("@head_pose_node", "/hp/faces"),
+    "head_pose_numpy": ("@head_pose_node", "/hpn/faces"),
 }
+DEFAULT_NODES = ("landmark", "head_pose")
+NODE_ENV = {"head_pose_numpy": {"FACE_FILTER_POSE_KERNEL": "numpy"}}
 
 
 def ellipsoid_model_mm(n: int, seed: int = 0) -> np.ndarray:
@@ -97,7 +108,9 @@ def face_frames(model_mm: np.ndarray, face: int, seed: int) -> list[bytearray]:
 class FacesProbe:
     """Publishes each face's clouds to each node's input and takes every face's answers."""
 
-    def __init__(self, context: Any, model_mm: np.ndarray, max_faces: int) -> None:
+    def __init__(
+        self, context: Any, model_mm: np.ndarray, max_faces: int, names: Sequence[str]
+    ) -> None:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from sensor_msgs.msg import PointCloud2
@@ -109,39 +122,43 @@ class FacesProbe:
         self.executor.add_node(self.node)
         qos = landmark_qos("reliable", 100)
         self.frames = [face_frames(model_mm, i, seed=i) for i in range(max_faces)]
+        self.names = tuple(names)
         self.pubs = {
             name: self.node.create_publisher(PointCloud2, f"/{name}/landmarks/measured", qos)
-            for name in NODES
+            for name in self.names
         }
-        self.sent: dict[str, list[int]] = {name: [] for name in NODES}
-        self.replies: dict[str, list[tuple[int, int]]] = {name: [] for name in NODES}
+        self.sent: dict[str, list[tuple[int, int]]] = {name: [] for name in self.names}
+        self.replies: dict[str, list[tuple[tuple[int, int], int]]] = {
+            name: [] for name in self.names
+        }
         self.subs = [
             self.node.create_subscription(
                 PointCloud2,
-                f"{prefix}/f{i}/landmarks/filtered",
-                partial(self._on_reply, self.replies[name]),
+                f"{NODES[name][1]}/f{i}/landmarks/filtered",
+                partial(self._on_reply, self.replies[name], i),
                 qos,
                 raw=True,
             )
-            for name, (_, prefix) in NODES.items()
+            for name in self.names
             for i in range(max_faces)
         ]
         self.tick = 0
 
     @staticmethod
-    def _on_reply(replies: list, data: bytes) -> None:
-        replies.append((read_stamp_ns(data), time.time_ns()))
+    def _on_reply(replies: list, face: int, data: bytes) -> None:
+        replies.append(((face, read_stamp_ns(data)), time.time_ns()))
 
-    def send_tick(self, faces: int, names: Sequence[str] = tuple(NODES)) -> None:
-        """One camera frame: one cloud per face to each node of ``names``."""
+    def send_tick(self, faces: int, names: Sequence[str] | None = None) -> None:
+        """One camera frame: one cloud per face, all with the tick's stamp, to each node of
+        ``names`` (default: all)."""
         now = time.time_ns()
-        for name in names:
+        for name in names or self.names:
             publisher = self.pubs[name]
             for i in range(faces):
                 data = self.frames[i][self.tick % FRAMES_PER_FACE]
-                set_stamp(data, now + i)
+                set_stamp(data, now)
                 publisher.publish(bytes(data))
-                self.sent[name].append(now + i)
+                self.sent[name].append((i, now))
         self.tick += 1
 
     def wait_matched(self, session: Any, timeout_s: float = 60.0) -> None:
@@ -182,7 +199,7 @@ class FacesProbe:
         last, changed = -1, time.monotonic()
         while time.monotonic() < deadline:
             count = sum(len(r) for r in self.replies.values())
-            if all(len(self.replies[n]) >= len(self.sent[n]) for n in NODES):
+            if all(len(self.replies[n]) >= len(self.sent[n]) for n in self.names):
                 return
             if count != last:
                 last, changed = count, time.monotonic()
@@ -191,7 +208,7 @@ class FacesProbe:
             self.executor.spin_once(timeout_sec=0.01)
 
     def clear(self) -> None:
-        for name in NODES:
+        for name in self.names:
             self.sent[name].clear()
             self.replies[name].clear()
 
@@ -199,9 +216,9 @@ class FacesProbe:
         """Sent, lost, median and p99 latency (ms) of one node since the last clear."""
         sent = set(self.sent[name])
         latency = {}
-        for stamp, received in self.replies[name]:
-            if stamp in sent:
-                latency.setdefault(stamp, received - stamp)
+        for key, received in self.replies[name]:
+            if key in sent:
+                latency.setdefault(key, received - key[1])
         ms = np.array(list(latency.values()), dtype=float) / 1e6
         return {
             "sent": len(sent),
@@ -216,7 +233,12 @@ class FacesProbe:
 
 
 def measure_landmarks(
-    n: int, faces: Sequence[int], duration_s: float, keep: bool, executor: str
+    n: int,
+    faces: Sequence[int],
+    duration_s: float,
+    keep: bool,
+    executor: str,
+    names: Sequence[str] = DEFAULT_NODES,
 ) -> list[dict[str, Any]]:
     """Both nodes at ``n`` landmarks, one measurement per face count."""
     rows = []
@@ -234,6 +256,8 @@ def measure_landmarks(
                 "qos_depth:=100",
                 "-p",
                 "face_timeout_s:=30.0",
+                "-p",
+                f"max_faces:={max(64, max(faces))}",
             ]
             processes = {
                 name: session.start(
@@ -247,16 +271,21 @@ def measure_landmarks(
                         f"faces_namespace:={prefix}",
                         *(
                             ["-p", f"face_model.path:={model_path}", "-p", "broadcast_tf:=false"]
-                            if name == "head_pose"
+                            if name.startswith("head_pose")
                             else []
                         ),
                     ],
-                    env={**session.env, "FACE_FILTER_EXECUTOR": executor},
+                    env={
+                        **session.env,
+                        "FACE_FILTER_EXECUTOR": executor,
+                        **NODE_ENV.get(name, {}),
+                    },
                 )
                 for name, (exe, prefix) in NODES.items()
+                if name in names
             }
             with ros_context(session) as context:
-                probe = FacesProbe(context, model_mm, max(faces))
+                probe = FacesProbe(context, model_mm, max(faces), list(processes))
                 try:
                     probe.wait_matched(session)
                     for count in faces:
@@ -299,8 +328,9 @@ def run(
     duration_s: float | None = None,
     keep: bool = False,
     executor: str = "single_threaded",
+    nodes: Sequence[str] = DEFAULT_NODES,
 ) -> dict[str, Any]:
-    """Every (N, F) of the module docstring; rows and whether the target is met."""
+    """Every (N, F) of the module docstring; rows and whether the targets are met."""
     duration = duration_s or (QUICK_DURATION_S if quick else FULL_DURATION_S)
     start = time.monotonic()
     result: dict[str, Any] = {
@@ -311,17 +341,20 @@ def run(
             "landmark": "ukf_node (random walk, fast), face_id_source frame_id",
             "head_pose": "head_pose_node (rigid_head_3d, ekf), face_id_source frame_id, "
             "synthetic ellipsoid face model",
+            "head_pose_numpy": "head_pose with FACE_FILTER_POSE_KERNEL=numpy",
         },
+        "nodes_run": list(nodes),
         "executor": executor,
         "face_model": f"seeded random points on an ellipsoid {SEMI_AXES_MM} mm (semi-axes)",
         "rows": [],
     }
     for n in landmarks:
         result["rows"] += measure_landmarks(
-            int(n), [int(f) for f in faces], duration, keep, executor
+            int(n), [int(f) for f in faces], duration, keep, executor, nodes
         )
+    result["targets"] = head_pose_targets(result["rows"])
     target = [r for r in result["rows"] if r["faces"] == 8 and r["n_landmarks"] == 478]
-    if target:
+    if target and "landmark" in target[0]:
         lm = target[0]["landmark"]
         result["target"] = {
             "what": "landmark node, 8 faces x 478 landmarks at 30 Hz: 0 lost, <= 30 % of a core",
@@ -329,15 +362,54 @@ def run(
             "lost": lm["lost"],
             "met": lm["lost"] == 0 and lm["cpu_fraction_of_one_core"] <= TARGET_CPU_FRACTION,
         }
-    result["lost_total"] = sum(r[name]["lost"] for r in result["rows"] for name in NODES)
+    result["lost_total"] = sum(
+        r[name]["lost"] for r in result["rows"] for name in NODES if name in r
+    )
     result["wall_s"] = time.monotonic() - start
     return result
+
+
+def head_pose_targets(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Issue 25's node targets in these rows: at 8 faces the head-pose node's CPU per message
+    over the landmark node's (≤ 1, 0 lost), and at 64 faces its share of one core (≤ 1, 0
+    lost)."""
+    out = []
+    for r in rows:
+        hp = r.get("head_pose")
+        if hp is None:
+            continue
+        if r["faces"] == 8 and "landmark" in r:
+            ratio = hp["cpu_us_per_msg"] / r["landmark"]["cpu_us_per_msg"]
+            out.append(
+                {
+                    "what": f"head-pose / landmark node CPU per message, 8 x {r['n_landmarks']}",
+                    "value": ratio,
+                    "limit": 1.0,
+                    "lost": hp["lost"],
+                    "met": ratio <= 1.0 and hp["lost"] == 0,
+                }
+            )
+        if r["faces"] == 64:
+            share = hp["cpu_us_per_msg"] * 1e-6 * r["faces"] * RATE_HZ
+            out.append(
+                {
+                    "what": f"head-pose node, 64 x {r['n_landmarks']} at 30 Hz: CPU it asks of "
+                    "one core",
+                    "value": share,
+                    "limit": 1.0,
+                    "lost": hp["lost"],
+                    "met": share <= 1.0 and hp["lost"] == 0,
+                }
+            )
+    return out
 
 
 def format_row(row: dict[str, Any]) -> str:
     """One line per node of a measurement."""
     parts = [f"F={row['faces']} N={row['n_landmarks']} (load {row['load_avg_1']}):"]
     for name in NODES:
+        if name not in row:
+            continue
         s = row[name]
         p99 = "nan" if s["p99_ms"] is None else f"{s['p99_ms']:.2f}"
         parts.append(
@@ -362,6 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
         default="single_threaded",
         choices=["single_threaded", "events"],
         help="FACE_FILTER_EXECUTOR of both nodes",
+    )
+    parser.add_argument(
+        "--nodes", nargs="+", default=list(DEFAULT_NODES), choices=list(NODES), help="nodes run"
     )
     return parser
 
