@@ -125,10 +125,12 @@ class _Compiled(PoseFilter):
         positions, variances = np.empty(shape), np.empty(shape)
         P = np.ascontiguousarray(self.P, dtype=float).reshape(-1, 12, 12)
         _kernels().landmark_estimates(self._x, P, self._face_c, positions, variances)
-        out = (
-            self._masked(positions.reshape(self.batch_shape + shape[1:])),
-            self._masked(variances.reshape(self.batch_shape + shape[1:])),
-        )
+        positions = positions.reshape(self.batch_shape + shape[1:])
+        variances = variances.reshape(self.batch_shape + shape[1:])
+        if self.initialized.all():  # the common case: nothing to mask
+            out = positions, variances
+        else:
+            out = self._masked(positions), self._masked(variances)
         self._estimates_cache = (self._x, self.P, out)
         return out
 

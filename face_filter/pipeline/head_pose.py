@@ -116,10 +116,11 @@ _FLOAT32_MAX = float(np.finfo(np.float32).max)
 def _representable(positions: np.ndarray, variances: np.ndarray, P: np.ndarray) -> bool:
     """True when a filter's landmarks and their variances fit float32 and its P is finite (NaN or
     beyond: the filter diverged)."""
+    # max is NaN when any element is, and NaN < x is False: the same as all(|x| < max)
     return bool(
-        np.all(np.abs(positions) < _FLOAT32_MAX)
-        and np.all(np.abs(variances) < _FLOAT32_MAX)
-        and np.all(np.isfinite(P))
+        np.abs(positions).max() < _FLOAT32_MAX
+        and np.abs(variances).max() < _FLOAT32_MAX
+        and np.isfinite(P).all()
     )
 
 
@@ -306,8 +307,9 @@ class HeadPoseStep:
         if not pose_filter.initialized:
             return PoseOutput(outcome, landmarks, frame_mismatch=frame_mismatch)
         hri = self.settings.hri
-        R, T = pose_filter.rotation, pose_filter.position_m
         frames = pose = transform = None
+        if wanted.frames or (hri.rep155_pose and (wanted.transform or wanted.pose)):
+            R, T = pose_filter.rotation, pose_filter.position_m
         if wanted.frames or (hri.rep155_pose and wanted.transform):
             frames = rep155_frames(R, T, self.sellion_m, header, self.face_id, hri.frame_prefix)
         if hri.rep155_pose:
