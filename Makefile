@@ -10,7 +10,10 @@ STAMP := $(VENV)/.face_filter-installed
 # into the venv by colcon; rebuilt when their definitions or build wheels change.
 IFACE_STAMP := $(VENV)/.face_filter-interfaces
 IFACE_SRC := requirements-interfaces.txt $(shell find interfaces -type f -not -path "*/__pycache__/*")
-READY := $(STAMP) $(IFACE_STAMP)
+# The pose kernels built ahead of time (core/pose_kernel_aot.py): no numba import nor JIT at a
+# node's start; rebuilt when pose_kernel.py changes (a stale build is ignored at run time).
+AOT_STAMP := face_filter/core/_pose_kernel_aot.sha256
+READY := $(STAMP) $(IFACE_STAMP) $(AOT_STAMP)
 OUT ?= out/demo
 
 .PHONY: venv demo test test-fast lint experiment bench reliability detector clean
@@ -28,6 +31,9 @@ $(STAMP): requirements.txt setup.py
 $(IFACE_STAMP): $(IFACE_SRC) | $(STAMP)
 	bash interfaces/build_venv.sh $(VENV)
 	touch $(IFACE_STAMP)
+
+$(AOT_STAMP): face_filter/core/pose_kernel.py face_filter/core/pose_kernel_aot.py | $(STAMP)
+	$(BIN)/python -m face_filter.core.pose_kernel_aot
 
 demo: $(READY)
 	$(BIN)/face-filter demo --out $(OUT)

@@ -14,21 +14,27 @@ when it does not, or when the environment variable ``FACE_FILTER_POSE_KERNEL`` i
 from __future__ import annotations
 
 import os
+import sys
 
 import numpy as np
 
+from face_filter.core import pose_kernel_aot
 from face_filter.core.filters.base import merwe_weights
 from face_filter.core.pose_filters import PoseEKF, PoseFilter, PoseUKF
 from face_filter.core.pose_models import ERROR_STATE_DIM, HeadState
 
 KERNEL_ENV = "FACE_FILTER_POSE_KERNEL"
-KERNEL_CHOICES = ("auto", "numba", "numpy")
+KERNEL_CHOICES = ("auto", "numba", "jit", "numpy")
 STATE_WIDTH = 13
+#: ``pose_kernel``'s failure codes (that module imports numba, which this one must not need).
+_CHOLESKY_FAILED, _SINGULAR = 1_000_000, 2_000_000
+_KERNELS: list = []
 
 
 def kernel_choice() -> str:
-    """``FACE_FILTER_POSE_KERNEL`` (auto | numba | numpy; empty = auto); ValueError naming the
-    variable for another value."""
+    """``FACE_FILTER_POSE_KERNEL``: auto (empty; compiled when it can run) | numba (compiled:
+    the ahead-of-time build when current, else numba's JIT) | jit (numba's JIT even beside a
+    build) | numpy; ValueError naming the variable for another value."""
     value = os.environ.get(KERNEL_ENV, "") or "auto"
     if value not in KERNEL_CHOICES:
         raise ValueError(
@@ -39,7 +45,14 @@ def kernel_choice() -> str:
 
 
 def available() -> bool:
-    """True when numba imports (the compiled kernels can run)."""
+    """True when the compiled kernels can run: a current ahead-of-time build
+    (``pose_kernel_aot``) or numba to JIT-compile them."""
+    if kernel_choice() != "jit" and pose_kernel_aot.load() is not None:
+        return True
+    return numba_imports()
+
+
+def numba_imports() -> bool:
     try:
         import numba  # noqa: F401
     except ImportError:
@@ -48,15 +61,24 @@ def available() -> bool:
 
 
 def _kernels():
-    from face_filter.core import pose_kernel
+    """The kernel module, chosen once per process: the ahead-of-time build when it is current
+    (and ``FACE_FILTER_POSE_KERNEL`` is not jit), else ``pose_kernel`` (numba JIT, cached)."""
+    if not _KERNELS:
+        built = pose_kernel_aot.load() if kernel_choice() != "jit" else None
+        if built is None:
+            from face_filter.core import pose_kernel as built
+        _KERNELS.append(built)
+    return _KERNELS[0]
 
-    return pose_kernel
+
+def kernel_kind() -> str:
+    """'aot' or 'jit': which kernels this process runs."""
+    return "aot" if _kernels() is not sys.modules.get("face_filter.core.pose_kernel") else "jit"
 
 
 def _raise_for(status: int) -> None:
     """The numpy path's LinAlgError for a kernel's failure code (``pose_kernel``)."""
-    k = _kernels()
-    if status >= k.SINGULAR:
+    if status >= _SINGULAR:
         raise np.linalg.LinAlgError("Singular matrix")
     raise np.linalg.LinAlgError("Matrix is not positive definite")
 

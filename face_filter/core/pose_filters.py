@@ -475,9 +475,12 @@ def make_pose_filter(
         from face_filter.core import pose_compiled
 
         choice = pose_compiled.kernel_choice()
-        if implementation == "compiled" or choice == "numba":
+        if implementation == "compiled" or choice in ("numba", "jit"):
             if not pose_compiled.available():
-                raise ValueError("the compiled pose filters need numba, which does not import")
+                raise ValueError(
+                    "the compiled pose filters need numba (or a current ahead-of-time build, "
+                    "python -m face_filter.core.pose_kernel_aot), and neither is there"
+                )
             implementation = "compiled"
         elif choice == "auto" and pose_compiled.available():
             implementation = "compiled"

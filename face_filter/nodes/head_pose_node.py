@@ -7,6 +7,12 @@ parameters change live, the rest is read-only); the face model and camera are re
 start-up (a missing file is a one-line start-up error). Each face's messages go through a
 :class:`~face_filter.pipeline.head_pose.HeadPoseStep`, which ``face-filter replay`` also runs.
 
+The faces of one camera frame (their messages, which arrive together, share the stamp) are
+stepped together (:func:`~face_filter.pipeline.head_pose.process_frame`: one batched filter
+step, bit for bit each face's own, so replay's message-by-message step gives the same outputs);
+their REP-155 frames go out as one TFMessage, and an output with no subscriber
+(``get_subscription_count`` of its publisher, /tf's for the frames) is not built.
+
 Outputs per face (layout in :mod:`face_filter.pipeline.head_pose`): ``landmarks/filtered``
 (reconstructed from the pose), ``head_pose`` (geometry_msgs/PoseWithCovarianceStamped),
 ``head_pose/transform`` (geometry_msgs/TransformStamped, child frame ``face_<id>``); with

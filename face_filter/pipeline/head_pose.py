@@ -1,5 +1,7 @@
-"""The head-pose product: parameters → :class:`HeadPoseSettings` → pose tracker; one measurement
-cloud → :class:`HeadPoseStep` → landmarks CDR, head pose and transform messages + counters.
+"""The head-pose product: parameters (:mod:`face_filter.pipeline.head_pose_settings`) →
+:class:`HeadPoseSettings` → pose tracker; one measurement cloud → :class:`HeadPoseStep` →
+landmarks CDR, head pose and transform messages + counters; a camera frame's faces →
+:func:`process_frame` (one batched filter step, the same outputs as each face's own step).
 
 ``head_pose_node`` and ``face-filter replay`` (with a head_pose_node parameter file) build their
 trackers here and call :meth:`HeadPoseStep.process` for each message, so they publish the same

@@ -14,7 +14,7 @@ three decades for other BLAS kernels (OPENBLAS_CORETYPE) and machines.
 import numpy as np
 import pytest
 
-from face_filter.core import pose_compiled
+from face_filter.core import pose_compiled, pose_kernel_aot
 from face_filter.core.pose_filters import PoseEKF, PoseUKF, make_pose_filter
 from face_filter.core.pose_models import HeadState, PoseFilterConfig, make_pose_model
 from face_filter.core.rotations import exp_quat
@@ -131,8 +131,42 @@ def test_the_numpy_path_is_selected_by_the_environment(monkeypatch):
     assert isinstance(
         make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M), pose_compiled.CompiledPoseEKF
     )
-    monkeypatch.setattr(pose_compiled, "available", lambda: False)
+    monkeypatch.setattr(pose_compiled, "available", lambda: False)  # no numba, no build
     assert type(make_pose_filter("ukf", CONFIG["rigid_head_3d"], MODEL_M)) is PoseUKF
     monkeypatch.setenv(pose_compiled.KERNEL_ENV, "fortran")
     with pytest.raises(ValueError, match="FACE_FILTER_POSE_KERNEL"):
         make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M)
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+@pytest.mark.parametrize("model", ["rigid_head_3d", "rigid_head_2d"])
+def test_the_ahead_of_time_build_equals_the_jit_kernels(kind, model, monkeypatch):
+    """Same source, two compilations (the build for a generic CPU, the JIT for this one)."""
+    built = pose_kernel_aot.load()
+    if built is None or not pose_compiled.numba_imports():
+        pytest.skip("no current ahead-of-time build (make venv) or no numba")
+    from face_filter.core import pose_kernel
+
+    z = sequence(model, frames=15)
+    monkeypatch.setattr(pose_compiled, "_KERNELS", [built])
+    aot, nis_a = run(kind, model, "compiled", z)
+    monkeypatch.setattr(pose_compiled, "_KERNELS", [pose_kernel])
+    jit, nis_j = run(kind, model, "compiled", z)
+    assert_same(aot, jit, nis_a, nis_j)
+
+
+def test_a_stale_build_is_ignored(tmp_path, monkeypatch):
+    stale = tmp_path / "stale.sha256"
+    stale.write_text("0" * 64 + "\n")
+    monkeypatch.setattr(pose_kernel_aot, "HASH_FILE", stale)
+    assert pose_kernel_aot.load() is None
+    assert pose_kernel_aot.source_hash() != "0" * 64
+
+
+def test_failure_codes_are_the_kernels():
+    from face_filter.core import pose_kernel
+
+    assert (pose_compiled._CHOLESKY_FAILED, pose_compiled._SINGULAR) == (
+        pose_kernel.CHOLESKY_FAILED,
+        pose_kernel.SINGULAR,
+    )

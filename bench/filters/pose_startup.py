@@ -1,0 +1,139 @@
+"""head_pose_node's start-up to its first output, numpy against compiled pose filters, warm and
+cold numba cache, interleaved (issue 25).
+
+    .venv/bin/python bench/filters/pose_startup.py [--rounds R] [--filter ekf|ukf]
+
+Each round starts ``head_pose_node`` (rigid_head_3d, the synthetic database's 54-point model) three
+ways, in a rotated order: ``numpy`` (``FACE_FILTER_POSE_KERNEL=numpy``), ``warm`` (compiled, the
+kernels loaded from a numba cache an untimed first start filled: NUMBA_CACHE_DIR in this run's
+work folder) and ``cold`` (compiled, an empty cache: every kernel it runs is compiled). A probe
+publishes a 54-point cloud every 20 ms from before the start; the figure is the wall time from
+the process's spawn to the first ``landmarks/filtered`` that answers it (the probe's discovery is
+in all three alike). Target: warm ≤ 2 s; the cold figure is reported.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from ros_bench import (  # noqa: E402
+    bench_session,
+    landmark_frames,
+    log,
+    machine,
+    main_for,
+    ros_context,
+    set_stamp,
+)
+
+WARM_LIMIT_S = 2.0
+PERIOD_S = 0.02
+TIMEOUT_S = 300.0
+VARIANTS = ("numpy", "warm", "cold")
+
+
+def first_output_s(session: Any, context: Any, env: dict, kind: str, frames: list) -> float:
+    """Spawn head_pose_node with ``env`` and time its first answer."""
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import PointCloud2
+
+    from face_filter.nodes.common import landmark_qos
+
+    node = Node("pose_startup_probe", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    qos = landmark_qos("reliable", 10)
+    publisher = node.create_publisher(PointCloud2, "/hp/landmarks/measured", qos)
+    answers: list[float] = []
+    node.create_subscription(
+        PointCloud2,
+        "/hp/landmarks/filtered",
+        lambda _: answers.append(time.perf_counter()),
+        qos,
+        raw=True,
+    )
+    start = time.perf_counter()
+    process = session.start(
+        "head_pose",
+        ["@head_pose_node"],
+        ["-r", "__ns:=/hp", "-p", f"filter_type:={kind}"],
+        env={**session.env, **env},
+    )
+    try:
+        k = 0
+        while not answers:
+            session.check_alive()
+            if time.perf_counter() - start > TIMEOUT_S:
+                raise RuntimeError(f"no answer within {TIMEOUT_S} s")
+            data = frames[k % len(frames)]
+            set_stamp(data, time.time_ns())
+            publisher.publish(bytes(data))
+            k += 1
+            end = time.perf_counter() + PERIOD_S
+            while time.perf_counter() < end and not answers:
+                executor.spin_once(timeout_sec=0.005)
+        return answers[0] - start
+    finally:
+        process.stop()
+        session.processes.remove(process)
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+
+
+def run(rounds: int = 3, filter: str = "ekf", keep: bool = False) -> dict[str, Any]:
+    frames = landmark_frames(50)
+    result: dict[str, Any] = {"benchmark": "pose_startup", "filter": filter, "rounds": rounds}
+    result["machine"] = machine()
+    times: dict[str, list[float]] = {v: [] for v in VARIANTS}
+    with tempfile.TemporaryDirectory(prefix="pose_startup_") as work:
+        warm_dir = Path(work) / "warm"
+        with bench_session(keep) as session, ros_context(session) as context:
+            env_of = {
+                "numpy": lambda: {"FACE_FILTER_POSE_KERNEL": "numpy"},
+                "warm": lambda: {"NUMBA_CACHE_DIR": str(warm_dir)},
+                "cold": lambda: {"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=work)},
+            }
+            fill_s = first_output_s(session, context, env_of["warm"](), filter, frames)
+            log(f"filling the warm cache: {fill_s:.1f} s")
+            for r in range(rounds):
+                order = VARIANTS[r % 3 :] + VARIANTS[: r % 3]
+                for variant in order:
+                    t = first_output_s(session, context, env_of[variant](), filter, frames)
+                    times[variant].append(t)
+                    log(f"round {r}: {variant} {t:.2f} s (load {os.getloadavg()[0]:.1f})")
+    result["first_output_s"] = {
+        v: {"median": float(np.median(t)), "min": min(t), "max": max(t)} for v, t in times.items()
+    }
+    warm = result["first_output_s"]["warm"]["median"]
+    result["target"] = {
+        "what": "warm start-up to first output",
+        "value_s": warm,
+        "limit_s": WARM_LIMIT_S,
+        "met": warm <= WARM_LIMIT_S,
+    }
+    result["load_avg_end"] = list(os.getloadavg())
+    return result
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--filter", default="ekf", choices=["ekf", "ukf"])
+    parser.add_argument("--keep", action="store_true", help="keep the node logs")
+    return parser
+
+
+if __name__ == "__main__":
+    main_for(run, build_parser)
