@@ -4,7 +4,9 @@ landmarks each (F in 1, 4, 8; N in 54, 70, 478).
 Both nodes run with ``face_id_source:=frame_id`` (one input topic; each message's face is the
 ``face_f<i>`` of its ``header.frame_id``, outputs on ``<faces_namespace>/f<i>/landmarks/filtered``:
 a ROS name token cannot start with a digit),
-``n_landmarks:=N``, reliable KEEP_LAST 100, in an isolated domain (bench/ros_bench.py). The
+``n_landmarks:=N``, reliable KEEP_LAST 10 frames of faces (≥ 100), in an isolated domain
+(bench/ros_bench.py); the probe drains its reply queues as the nodes do (64 faces answer 1920
+messages a second). The
 landmark node is ``ukf_node`` (the paper's UKF, random walk, fast path); the head-pose node is
 ``head_pose_node`` (rigid_head_3d, EKF) with a **synthetic face model** of N points: seeded
 uniform random points on an ellipsoid of semi-axes 75 × 95 × 60 mm (written to a file and given
@@ -78,6 +80,12 @@ DEFAULT_NODES = ("landmark", "head_pose")
 NODE_ENV = {"head_pose_numpy": {"FACE_FILTER_POSE_KERNEL": "numpy"}}
 
 
+def queue_depth(faces: int) -> int:
+    """KEEP_LAST depth of every input and output: ten camera frames of ``faces`` faces (at
+    least 100), so a node the loaded machine deschedules for a few frames loses nothing."""
+    return max(100, 10 * faces)
+
+
 def ellipsoid_model_mm(n: int, seed: int = 0) -> np.ndarray:
     """``n`` points uniform in direction on the ellipsoid ``SEMI_AXES_MM`` (mm, head frame)."""
     rng = np.random.default_rng(seed)
@@ -115,12 +123,12 @@ class FacesProbe:
         from rclpy.node import Node
         from sensor_msgs.msg import PointCloud2
 
-        from face_filter.nodes.common import landmark_qos
+        from face_filter.nodes.common import create_draining_subscription, landmark_qos
 
         self.node = Node("many_faces_probe", context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        qos = landmark_qos("reliable", 100)
+        qos = landmark_qos("reliable", queue_depth(max_faces))
         self.frames = [face_frames(model_mm, i, seed=i) for i in range(max_faces)]
         self.names = tuple(names)
         self.pubs = {
@@ -132,7 +140,8 @@ class FacesProbe:
             name: [] for name in self.names
         }
         self.subs = [
-            self.node.create_subscription(
+            create_draining_subscription(
+                self.node,
                 PointCloud2,
                 f"{NODES[name][1]}/f{i}/landmarks/filtered",
                 partial(self._on_reply, self.replies[name], i),
@@ -253,7 +262,7 @@ def measure_landmarks(
                 "-p",
                 f"n_landmarks:={n}",
                 "-p",
-                "qos_depth:=100",
+                f"qos_depth:={queue_depth(max(faces))}",
                 "-p",
                 "face_timeout_s:=30.0",
                 "-p",
@@ -307,11 +316,13 @@ def measure_landmarks(
                             probe.drain()
                             session.check_alive()
                             stats = probe.stats(name)
+                            answered = stats["sent"] - stats["lost"]
                             row[name] = {
                                 **stats,
                                 "cpu_fraction_of_one_core": (cpu1 - cpu0) / wall,
                                 # what a message costs, whatever share the scheduler gave
                                 "cpu_us_per_msg": (cpu1 - cpu0) / max(stats["sent"], 1) * 1e6,
+                                "cpu_us_per_answer": (cpu1 - cpu0) / max(answered, 1) * 1e6,
                             }
                             probe.clear()
                         rows.append(row)
@@ -390,7 +401,7 @@ def head_pose_targets(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 }
             )
         if r["faces"] == 64:
-            share = hp["cpu_us_per_msg"] * 1e-6 * r["faces"] * RATE_HZ
+            share = hp["cpu_us_per_answer"] * 1e-6 * r["faces"] * RATE_HZ
             out.append(
                 {
                     "what": f"head-pose node, 64 x {r['n_landmarks']} at 30 Hz: CPU it asks of "
