@@ -3,13 +3,16 @@ cold numba cache, interleaved (issue 25).
 
     .venv/bin/python bench/filters/pose_startup.py [--rounds R] [--filter ekf|ukf]
 
-Each round starts ``head_pose_node`` (rigid_head_3d, the synthetic database's 54-point model) three
-ways, in a rotated order: ``numpy`` (``FACE_FILTER_POSE_KERNEL=numpy``), ``warm`` (compiled, the
-kernels loaded from a numba cache an untimed first start filled: NUMBA_CACHE_DIR in this run's
-work folder) and ``cold`` (compiled, an empty cache: every kernel it runs is compiled). A probe
+Each round starts ``head_pose_node`` (rigid_head_3d, the synthetic database's 54-point model) four
+ways, in a rotated order: ``numpy`` (``FACE_FILTER_POSE_KERNEL=numpy``), ``aot`` (the
+ahead-of-time build, ``make venv``; skipped when there is none), ``warm`` (numba's JIT,
+``FACE_FILTER_POSE_KERNEL=jit``, the kernels loaded from a cache an untimed first start filled:
+NUMBA_CACHE_DIR in this run's work folder) and ``cold`` (the JIT with an empty cache: every
+kernel it runs is compiled). A probe
 publishes a 54-point cloud every 20 ms from before the start; the figure is the wall time from
 the process's spawn to the first ``landmarks/filtered`` that answers it (the probe's discovery is
-in all three alike). Target: warm ≤ 2 s; the cold figure is reported.
+in all alike). Target: warm ≤ 2 s (the default, aot when built, else the warm JIT); the cold
+figure is reported.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from ros_bench import (  # noqa: E402
 WARM_LIMIT_S = 2.0
 PERIOD_S = 0.02
 TIMEOUT_S = 300.0
-VARIANTS = ("numpy", "warm", "cold")
+VARIANTS = ("numpy", "aot", "warm", "cold")
 
 
 def first_output_s(session: Any, context: Any, env: dict, kind: str, frames: list) -> float:
@@ -94,19 +97,29 @@ def run(rounds: int = 3, filter: str = "ekf", keep: bool = False) -> dict[str, A
     frames = landmark_frames(50)
     result: dict[str, Any] = {"benchmark": "pose_startup", "filter": filter, "rounds": rounds}
     result["machine"] = machine()
-    times: dict[str, list[float]] = {v: [] for v in VARIANTS}
+    from face_filter.core import pose_kernel_aot
+
+    variants = [v for v in VARIANTS if v != "aot" or pose_kernel_aot.load() is not None]
+    times: dict[str, list[float]] = {v: [] for v in variants}
     with tempfile.TemporaryDirectory(prefix="pose_startup_") as work:
         warm_dir = Path(work) / "warm"
         with bench_session(keep) as session, ros_context(session) as context:
             env_of = {
                 "numpy": lambda: {"FACE_FILTER_POSE_KERNEL": "numpy"},
-                "warm": lambda: {"NUMBA_CACHE_DIR": str(warm_dir)},
-                "cold": lambda: {"NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=work)},
+                "aot": lambda: {"FACE_FILTER_POSE_KERNEL": "numba"},
+                "warm": lambda: {
+                    "FACE_FILTER_POSE_KERNEL": "jit",
+                    "NUMBA_CACHE_DIR": str(warm_dir),
+                },
+                "cold": lambda: {
+                    "FACE_FILTER_POSE_KERNEL": "jit",
+                    "NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=work),
+                },
             }
             fill_s = first_output_s(session, context, env_of["warm"](), filter, frames)
             log(f"filling the warm cache: {fill_s:.1f} s")
             for r in range(rounds):
-                order = VARIANTS[r % 3 :] + VARIANTS[: r % 3]
+                order = variants[r % len(variants) :] + variants[: r % len(variants)]
                 for variant in order:
                     t = first_output_s(session, context, env_of[variant](), filter, frames)
                     times[variant].append(t)
@@ -114,9 +127,10 @@ def run(rounds: int = 3, filter: str = "ekf", keep: bool = False) -> dict[str, A
     result["first_output_s"] = {
         v: {"median": float(np.median(t)), "min": min(t), "max": max(t)} for v, t in times.items()
     }
-    warm = result["first_output_s"]["warm"]["median"]
+    default = "aot" if "aot" in times else "warm"
+    warm = result["first_output_s"][default]["median"]
     result["target"] = {
-        "what": "warm start-up to first output",
+        "what": f"start-up to first output, {default}",
         "value_s": warm,
         "limit_s": WARM_LIMIT_S,
         "met": warm <= WARM_LIMIT_S,
