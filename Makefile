@@ -33,7 +33,7 @@ $(IFACE_STAMP): $(IFACE_SRC) | $(STAMP)
 	touch $(IFACE_STAMP)
 
 $(AOT_STAMP): face_filter/core/pose_kernel.py face_filter/core/pose_kernel_aot.py | $(STAMP)
-	$(BIN)/python -m face_filter.core.pose_kernel_aot
+	$(BIN)/python -m face_filter.core.pose_kernel_aot || echo "no ahead-of-time pose kernels: numba's JIT runs them"
 
 demo: $(READY)
 	$(BIN)/face-filter demo --out $(OUT)

@@ -9,8 +9,10 @@ ahead-of-time build, ``make venv``; skipped when there is none), ``warm`` (numba
 ``FACE_FILTER_POSE_KERNEL=jit``, the kernels loaded from a cache an untimed first start filled:
 NUMBA_CACHE_DIR in this run's work folder) and ``cold`` (the JIT with an empty cache: every
 kernel it runs is compiled). A probe
-publishes a 54-point cloud every 20 ms from before the start; the figure is the wall time from
-the process's spawn to the first ``landmarks/filtered`` that answers it (the probe's discovery is
+publishes a 54-point cloud every 20 ms from before the start; the figures are the wall time from
+the process's spawn to the first ``landmarks/filtered`` that answers it (the filter's start:
+Kabsch, and the landmark estimates' kernel) and to the second (the first predict + update, whose
+kernels a cold JIT compiles then) (the probe's discovery is
 in all alike). Target: warm ≤ 2 s (the default, aot when built, else the warm JIT); the cold
 figure is reported.
 """
@@ -44,8 +46,10 @@ TIMEOUT_S = 300.0
 VARIANTS = ("numpy", "aot", "warm", "cold")
 
 
-def first_output_s(session: Any, context: Any, env: dict, kind: str, frames: list) -> float:
-    """Spawn head_pose_node with ``env`` and time its first answer."""
+def first_output_s(
+    session: Any, context: Any, env: dict, kind: str, frames: list
+) -> tuple[float, float]:
+    """Spawn head_pose_node with ``env`` and time its first and second answers."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from sensor_msgs.msg import PointCloud2
@@ -74,7 +78,7 @@ def first_output_s(session: Any, context: Any, env: dict, kind: str, frames: lis
     )
     try:
         k = 0
-        while not answers:
+        while len(answers) < 2:
             session.check_alive()
             if time.perf_counter() - start > TIMEOUT_S:
                 raise RuntimeError(f"no answer within {TIMEOUT_S} s")
@@ -83,9 +87,9 @@ def first_output_s(session: Any, context: Any, env: dict, kind: str, frames: lis
             publisher.publish(bytes(data))
             k += 1
             end = time.perf_counter() + PERIOD_S
-            while time.perf_counter() < end and not answers:
+            while time.perf_counter() < end and len(answers) < 2:
                 executor.spin_once(timeout_sec=0.005)
-        return answers[0] - start
+        return answers[0] - start, answers[1] - start
     finally:
         process.stop()
         session.processes.remove(process)
@@ -101,6 +105,7 @@ def run(rounds: int = 3, filter: str = "ekf", keep: bool = False) -> dict[str, A
 
     variants = [v for v in VARIANTS if v != "aot" or pose_kernel_aot.load() is not None]
     times: dict[str, list[float]] = {v: [] for v in variants}
+    updated: dict[str, list[float]] = {v: [] for v in variants}
     with tempfile.TemporaryDirectory(prefix="pose_startup_") as work:
         warm_dir = Path(work) / "warm"
         with bench_session(keep) as session, ros_context(session) as context:
@@ -116,19 +121,28 @@ def run(rounds: int = 3, filter: str = "ekf", keep: bool = False) -> dict[str, A
                     "NUMBA_CACHE_DIR": tempfile.mkdtemp(dir=work),
                 },
             }
-            fill_s = first_output_s(session, context, env_of["warm"](), filter, frames)
+            fill_s = first_output_s(session, context, env_of["warm"](), filter, frames)[1]
             log(f"filling the warm cache: {fill_s:.1f} s")
             for r in range(rounds):
                 order = variants[r % len(variants) :] + variants[: r % len(variants)]
                 for variant in order:
-                    t = first_output_s(session, context, env_of[variant](), filter, frames)
+                    t, t2 = first_output_s(session, context, env_of[variant](), filter, frames)
                     times[variant].append(t)
-                    log(f"round {r}: {variant} {t:.2f} s (load {os.getloadavg()[0]:.1f})")
+                    updated[variant].append(t2)
+                    load = os.getloadavg()[0]
+                    log(f"round {r}: {variant} {t:.2f} s, updated {t2:.2f} s (load {load:.1f})")
     result["first_output_s"] = {
         v: {"median": float(np.median(t)), "min": min(t), "max": max(t)} for v, t in times.items()
     }
+    result["first_updated_output_s"] = {
+        v: {"median": float(np.median(t)), "min": min(t), "max": max(t)}
+        for v, t in updated.items()
+    }
     default = "aot" if "aot" in times else "warm"
-    warm = result["first_output_s"][default]["median"]
+    warm = max(
+        result["first_output_s"][default]["median"],
+        result["first_updated_output_s"][default]["median"],
+    )
     result["target"] = {
         "what": f"start-up to first output, {default}",
         "value_s": warm,

@@ -109,33 +109,42 @@ def _rotation(q, R):
 
 
 @_jit
+def _rotate_quat(p0, p1, p2, x, out):
+    """out[3:7] = normalize(Exp(p) ⊗ x[3:7]) on scalars (``_exp_quat``, ``_quat_mul``,
+    ``_normalize4`` unrolled: no temporary arrays); out may alias x."""
+    theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    if theta < SMALL_ANGLE_RAD:
+        half_sinc = 0.5 - theta * theta / 48.0
+    else:
+        half_sinc = math.sin(theta / 2.0) / theta
+    a0, a1, a2, a3 = math.cos(theta / 2.0), half_sinc * p0, half_sinc * p1, half_sinc * p2
+    b0, b1, b2, b3 = x[3], x[4], x[5], x[6]
+    q0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    q1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    q2 = a0 * b2 + a2 * b0 + a3 * b1 - a1 * b3
+    q3 = a0 * b3 + a3 * b0 + a1 * b2 - a2 * b1
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    out[3], out[4], out[5], out[6] = q0 / n, q1 / n, q2 / n, q3 / n
+
+
+@_jit
 def _boxplus(x, d, out):
     """out = x ⊞ δ = (T + δT, Exp(δθ) ⊗ q, v + δv, ω + δω); out may alias x."""
-    e = np.empty(4)
-    q = np.empty(4)
-    _exp_quat(d[3], d[4], d[5], e)
-    _quat_mul(e, x[3:7], q)
-    _normalize4(q)
+    _rotate_quat(d[3], d[4], d[5], x, out)
     for i in range(3):
         out[i] = x[i] + d[i]
         out[7 + i] = x[7 + i] + d[6 + i]
         out[10 + i] = x[10 + i] + d[9 + i]
-    out[3:7] = q
 
 
 @_jit
 def _propagate(x, dt, out):
     """f: T' = T + vΔt, q' = Exp(ωΔt) ⊗ q, v' = v, ω' = ω; out may alias x."""
-    e = np.empty(4)
-    q = np.empty(4)
-    _exp_quat(x[10] * dt, x[11] * dt, x[12] * dt, e)
-    _quat_mul(e, x[3:7], q)
-    _normalize4(q)
+    _rotate_quat(x[10] * dt, x[11] * dt, x[12] * dt, x, out)
     for i in range(3):
         out[i] = x[i] + x[7 + i] * dt
         out[7 + i] = x[7 + i]
         out[10 + i] = x[10 + i]
-    out[3:7] = q
 
 
 @_jit
@@ -224,13 +233,19 @@ def ekf_predict(x, P, dt, var_a, var_alpha, active):
     """x⁻ = f(x), P⁻ = F P Fᵀ + Q (``PoseEKF.predict``)."""
     F = np.empty((12, 12))
     FP = np.empty((12, 12))
+    K = np.empty((3, 3))
+    K2 = np.empty((3, 3))
     for b in range(x.shape[0]):
         if not active[b]:
             continue
         p0, p1, p2 = x[b, 10] * dt, x[b, 11] * dt, x[b, 12] * dt
         a, bb, c = _sinc_terms(math.sqrt(p0 * p0 + p1 * p1 + p2 * p2))
-        K = np.array([[0.0, -p2, p1], [p2, 0.0, -p0], [-p1, p0, 0.0]])
-        K2 = K @ K
+        K[0, 0], K[0, 1], K[0, 2] = 0.0, -p2, p1
+        K[1, 0], K[1, 1], K[1, 2] = p2, 0.0, -p0
+        K[2, 0], K[2, 1], K[2, 2] = -p1, p0, 0.0
+        for i in range(3):  # K² by hand: a matrix product here would call BLAS through scipy
+            for j in range(3):
+                K2[i, j] = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
         F[:] = 0.0
         for i in range(12):
             F[i, i] = 1.0

@@ -138,10 +138,11 @@ def test_the_numpy_path_is_selected_by_the_environment(monkeypatch):
         make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M)
 
 
-@pytest.mark.parametrize("kind", ["ekf", "ukf"])
-@pytest.mark.parametrize("model", ["rigid_head_3d", "rigid_head_2d"])
+@pytest.mark.parametrize("kind, model", [("ekf", "rigid_head_3d"), ("ukf", "rigid_head_2d")])
 def test_the_ahead_of_time_build_equals_the_jit_kernels(kind, model, monkeypatch):
-    """Same source, two compilations (the build for a generic CPU, the JIT for this one)."""
+    """Same source, two compilations (the build for a generic CPU, the JIT for this one). Two of
+    the four variants: each JIT-compiles its kernels once per clone (≈ 10 s of CPU), the rest of
+    the suite runs the build."""
     built = pose_kernel_aot.load()
     if built is None or not pose_compiled.numba_imports():
         pytest.skip("no current ahead-of-time build (make venv) or no numba")
