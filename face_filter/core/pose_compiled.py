@@ -14,13 +14,12 @@ when it does not, or when the environment variable ``FACE_FILTER_POSE_KERNEL`` i
 from __future__ import annotations
 
 import os
-import sys
+from types import SimpleNamespace
 
 import numpy as np
 
 from face_filter.core import pose_kernel_aot
 from face_filter.core.filters.base import merwe_weights
-from face_filter.core.pose_filters import PoseEKF, PoseFilter, PoseUKF
 from face_filter.core.pose_models import ERROR_STATE_DIM, HeadState
 
 KERNEL_ENV = "FACE_FILTER_POSE_KERNEL"
@@ -65,15 +64,27 @@ def _kernels():
     (and ``FACE_FILTER_POSE_KERNEL`` is not jit), else ``pose_kernel`` (numba JIT, cached)."""
     if not _KERNELS:
         built = pose_kernel_aot.load() if kernel_choice() != "jit" else None
-        if built is None:
-            from face_filter.core import pose_kernel as built
-        _KERNELS.append(built)
+        _KERNELS.append(built if built is not None else _jit_kernels())
     return _KERNELS[0]
+
+
+def _jit_kernels() -> SimpleNamespace:
+    """``pose_kernel``'s and ``pose_kernel_ukf``'s kernels (numba JIT, cached) in one namespace,
+    as the ahead-of-time module has them."""
+    from face_filter.core import pose_kernel, pose_kernel_ukf
+
+    return SimpleNamespace(
+        **{name: getattr(pose_kernel, name) for name in pose_kernel_aot.KERNELS["pose_kernel"]},
+        **{
+            name: getattr(pose_kernel_ukf, name)
+            for name in pose_kernel_aot.KERNELS["pose_kernel_ukf"]
+        },
+    )
 
 
 def kernel_kind() -> str:
     """'aot' or 'jit': which kernels this process runs."""
-    return "aot" if _kernels() is not sys.modules.get("face_filter.core.pose_kernel") else "jit"
+    return "jit" if isinstance(_kernels(), SimpleNamespace) else "aot"
 
 
 def _raise_for(status: int) -> None:
@@ -83,8 +94,10 @@ def _raise_for(status: int) -> None:
     raise np.linalg.LinAlgError("Matrix is not positive definite")
 
 
-class _Compiled(PoseFilter):
-    """State as kernel arrays (module docstring); subclasses call the kernels."""
+class _Compiled:
+    """State as kernel arrays (module docstring), mixed in before ``pose_filters.PoseFilter``'s
+    subclasses (``pose_filters.CompiledPoseEKF``, ``CompiledPoseUKF``; this module does not import
+    that one, which builds the filters from both)."""
 
     _x: np.ndarray
     _state_cache: HeadState | None = None
@@ -192,8 +205,8 @@ class _Compiled(PoseFilter):
         return self._face_c
 
 
-class CompiledPoseEKF(_Compiled, PoseEKF):
-    """``PoseEKF`` on ``pose_kernel.ekf_*``."""
+class EKFKernels(_Compiled):
+    """``PoseEKF``'s predict and update on ``pose_kernel.ekf_*``."""
 
     def _predict_kernel(self, x, P, dt_s: float, active) -> None:
         var_a, var_alpha = self._noise()
@@ -208,8 +221,8 @@ class CompiledPoseEKF(_Compiled, PoseEKF):
         return k.ekf_update_2d(x, P, z, face, focal, principal, r_inv, active, nis)
 
 
-class CompiledPoseUKF(_Compiled, PoseUKF):
-    """``PoseUKF`` on ``pose_kernel.ukf_*``."""
+class UKFKernels(_Compiled):
+    """``PoseUKF``'s predict and update on ``pose_kernel.ukf_*``."""
 
     def _weights(self) -> tuple[np.ndarray, np.ndarray, float]:
         c = self.config
@@ -237,9 +250,6 @@ class CompiledPoseUKF(_Compiled, PoseUKF):
         return k.ukf_update_2d(
             x, P, z, face, focal, principal, r_inv, Wm, Wc, float(spread), active, nis
         )
-
-
-COMPILED = {"ekf": CompiledPoseEKF, "ukf": CompiledPoseUKF}
 
 
 def batch_key(pose_filter) -> tuple | None:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from face_filter.core import pose_compiled
 from face_filter.core.filters.base import centered_weighted_mean, merwe_weights
 from face_filter.core.geometry import rotation_to_upna_angles
 from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton
@@ -453,7 +454,16 @@ class ReferencePoseUKF(PoseFilter):
         return np.array(ukf.y @ ukf.SI @ ukf.y)
 
 
+class CompiledPoseEKF(pose_compiled.EKFKernels, PoseEKF):
+    """``PoseEKF`` with its predict and update compiled (``pose_compiled``, ``pose_kernel``)."""
+
+
+class CompiledPoseUKF(pose_compiled.UKFKernels, PoseUKF):
+    """``PoseUKF`` with its predict and update compiled (``pose_compiled``, ``pose_kernel``)."""
+
+
 _FAST = {"ekf": PoseEKF, "ukf": PoseUKF}
+_COMPILED = {"ekf": CompiledPoseEKF, "ukf": CompiledPoseUKF}
 
 
 def make_pose_filter(
@@ -472,8 +482,6 @@ def make_pose_filter(
     if kind not in POSE_FILTER_KINDS:
         raise ValueError(f"filter kind must be one of {POSE_FILTER_KINDS}, got {kind!r}")
     if implementation in ("fast", "compiled"):
-        from face_filter.core import pose_compiled
-
         choice = pose_compiled.kernel_choice()
         if implementation == "compiled" or choice in ("numba", "jit"):
             if not pose_compiled.available():
@@ -485,7 +493,7 @@ def make_pose_filter(
         elif choice == "auto" and pose_compiled.available():
             implementation = "compiled"
         if implementation == "compiled":
-            return pose_compiled.COMPILED[kind](config, face_model_m, camera, batch_shape)
+            return _COMPILED[kind](config, face_model_m, camera, batch_shape)
         implementation = "numpy"
     if implementation == "numpy":
         return _FAST[kind](config, face_model_m, camera, batch_shape)

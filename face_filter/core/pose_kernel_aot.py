@@ -5,8 +5,9 @@ path costs ≈ 1-3 s at a node's first message: numba's import and its code gene
     python -m face_filter.core.pose_kernel_aot      (``make venv`` runs it)
 
 writes ``_pose_kernel_aot*.so`` beside this module and ``_pose_kernel_aot.sha256``, the hash of
-``pose_kernel.py`` it was built from. :func:`load` returns the extension only when that hash is
-the source's (a stale build is ignored: the JIT kernels run), else None. The signatures below
+``pose_kernel.py`` and ``pose_kernel_ukf.py`` it was built from. :func:`load` returns the
+extension only when that hash is the sources' (a stale build is ignored: the JIT kernels run),
+else None. The signatures below
 are the only argument types the extension accepts (C-contiguous float64 arrays, a bool mask);
 ``pose_compiled`` passes exactly these.
 """
@@ -24,6 +25,11 @@ HASH_FILE = HERE / f"{MODULE}.sha256"
 
 _X, _P, _Z, _M, _V = "f8[:,::1]", "f8[:,:,::1]", "f8[:,:,::1]", "f8[:,::1]", "f8[::1]"
 _B = "b1[::1]"
+#: The kernels of each source module (their names are the extension's).
+KERNELS = {
+    "pose_kernel": ("ekf_predict", "ekf_update_3d", "ekf_update_2d", "landmark_estimates"),
+    "pose_kernel_ukf": ("ukf_predict", "ukf_update_3d", "ukf_update_2d"),
+}
 SIGNATURES = {
     "ekf_predict": f"i8({_X}, {_P}, f8, f8, f8, {_B})",
     "ekf_update_3d": f"i8({_X}, {_P}, {_Z}, {_M}, f8, {_B}, {_V})",
@@ -36,12 +42,16 @@ SIGNATURES = {
 
 
 def source_hash() -> str:
-    """sha256 of ``pose_kernel.py`` (the build's key)."""
-    return hashlib.sha256((HERE / "pose_kernel.py").read_bytes()).hexdigest()
+    """sha256 of the kernels' sources, ``pose_kernel.py`` then ``pose_kernel_ukf.py`` (the
+    build's key)."""
+    digest = hashlib.sha256()
+    for module in KERNELS:
+        digest.update((HERE / f"{module}.py").read_bytes())
+    return digest.hexdigest()
 
 
 def load():
-    """The built extension if it matches ``pose_kernel.py``, else None."""
+    """The built extension if it matches the kernels' sources, else None."""
     try:
         if HASH_FILE.read_text().strip() != source_hash():
             return None
@@ -54,13 +64,13 @@ def build(output_dir: Path = HERE) -> Path:
     """Compile every kernel of :data:`SIGNATURES` into ``output_dir``; returns the hash file."""
     from numba.pycc import CC
 
-    from face_filter.core import pose_kernel
-
     cc = CC(MODULE)
     cc.output_dir = str(output_dir)
     cc.verbose = False
-    for name, signature in SIGNATURES.items():
-        cc.export(name, signature)(getattr(pose_kernel, name).py_func)
+    for module, names in KERNELS.items():
+        source = importlib.import_module(f"face_filter.core.{module}")
+        for name in names:
+            cc.export(name, SIGNATURES[name])(getattr(source, name).py_func)
     cc.compile()
     hash_file = Path(output_dir) / HASH_FILE.name
     hash_file.write_text(source_hash() + "\n")

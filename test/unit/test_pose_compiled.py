@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from face_filter.core import pose_compiled, pose_kernel_aot
-from face_filter.core.pose_filters import PoseEKF, PoseUKF, make_pose_filter
+from face_filter.core.pose_filters import CompiledPoseEKF, PoseEKF, PoseUKF, make_pose_filter
 from face_filter.core.pose_models import HeadState, PoseFilterConfig, make_pose_model
 from face_filter.core.rotations import exp_quat
 from face_filter.data.synthetic import CAMERA, synthetic_user_model
@@ -128,9 +128,7 @@ def test_the_numpy_path_is_selected_by_the_environment(monkeypatch):
     monkeypatch.setenv(pose_compiled.KERNEL_ENV, "numpy")
     assert type(make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M)) is PoseEKF
     monkeypatch.setenv(pose_compiled.KERNEL_ENV, "")
-    assert isinstance(
-        make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M), pose_compiled.CompiledPoseEKF
-    )
+    assert isinstance(make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M), CompiledPoseEKF)
     monkeypatch.setattr(pose_compiled, "available", lambda: False)  # no numba, no build
     assert type(make_pose_filter("ukf", CONFIG["rigid_head_3d"], MODEL_M)) is PoseUKF
     monkeypatch.setenv(pose_compiled.KERNEL_ENV, "fortran")
@@ -146,12 +144,10 @@ def test_the_ahead_of_time_build_equals_the_jit_kernels(kind, model, monkeypatch
     built = pose_kernel_aot.load()
     if built is None or not pose_compiled.numba_imports():
         pytest.skip("no current ahead-of-time build (make venv) or no numba")
-    from face_filter.core import pose_kernel
-
     z = sequence(model, frames=15)
     monkeypatch.setattr(pose_compiled, "_KERNELS", [built])
     aot, nis_a = run(kind, model, "compiled", z)
-    monkeypatch.setattr(pose_compiled, "_KERNELS", [pose_kernel])
+    monkeypatch.setattr(pose_compiled, "_KERNELS", [pose_compiled._jit_kernels()])
     jit, nis_j = run(kind, model, "compiled", z)
     assert_same(aot, jit, nis_a, nis_j)
 
