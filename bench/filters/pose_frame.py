@@ -1,15 +1,16 @@
 """The head-pose node's work on one camera frame of F faces without rclpy, compiled against numpy
 pose filters, interleaved in one process (issue 25).
 
-    .venv/bin/python bench/filters/pose_frame.py [--faces 8 64] [--landmarks 70 478] [--rounds R]
+    .venv/bin/python -m bench.filters.pose_frame [--faces 8 64] [--landmarks 70 478] [--rounds R]
 
-Per frame: each face's serialized cloud (``bench/many_faces.py``'s ellipsoid model and motion)
-is parsed (``parse_pointcloud2``), decoded (``HeadPoseStep.measure``) and the frame goes through
-``pipeline.head_pose.process_frame`` with the node's wants in the bench (``landmarks/filtered``
-only): one batched filter step, the landmarks' CDR. Reported: µs per message (median over
-``frames`` frames, median [min–max] over the rounds) and the share of one core that F faces at
-30 Hz take (µs per message × F × 30). What it leaves out is rclpy's take and publish of each
-message and the executor's rounds (bench/analysis.md › Filter node: where a message's time goes).
+Per frame: each face's serialized cloud (``bench/nodes/many_faces.py``'s ellipsoid model and
+motion) is parsed (``parse_pointcloud2``), decoded (``HeadPoseStep.measure``) and the frame goes
+through ``pipeline.head_pose.process_frame`` with the node's wants in the bench
+(``landmarks/filtered`` only): one batched filter step, the landmarks' CDR. Reported: µs per
+message (median over ``frames`` frames, median [min–max] over the rounds) and the share of one
+core that F faces at 30 Hz take (µs per message × F × 30). What it leaves out is rclpy's take
+and publish of each message and the executor's rounds (bench/analysis.md › Filter node: where a
+message's time goes).
 """
 
 from __future__ import annotations
@@ -17,17 +18,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from many_faces import RATE_HZ, ellipsoid_model_mm, face_frames  # noqa: E402
-from ros_bench import set_stamp  # noqa: E402
-
+from bench.common import set_stamp  # noqa: E402
+from bench.nodes.many_faces import RATE_HZ, ellipsoid_model_mm, face_frames  # noqa: E402
 from face_filter.io.pointcloud_cdr import parse_pointcloud2  # noqa: E402
 from face_filter.pipeline.head_pose import (  # noqa: E402
     HeadPoseStep,

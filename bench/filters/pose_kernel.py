@@ -1,14 +1,14 @@
 """The pose kernels against a minimal Kabsch fit, interleaved in one process (issue 25).
 
-    .venv/bin/python bench/filters/pose_kernel.py [--rounds R] [--steps S] [--sizes 70 478]
+    .venv/bin/python -m bench.filters.pose_kernel [--rounds R] [--steps S] [--sizes 70 478]
         [--json PATH]
 
 The limit: a minimal numpy Kabsch fit of N points (centroids, the 3 × 3 SVD of the cross
 covariance, the sign fix), the per-frame pose a filter competes with. Cases, one predict + update
 per message through the filters' public API (``predict``, ``update``): the pose EKF and UKF, 3D and
 2D, numpy (``implementation="numpy"``) and compiled (numba, ``"compiled"``), one head; and a batch
-of 8 heads (``batch_shape=(8,)``) per head. The scene is ``bench/pose_step.py``'s (a head 0.8 m
-from the camera, turning slowly, 1 mm or 1 px noise, one landmark hidden every 7th frame).
+of 8 heads (``batch_shape=(8,)``) per head. The scene is ``bench/filters/pose_step.py``'s (a head
+0.8 m from the camera, turning slowly, 1 mm or 1 px noise, one landmark hidden every 7th frame).
 
 Each round times every case (median µs over ``steps`` messages) in a rotated order, so the
 machine's load hits them alike; a case's ratio to Kabsch is taken within each round and reported
@@ -24,15 +24,12 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from pose_step import CAMERA, DT_S, scene  # noqa: E402
-
+from bench.filters.pose_step import CAMERA, DT_S, scene  # noqa: E402
 from face_filter.core.pose_filters import make_pose_filter  # noqa: E402
 from face_filter.core.pose_models import PoseFilterConfig  # noqa: E402
 

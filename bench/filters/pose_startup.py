@@ -1,7 +1,7 @@
 """head_pose_node's start-up to its first output, numpy against compiled pose filters, warm and
 cold numba cache, interleaved (issue 25).
 
-    .venv/bin/python bench/filters/pose_startup.py [--rounds R] [--filter ekf|ukf]
+    .venv/bin/python -m bench.filters.pose_startup [--rounds R] [--filter ekf|ukf]
 
 Each round starts ``head_pose_node`` (rigid_head_3d, the synthetic database's 54-point model) four
 ways, in a rotated order: ``numpy`` (``FACE_FILTER_POSE_KERNEL=numpy``), ``aot`` (the
@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -29,8 +28,7 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from ros_bench import (  # noqa: E402
+from bench.common import (  # noqa: E402
     bench_session,
     landmark_frames,
     log,
