@@ -261,8 +261,8 @@ def ukf_update_3d(x, P, z, model, r_inv, Wm, Wc, spread, active, nis):
 
 @_jit
 def ukf_update_2d(x, P, z, model, focal, principal, r_inv, Wm, Wc, spread, active, nis):
-    """``PoseUKF._correct`` for ``rigid_head_2d``: Zc of the projected sigma points, G = Zc W Zcᵀ
-    and g = Zc W y by matrix products."""
+    """``PoseUKF._correct`` for ``rigid_head_2d``: Zc of the projected sigma points on the
+    visible rows, G = Zc W Zcᵀ and g = Zc W y by matrix products (BLAS)."""
     K = Wm.shape[0]
     N = model.shape[0]
     D = np.empty((K, 12))
@@ -284,25 +284,36 @@ def ukf_update_2d(x, P, z, model, focal, principal, r_inv, Wm, Wc, spread, activ
                 p2 = R[2, 0] * m0 + R[2, 1] * m1 + R[2, 2] * m2 + S[k, 2]
                 Z[k, 2 * i] = p0 / p2 * focal[0] + principal[0]
                 Z[k, 2 * i + 1] = p1 / p2 * focal[1] + principal[1]
+        # ẑ = Z_0 + Σ_{k≥1} W_k (Z_k − Z_0), summed row by row (contiguous)
+        acc = np.zeros(2 * N)
+        for k in range(1, K):
+            wk = Wm[k]
+            for j in range(2 * N):
+                acc[j] += wk * (Z[k, j] - Z[0, j])
+        # Zc and y on the visible rows only (an occluded row has weight 0: it adds nothing)
         zb = z[b]
-        w = np.zeros(2 * N)
-        y = np.zeros(2 * N)
-        yWy = 0.0
-        for j in range(2 * N):
-            s = 0.0
-            for k in range(1, K):
-                s += Wm[k] * (Z[k, j] - Z[0, j])
-            zhat = Z[0, j] + s
-            for k in range(K):
-                Z[k, j] -= zhat
-            i = j // 2
+        visible = 0
+        for i in range(N):
             if np.isfinite(zb[i, 0]) and np.isfinite(zb[i, 1]):
-                w[j] = r_inv
-                y[j] = zb[i, j % 2] - zhat
-                yWy += r_inv * y[j] * y[j]
-        ZW = Z * w
-        G = ZW @ Z.T
-        g = ZW @ y
+                visible += 1
+        Zv = np.empty((K, 2 * visible))
+        yv = np.empty(2 * visible)
+        yWy = 0.0
+        col = 0
+        for i in range(N):
+            if not (np.isfinite(zb[i, 0]) and np.isfinite(zb[i, 1])):
+                continue
+            for c in range(2):
+                j = 2 * i + c
+                zhat = Z[0, j] + acc[j]
+                yv[col] = zb[i, c] - zhat
+                yWy += r_inv * yv[col] * yv[col]
+                for k in range(K):
+                    Zv[k, col] = Z[k, j] - zhat
+                col += 1
+        # W = r⁻¹ I on the visible rows: G = r⁻¹ Zc Zcᵀ, g = r⁻¹ Zc y
+        G = (Zv @ Zv.T) * r_inv
+        g = (Zv @ yv) * r_inv
         ok, nis[b] = _ukf_correct(x[b], P[b], D, G, g, yWy, Wc)
         if not ok:
             return SINGULAR + b

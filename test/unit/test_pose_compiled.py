@@ -77,6 +77,7 @@ def assert_same(a, b, nis_a, nis_b) -> None:
 @pytest.mark.parametrize("model", ["rigid_head_3d", "rigid_head_2d"])
 def test_compiled_filter_equals_the_numpy_filter(kind, model):
     z = sequence(model)
+    z[20] = np.nan  # a frame with every landmark hidden: predict only, NIS 0
     compiled, nis_c = run(kind, model, "compiled", z)
     numpy_, nis_n = run(kind, model, "numpy", z)
     assert type(compiled).__name__.startswith("Compiled")
