@@ -71,6 +71,7 @@ def encoded(output) -> tuple:
 
 @pytest.mark.parametrize("kind", ["ekf", "ukf"])
 def test_a_batched_frame_equals_each_face_stepped_alone(kind, monkeypatch):
+    monkeypatch.delenv(pose_compiled.KERNEL_ENV, raising=False)  # the compiled filters batch
     calls = []
     batched = pose_compiled.step_filters
     monkeypatch.setattr(
