@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from face_filter.core import pose_compiled
 from face_filter.core.filters.base import centered_weighted_mean, merwe_weights
 from face_filter.core.geometry import rotation_to_upna_angles
 from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton
@@ -42,7 +43,7 @@ from face_filter.core.pose_models import (
 from face_filter.core.rotations import quat_from_matrix, weighted_quat_mean_and_residuals
 
 POSE_FILTER_KINDS = ("ekf", "ukf")
-POSE_IMPLEMENTATIONS = ("fast", "reference")
+POSE_IMPLEMENTATIONS = ("fast", "numpy", "compiled", "reference")
 #: Placeholder pose of a head not yet initialised: 1 m in front of the camera (keeps π defined).
 _PLACEHOLDER_POSITION_M = np.array([0.0, 0.0, 1.0])
 _EYE6 = np.eye(6)
@@ -453,7 +454,16 @@ class ReferencePoseUKF(PoseFilter):
         return np.array(ukf.y @ ukf.SI @ ukf.y)
 
 
+class CompiledPoseEKF(pose_compiled.EKFKernels, PoseEKF):
+    """``PoseEKF`` with its predict and update compiled (``pose_compiled``, ``pose_kernel``)."""
+
+
+class CompiledPoseUKF(pose_compiled.UKFKernels, PoseUKF):
+    """``PoseUKF`` with its predict and update compiled (``pose_compiled``, ``pose_kernel``)."""
+
+
 _FAST = {"ekf": PoseEKF, "ukf": PoseUKF}
+_COMPILED = {"ekf": CompiledPoseEKF, "ukf": CompiledPoseUKF}
 
 
 def make_pose_filter(
@@ -464,13 +474,28 @@ def make_pose_filter(
     implementation: str = "fast",
     batch_shape: tuple[int, ...] = (),
 ) -> PoseFilter:
-    """A pose filter: ``kind`` ekf|ukf, ``implementation`` fast (batched numpy) | reference
-    (filterpy UKF; filterpy's EKF adds K y to the state with no ``state_add`` hook, so it has no
-    manifold form). ``camera`` (focal_length, principal_point in px) is required by
-    ``rigid_head_2d``."""
+    """A pose filter: ``kind`` ekf|ukf, ``implementation`` fast (``compiled`` when numba imports
+    and ``FACE_FILTER_POSE_KERNEL`` is not ``numpy``, else ``numpy``) | numpy (batched numpy,
+    this module) | compiled (``pose_compiled``, the numba kernels) | reference (filterpy UKF;
+    filterpy's EKF adds K y to the state with no ``state_add`` hook, so it has no manifold form).
+    ``camera`` (focal_length, principal_point in px) is required by ``rigid_head_2d``."""
     if kind not in POSE_FILTER_KINDS:
         raise ValueError(f"filter kind must be one of {POSE_FILTER_KINDS}, got {kind!r}")
-    if implementation == "fast":
+    if implementation in ("fast", "compiled"):
+        choice = pose_compiled.kernel_choice()
+        if implementation == "compiled" or choice in ("numba", "jit"):
+            if not pose_compiled.available():
+                raise ValueError(
+                    "the compiled pose filters need numba (or a current ahead-of-time build, "
+                    "python -m face_filter.core.pose_kernel_aot), and neither is there"
+                )
+            implementation = "compiled"
+        elif choice == "auto" and pose_compiled.available():
+            implementation = "compiled"
+        if implementation == "compiled":
+            return _COMPILED[kind](config, face_model_m, camera, batch_shape)
+        implementation = "numpy"
+    if implementation == "numpy":
         return _FAST[kind](config, face_model_m, camera, batch_shape)
     if implementation == "reference":
         if kind != "ukf":
