@@ -11,7 +11,9 @@ parameter table's defaults: ``value = user's value, else profile's value, else t
   docs/results/REAL_VIDEO.md.
 
 Each product (``landmarks``: filter_node, ekf_node, ukf_node; ``head_pose``: head_pose_node) has
-its own values. :func:`profile_values` is the one accessor.
+its own values; ``annotate`` holds the landmark values that ``face-filter annotate VIDEO|BAG``'s
+offline smoother sets over ``landmarks`` (a smoother sees the future, so it takes a smaller σ_a
+than a live filter can afford in lag). :func:`profile_values` is the one accessor.
 
 The parameter ``profile`` (:func:`profile_param`: ``auto``, ``paper``, ``real_faces``) picks one;
 ``auto`` (the default) is decided by :func:`choose_profile` from where the input comes from:
@@ -31,12 +33,12 @@ from face_filter.pipeline.parameters import Param
 
 PROFILE_NAMES = ("paper", "real_faces")
 PROFILE_CHOICES = ("auto", *PROFILE_NAMES)
-PRODUCTS = ("landmarks", "head_pose")
+PRODUCTS = ("landmarks", "head_pose", "annotate")
 REAL_FACES_NAMESPACE = "/humans/faces"
 
 # The values each profile sets, per product; absent names keep the table's default.
 PROFILES: dict[str, dict[str, dict[str, Any]]] = {
-    "paper": {"landmarks": {}, "head_pose": {}},
+    "paper": {"landmarks": {}, "head_pose": {}, "annotate": {}},
     "real_faces": {
         "landmarks": {
             # image coordinates + one fused depth, noise from the stream: the best causal method
@@ -54,6 +56,15 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "pose.pixel_noise_std": 8.0,
             "pose.acceleration_noise_std": 0.1,
             "pose.angular_acceleration_noise_std": 0.3,
+        },
+        "annotate": {
+            # the RTS over constant velocity at σ_a = 0.1 m/s²: J 0.007-0.016 x raw at |lag| <=
+            # 0.5 ms on the long tracks of the three clips, against 0.020-0.076 at 1 m/s²
+            # (docs/results/REAL_VIDEO.md › Annotating real video); the RTS runs on x, y, z
+            # (core.smoother's axis blocks), whatever coordinates the live filters use
+            "coordinates": "cartesian",
+            "model": "constant_velocity",
+            "acceleration_noise_std": 0.1,
         },
     },
 }

@@ -1,6 +1,7 @@
-"""``face-filter annotate --out OUT [DATASET...]``: offline labels, an RTS smoother over whole
-sequences (:mod:`face_filter.tools.annotate`), one database or a batch
-(:mod:`face_filter.tools.batch`)."""
+"""``face-filter annotate VIDEO|BAG|DATASET... --out OUT``: offline labels, RTS smoothers over
+whole sequences: real video or bags (:mod:`face_filter.tools.annotate_video`) or UPNA-layout
+databases (:mod:`face_filter.tools.annotate`), one input or a batch
+(:mod:`face_filter.tools.batch`, which every video or bag goes through)."""
 
 from __future__ import annotations
 
@@ -19,7 +20,9 @@ def add_parser(subparsers) -> None:
     from face_filter.research.robustness import SCENARIOS
 
     p = subparsers.add_parser(
-        "annotate", help="offline labels: an RTS smoother over whole sequences, UPNA layout out"
+        "annotate",
+        help="offline labels: RTS smoothers over whole sequences (videos, bags: labels.csv, "
+        "overlay.mp4, bag/; UPNA datasets: UPNA layout out)",
     )
     p.set_defaults(func=run)
     p.add_argument(
@@ -55,10 +58,15 @@ def add_parser(subparsers) -> None:
         "datasets",
         type=Path,
         nargs="*",
-        metavar="DATASET",
-        help="batch: UPNA-layout roots or folders of them, one OUT/NAME each and OUT/batch.json",
+        metavar="VIDEO|BAG|DATASET",
+        help="videos, bags (face-filter detect, recorded streams) or UPNA-layout roots, or "
+        "folders of them: one OUT/NAME each (labels.csv, overlay.mp4, bag/, summary.json for a "
+        "video or bag) and OUT/batch.json",
     )
     add_batch_arguments(p)
+    from face_filter.tools.annotate_video import add_arguments
+
+    add_arguments(p)
 
 
 def run(args) -> int:

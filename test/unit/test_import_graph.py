@@ -182,8 +182,9 @@ def test_the_layer_check_sees_the_dispatcher_and_the_commands():
 
 
 def test_only_the_entry_points_import_the_detector():
-    """docs/ARCHITECTURE.md: detector/ is a front end that only the face-filter command and the
-    live landmark_detector_node (with its detector_params and detector_support) import."""
+    """docs/ARCHITECTURE.md: detector/ is a front end that only the face-filter command, the
+    live landmark_detector_node (with its detector_params and detector_support) and annotate
+    VIDEO (which runs detect's code, through tools.annotate_input alone) import."""
     graph = import_graph()
     importers = {
         module
@@ -199,4 +200,4 @@ def test_only_the_entry_points_import_the_detector():
         "face_filter.nodes.detector_params",
         "face_filter.nodes.detector_support",
     }
-    assert importers - entry_points == node
+    assert importers - entry_points == node | {"face_filter.tools.annotate_input"}
