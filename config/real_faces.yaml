@@ -19,12 +19,14 @@ filter_node:
     model: constant_velocity
     coordinates: image_depth
 # head_pose_node: PROFILES['real_faces']['head_pose'] (face_filter/pipeline/profiles.py, the one
-# place these values live; this section repeats them for a params file): R carries the rigid mean
-# face's misfit on real faces (6-8.5 px RMS; the landmarks' white noise is 0.3-1.2 px), which
-# brings head_pose's mean NIS per degree of freedom to 0.95-1.18 on the shared clips
-# (docs/results/REAL_VIDEO.md, "Head pose on real faces").
+# place these values live; this section repeats them for a params file): the layout's mean face;
+# R carries the rigid mean face's misfit on real faces (6-8.5 px RMS; the landmarks' white noise is
+# 0.3-1.2 px); the process noise is the least rotation jitter at <= 1 frame of lag with NIS/dof in
+# [0.7, 1.4] (docs/results/REAL_VIDEO.md, "Head pose on real faces").
 head_pose_node:
   ros__parameters:
+    face_model.source: mean
     pose.pixel_noise_std: 8.0
+    pose.measurement_noise_std: 0.007
     pose.acceleration_noise_std: 0.1
-    pose.angular_acceleration_noise_std: 0.3
+    pose.angular_acceleration_noise_std: 1.2

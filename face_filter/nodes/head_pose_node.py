@@ -51,6 +51,7 @@ from face_filter.pipeline.head_pose import (
     INPUT_TOPICS,
     HeadPoseStep,
     PoseOutput,
+    face_model_line,
     head_pose_params,
     head_pose_settings,
     load_camera,
@@ -120,6 +121,7 @@ class HeadPoseNode(TrackingNode):
             self.camera = load_camera(self.settings)
         except (ValueError, OSError) as err:
             raise self._startup_error(err) from None
+        self.get_logger().info(face_model_line(self.settings))
         if self.settings.hri.input:
             self._require_hri_msgs("hri.input")
             self.source = "hri"

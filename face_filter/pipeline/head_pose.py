@@ -73,7 +73,9 @@ from face_filter.pipeline.landmarks import estimate_cdr_of
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 from face_filter.pipeline.profiles import profile_param
 
-FACE_MODEL_SOURCES = ("dataset", "estimated", "mean70")
+FACE_MODEL_SOURCES = ("dataset", "estimated", "mean", "mean70")
+#: n_landmarks the anthropometric mean face (``face_model.source`` mean) exists for.
+MEAN_FACE_SIZES = (54, 70)
 # RANSAC inlier bounds: 8 sigma of the default measurement noise (1 mm, 1 px), about where a
 # detector's mislabelled point starts to bias the pose; the robustness study measures them.
 DEFAULT_RANSAC_THRESHOLD_M = 0.008
@@ -131,7 +133,9 @@ def head_pose_params() -> tuple[Param, ...]:
             "dataset",
             "'dataset' (face_model.path, or dataset/user), 'estimated' (generalized Procrustes "
             "over each face's first face_model.estimation_frames frames; rigid_head_3d only) or "
-            "'mean70' (the 70-point mean face, n_landmarks 70: detect --layout ros4hri70)",
+            "'mean' (the anthropometric mean face of n_landmarks 54 or 70: detect's upna54 or "
+            "ros4hri70 layout; the real_faces profile's default) or 'mean70' (the 70-point mean "
+            "face, n_landmarks 70)",
             choices=FACE_MODEL_SOURCES,
             read_only=True,
             field="face_model.source",
@@ -416,6 +420,18 @@ def head_pose_settings(values: Mapping[str, Any]) -> HeadPoseSettings:
             f"{N_HRI_LANDMARKS} points (ROS4HRI order), set n_landmarks {N_HRI_LANDMARKS} "
             f"(got {resolved['n_landmarks']})"
         )
+    if face_model.source == "mean" and n_landmarks not in MEAN_FACE_SIZES:
+        raise SettingsError(
+            f"invalid parameter 'face_model.source' = 'mean': the mean face has 54 (upna54) or "
+            f"70 (ros4hri70) points, n_landmarks is {n_landmarks}; give face_model.path with "
+            "face_model.source dataset"
+        )
+    if face_model.source == "mean" and face_model.path and not resolved["hri.input"]:
+        raise SettingsError(
+            f"invalid parameter 'face_model.path' = {face_model.path!r}: face_model.source is "
+            "'mean' (the real_faces profile's default), set face_model.source 'dataset' to use "
+            "the file"
+        )
     intrinsics = [camera.fx, camera.fy, camera.cx, camera.cy]
     if any(v > 0 for v in intrinsics) and not all(v > 0 for v in intrinsics):
         raise SettingsError(
@@ -446,9 +462,10 @@ def head_pose_settings(values: Mapping[str, Any]) -> HeadPoseSettings:
 def load_face_model(settings: HeadPoseSettings) -> np.ndarray | None:
     """The face model (N, 3) m for ``face_model.source`` ``dataset``: the 54×3 mm file
     ``face_model.path``, or (path empty) ``ROOT/User_XX/user_XX_model3D.txt`` of ``dataset`` ('' =
-    the embedded synthetic database) and ``user``; for ``mean70`` the 70-point mean face
-    (``data.face_model_70``); None for ``estimated``. ValueError (or ``DatasetError``, OSError)
-    naming the file."""
+    the embedded synthetic database) and ``user``; for ``mean`` the anthropometric mean face of
+    ``n_landmarks`` points (54: ``data.face_model``, 70: ``data.face_model_70``, the same face);
+    for ``mean70`` the 70-point mean face; None for ``estimated``. ValueError (or
+    ``DatasetError``, OSError) naming the file."""
     # scipy.io comes with data.sequence: only the pose product pays for its import.
     from face_filter.data.sequence import open_database
     from face_filter.data.upna import read_table
@@ -460,6 +477,8 @@ def load_face_model(settings: HeadPoseSettings) -> np.ndarray | None:
         return _hri_face_model_m(source.path)
     if source.source == "mean70":
         return _hri_face_model_m("")
+    if source.source == "mean":
+        return _mean_face_model_m(settings.n_landmarks)
     if source.path:
         model_mm = read_table(source.path, 3)
     else:
@@ -469,6 +488,36 @@ def load_face_model(settings: HeadPoseSettings) -> np.ndarray | None:
             f"the face model has {model_mm.shape[0]} points, n_landmarks is {settings.n_landmarks}"
         )
     return model_mm / MM_PER_M
+
+
+def _mean_face_model_m(n_landmarks: int) -> np.ndarray:
+    """The anthropometric mean face, m: 54 points (UPNA order, ``data.face_model``, the points
+    of detect's upna54 layout) or 70 (hri_msgs order, ``data.face_model_70``, built from the
+    54-point one and equal to it on their 26 shared points)."""
+    from face_filter.data.face_model import mean_face_model
+    from face_filter.data.face_model_70 import mean_face_model_70
+
+    model_mm = mean_face_model_70() if n_landmarks == N_HRI_LANDMARKS else mean_face_model()
+    return model_mm / MM_PER_M
+
+
+def face_model_line(settings: HeadPoseSettings) -> str:
+    """The start-up line naming the face model in force (node and replay), e.g. ``face model:
+    the 54-point mean face (face_model.source mean)``."""
+    source = settings.face_model
+    if settings.hri.input:
+        what = source.path or f"the {N_HRI_LANDMARKS}-point mean face"
+        return f"face model: {what} (hri.input)"
+    if source.source == "estimated":
+        what = f"estimated per face from its first {source.estimation_frames} frames"
+    elif source.source in ("mean", "mean70"):
+        what = f"the {settings.n_landmarks}-point mean face"
+    elif source.path:
+        what = source.path
+    else:
+        where = source.dataset or "the embedded synthetic database"
+        what = f"user {source.user} of {where}"
+    return f"face model: {what} (face_model.source {source.source})"
 
 
 def _hri_face_model_m(path: str) -> np.ndarray:

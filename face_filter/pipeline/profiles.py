@@ -46,14 +46,19 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         },
         "head_pose": {
             # Measured on the three shared clips (docs/results/REAL_VIDEO.md, "Head pose on
-            # real faces"; bench/real_video/real_face_pose_noise.py): MediaPipe's 2D landmarks
-            # are white to 0.3-1.2 px, but the rigid mean face misses a real face by 6-8.5 px RMS
-            # (shape, expression), which R must carry. sigma_px = 8 px with slower motion
-            # (sigma_a 0.1 m/s^2, sigma_alpha 0.3 rad/s^2) gives a mean NIS per degree of freedom
-            # of 1.03, 1.18 and 0.95 (rigid_head_2d, EKF); the paper's 1 px gave 55-70.
+            # real faces"; bench/real_video/real_face_pose_noise.py, pose_jitter.py): the face
+            # model is the anthropometric mean face of the layout (54 points for detect's upna54,
+            # 70 for ros4hri70), not a synthetic user's. MediaPipe's 2D landmarks are white to
+            # 0.3-1.2 px, but the rigid mean face misses a real face by 6-8.5 px RMS (shape,
+            # expression), which R must carry (sigma_px 8 px; 7 mm in 3D). The process noise
+            # (sigma_a 0.1 m/s^2, sigma_alpha 1.2 rad/s^2) is the least-jitter setting at <= 1
+            # frame of lag with NIS/dof in [0.7, 1.4] on liveportrait_d3 and d14; the paper's
+            # 1 px gave NIS/dof 55-70, the earlier sigma_alpha 0.3 a lag of 2.4-5.5 frames.
+            "face_model.source": "mean",
             "pose.pixel_noise_std": 8.0,
+            "pose.measurement_noise_std": 0.007,
             "pose.acceleration_noise_std": 0.1,
-            "pose.angular_acceleration_noise_std": 0.3,
+            "pose.angular_acceleration_noise_std": 1.2,
         },
     },
 }

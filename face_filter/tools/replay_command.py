@@ -60,6 +60,7 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     """Replay the bag; print the counts and a warning line for rejected measurements."""
+    from face_filter.pipeline.head_pose import face_model_line
     from face_filter.tools.replay import (
         default_node_name,
         read_params_file,
@@ -74,6 +75,8 @@ def run(args) -> int:
     entries = read_params_file(args.params_file, node_name, rules=args.param)
     settings = replay_settings(args.filter, entries, node_name, measured_topic=args.measured_topic)
     print(f"face-filter replay: {settings.profile.log_line}")
+    if settings.pose_model:
+        print(f"face-filter replay: {face_model_line(settings.settings)}")
     with message_progress("replay") as progress:
         result = replay_bag(
             args.bag, args.out, settings, args.measured_topic, args.output_topic, progress

@@ -20,6 +20,7 @@ from face_filter.core.metrics import MM_PER_M
 from face_filter.core.pose_filters import make_pose_filter
 from face_filter.core.pose_models import PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker
+from face_filter.data.face_model import mean_face_model
 from face_filter.data.sequence import open_database
 from face_filter.io.pointcloud import (
     cloud_stamp_ns,
@@ -391,5 +392,8 @@ def test_head_pose_node_resolves_its_profile_from_the_input(ros_context, overrid
         assert node.profile.name == profile
         for name, value in PROFILES[profile]["head_pose"].items():  # the camera helper's values
             assert node.params[name] == value
+        # real faces: the layout's mean face; the paper's reproduction: synthetic user 1
+        expected = mean_face_model() if profile == "real_faces" else open_database().face_model(1)
+        np.testing.assert_array_equal(node.face_model_m, expected / MM_PER_M)
     finally:
         node.destroy_node()

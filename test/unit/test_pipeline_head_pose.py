@@ -119,6 +119,30 @@ def test_mean70_is_the_70_point_mean_face_and_needs_70_landmarks():
         head_pose_settings({"face_model.source": "mean70"})
 
 
+def test_mean_is_the_layouts_mean_face_and_the_line_names_it():
+    from face_filter.data.face_model import mean_face_model
+    from face_filter.data.face_model_70 import SHARED_WITH_54, mean_face_model_70
+    from face_filter.pipeline.head_pose import face_model_line, load_face_model
+
+    upna = head_pose_settings({"face_model.source": "mean", "model": "rigid_head_2d"})
+    model_54 = load_face_model(upna)
+    np.testing.assert_array_equal(model_54, mean_face_model() / 1000.0)
+    ros = head_pose_settings({"face_model.source": "mean", "n_landmarks": 70})
+    model_70 = load_face_model(ros)
+    np.testing.assert_array_equal(model_70, mean_face_model_70() / 1000.0)
+    # one face: the two agree exactly on their 26 shared anatomical points
+    i70, i54 = zip(*SHARED_WITH_54.items())
+    np.testing.assert_array_equal(model_70[list(i70)], model_54[list(i54)])
+    assert face_model_line(upna) == "face model: the 54-point mean face (face_model.source mean)"
+    assert face_model_line(head_pose_settings({})) == (
+        "face model: user 1 of the embedded synthetic database (face_model.source dataset)"
+    )
+    with pytest.raises(SettingsError, match="'face_model.source' = 'mean'.*n_landmarks is 68"):
+        head_pose_settings({"face_model.source": "mean", "n_landmarks": 68})
+    with pytest.raises(SettingsError, match="'face_model.path' = 'm.txt'.*'dataset'"):
+        head_pose_settings({"face_model.source": "mean", "face_model.path": "m.txt"})
+
+
 def test_ransac_enabled_gates_the_pose_filter_and_counts_in_the_diagnostics():
     from face_filter.core.ransac import RansacPoseGate
 
