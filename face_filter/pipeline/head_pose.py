@@ -132,7 +132,7 @@ def head_pose_params() -> tuple[Param, ...]:
             "face_model.source",
             "dataset",
             "'dataset' (face_model.path, or dataset/user), 'estimated' (generalized Procrustes "
-            "over each face's first face_model.estimation_frames frames; rigid_head_3d only) or "
+            "over each face's first face_model.estimation_frames frames; rigid_head_3d only), "
             "'mean' (the anthropometric mean face of n_landmarks 54 or 70: detect's upna54 or "
             "ros4hri70 layout; the real_faces profile's default) or 'mean70' (the 70-point mean "
             "face, n_landmarks 70)",
