@@ -380,7 +380,9 @@ def test_2d_camera_info_replaces_the_fallback_and_restarts_the_face(ros_context,
         ({"profile": "real_faces"}, "real_faces"),
     ],
 )
-def test_head_pose_node_resolves_its_profile_from_the_input(ros_context, overrides, profile):
+def test_head_pose_node_resolves_its_profile_from_the_input(
+    ros_context, capfd, overrides, profile
+):
     from face_filter.pipeline.profiles import PROFILES
 
     node = HeadPoseNode(
@@ -395,5 +397,11 @@ def test_head_pose_node_resolves_its_profile_from_the_input(ros_context, overrid
         # real faces: the layout's mean face; the paper's reproduction: synthetic user 1
         expected = mean_face_model() if profile == "real_faces" else open_database().face_model(1)
         np.testing.assert_array_equal(node.face_model_m, expected / MM_PER_M)
+        said = (
+            "the 54-point mean face (face_model.source mean)"
+            if profile == "real_faces"
+            else "user 1 of the embedded synthetic database (face_model.source dataset)"
+        )
+        assert f"face model: {said}" in capfd.readouterr().err
     finally:
         node.destroy_node()

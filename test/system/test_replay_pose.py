@@ -155,3 +155,32 @@ def test_replay_filter_is_the_pose_nodes_filter_type_unless_the_file_sets_one():
         assert replay_settings(kind, values, "head_pose_node").settings.filter_type == kind
     with pytest.raises(ValueError, match="'filter_type' = 'ekf': replay --filter ukf"):
         replay_settings("ukf", {**values, "filter_type": "ekf"}, "head_pose_node")
+
+
+@pytest.mark.parametrize(
+    "topic, line",
+    [
+        (
+            "/humans/faces/f0/landmarks/measured_2d",
+            "the 54-point mean face (face_model.source mean)",
+        ),
+        (MEASURED_2D, "user 1 of the embedded synthetic database (face_model.source dataset)"),
+    ],
+)
+def test_pose_replay_says_the_face_model_in_force(tmp_path, capsys, topic, line):
+    """A detect bag's face topic (profile real_faces) is posed with the layout's mean face, the
+    synthetic publisher's with the reproduction's user 1; one line says which."""
+    db = open_database()
+    camera = db.camera()
+    truth_px = project(ground_truth_m(db, 1, 1)[:5], camera.focal_length, camera.principal_point)
+    with Rosbag2Writer(tmp_path / "input") as writer:
+        writer.add_topic(topic, "sensor_msgs/msg/PointCloud2")
+        for k, px in enumerate(truth_px):
+            stamp_ns = T0_NS + k * 33_333_333
+            cloud = pixels_to_cloud(px, stamp_ns, "camera_optical_frame")
+            writer.write(topic, serialize_message(cloud), stamp_ns)
+    args = ["replay", str(tmp_path / "input"), "--filter", "ekf", "-p", "model:=rigid_head_2d"]
+    args += ["--measured-topic", topic, "--out", str(tmp_path / "out")]
+    assert main(args) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert f"face-filter replay: face model: {line}" in printed
