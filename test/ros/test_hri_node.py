@@ -41,6 +41,9 @@ def hri_node(context, name="head_pose_node", **params) -> HeadPoseNode:
     overrides = [
         Parameter("model", value="rigid_head_2d"),
         Parameter("hri.input", value=True),
+        # synthetic faces with the database's noise: the paper's settings (hri.input alone picks
+        # real_faces, whose 8 px R carries MediaPipe's misfit of the mean face)
+        Parameter("profile", value="paper"),
         Parameter("diagnostics_period_s", value=0.2),
     ] + [Parameter(k.replace("__", "."), value=v) for k, v in params.items()]
     return HeadPoseNode(name, context=context, parameter_overrides=overrides)
