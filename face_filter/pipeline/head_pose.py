@@ -56,6 +56,7 @@ from face_filter.pipeline.head_pose_settings import (  # noqa: F401 (the product
     FaceModelSettings,
     HeadPoseSettings,
     RansacSettings,
+    face_model_line,
     head_pose_params,
     head_pose_settings,
     load_camera,
