@@ -32,6 +32,7 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo
 
+from bench.real_video.white_noise import white_noise_px
 from face_filter.io.bag import bag_topics, iter_bag_messages
 from face_filter.io.pointcloud import PIXEL_FIELDS, cloud_to_points
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
@@ -41,17 +42,6 @@ from face_filter.pipeline.head_pose import (
     load_face_model,
 )
 from face_filter.pipeline.hri import camera_from_info
-
-MAD_TO_SIGMA = 1.4826
-
-
-def white_noise_px(pixels: np.ndarray) -> float:
-    """σ̂ of the module docstring, px, from (T, N, 2) pixels (NaN = not detected)."""
-    d2 = pixels[2:] - 2 * pixels[1:-1] + pixels[:-2]
-    d2 = d2.reshape(d2.shape[0], -1)
-    d2 = d2[np.isfinite(d2).all(axis=1)]
-    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
-    return float(np.median(MAD_TO_SIGMA * mad / np.sqrt(6.0)))
 
 
 def main_face(bag: Path) -> str:

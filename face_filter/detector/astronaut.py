@@ -30,6 +30,7 @@ import argparse
 import math
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -89,13 +90,47 @@ def apply_homography(H: np.ndarray, points: np.ndarray) -> np.ndarray:
     return h[..., :2] / h[..., 2:]
 
 
-def degrade(frame: np.ndarray, k: int, speed_px: np.ndarray, rng) -> np.ndarray:
-    """A camera's damage to frame k: motion blur along the face's motion over half a frame
-    period (a line kernel of |v|/2 px), flicker (gain 1 + 0.06 sin(2π k / 23)), sensor noise
-    (σ 3 grey levels) and JPEG compression at quality 70."""
+@dataclass(frozen=True)
+class Degradation:
+    """What ``--degrade`` does to each frame (:func:`degrade`).
+
+    ``read_noise`` and ``shot_gain`` make the sensor noise σ(I) = √(read_noise² + shot_gain · I)
+    grey levels at brightness I (0–255, Poisson–Gaussian: shot noise grows with the light);
+    ``exposure`` is the open-shutter fraction of the frame period (the motion blur is a line of
+    exposure · |v| px along the face's motion v, px per frame); ``flicker`` the gain's amplitude
+    (1 + flicker · sin(2π k / 23), mains light beating against the frame rate); ``jpeg_quality``
+    the OpenCV JPEG quality.
+    """
+
+    read_noise: float
+    shot_gain: float
+    exposure: float
+    flicker: float
+    jpeg_quality: int
+
+
+DEGRADATIONS = {
+    # the first setting (a well-lit camera): 3 grey levels, half-frame shutter, JPEG 70
+    "mild": Degradation(
+        read_noise=3.0, shot_gain=0.0, exposure=0.5, flicker=0.06, jpeg_quality=70
+    ),
+    # a webcam in low light: high analogue gain (read noise 8, σ ≈ 14 grey levels at mid grey),
+    # the shutter open the whole frame period, streaming-grade JPEG 50
+    "real": Degradation(
+        read_noise=8.0, shot_gain=1.0, exposure=1.0, flicker=0.06, jpeg_quality=50
+    ),
+}
+DEFAULT_DEGRADATION = "real"
+
+
+def degrade(
+    frame: np.ndarray, k: int, speed_px: np.ndarray, rng, level: Degradation
+) -> np.ndarray:
+    """A camera's damage to frame k (:class:`Degradation`): motion blur along the face's motion
+    (a line kernel of exposure · |v| px), flicker, sensor noise, then JPEG compression."""
     import cv2
 
-    length = int(round(0.5 * float(np.hypot(*speed_px))))
+    length = int(round(level.exposure * float(np.hypot(*speed_px))))
     out = frame.astype(np.float32)
     if length >= 2:
         kernel = np.zeros((length, length), np.float32)
@@ -104,15 +139,24 @@ def degrade(frame: np.ndarray, k: int, speed_px: np.ndarray, rng) -> np.ndarray:
         rotation = cv2.getRotationMatrix2D(((length - 1) / 2, (length - 1) / 2), angle, 1.0)
         kernel = cv2.warpAffine(kernel, rotation, (length, length))
         out = cv2.filter2D(out, -1, kernel / max(kernel.sum(), 1e-9))
-    out = out * (1 + 0.06 * math.sin(2 * math.pi * k / 23)) + rng.normal(0, 3.0, out.shape)
+    out = out * (1 + level.flicker * math.sin(2 * math.pi * k / 23))
+    sigma = np.sqrt(level.read_noise**2 + level.shot_gain * np.clip(out, 0, 255))
+    out = out + sigma * rng.standard_normal(out.shape)
     frame = np.clip(out, 0, 255).astype(np.uint8)
-    ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 70])
+    ok, jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, level.jpeg_quality])
     return cv2.imdecode(jpeg, cv2.IMREAD_UNCHANGED) if ok else frame
 
 
-def render(image: np.ndarray, affine: np.ndarray, turns: np.ndarray | None = None, truth=None):
+def render(
+    image: np.ndarray,
+    affine: np.ndarray,
+    turns: np.ndarray | None = None,
+    truth=None,
+    level: Degradation | None = None,
+):
     """Yield (stamp ns, frame) of the warped photograph, 30 fps; with ``turns`` (``--degrade``)
-    also turned by H_t and degraded (:func:`degrade`, the speed from ``truth``'s centroid)."""
+    also turned by H_t and degraded at ``level`` (:func:`degrade`, the speed from ``truth``'s
+    centroid)."""
     import cv2
 
     height, width = image.shape[:2]
@@ -127,13 +171,14 @@ def render(image: np.ndarray, affine: np.ndarray, turns: np.ndarray | None = Non
             frame = cv2.warpPerspective(image, full, (width, height), flags=cv2.INTER_LINEAR)
             centre = truth[:, :, :].mean(axis=1)
             speed = centre[k] - centre[max(k - 1, 0)]
-            frame = degrade(frame, k, speed, rng)
+            frame = degrade(frame, k, speed, rng, level)
         yield round(k * 1e9 / FPS), frame
 
 
-def build(frames: int = DEFAULT_FRAMES, progress=None, degraded: bool = False) -> dict:
-    """Render and detect the sequence; the arrays of the module docstring (``degraded``: turned
-    and damaged as a camera would, :func:`turn_homographies`, :func:`degrade`)."""
+def build(frames: int = DEFAULT_FRAMES, progress=None, degraded: str | None = None) -> dict:
+    """Render and detect the sequence; the arrays of the module docstring (``degraded``: a key of
+    :data:`DEGRADATIONS`, turned and damaged as a camera would, :func:`turn_homographies`,
+    :func:`degrade`; None: neither)."""
     import skimage.data
 
     from face_filter.detector.mesh import FaceMeshDetector, detect_frames
@@ -153,7 +198,8 @@ def build(frames: int = DEFAULT_FRAMES, progress=None, degraded: bool = False) -
         turns = turn_homographies(np.arange(frames), centre, float(width))
         truth = apply_homography(turns, truth)
     inside = (truth >= MARGIN_PX) & (truth <= np.array([width, height]) - 1 - MARGIN_PX)
-    frames_iter = render(image, affine, turns, truth)
+    level = DEGRADATIONS[degraded] if degraded else None
+    frames_iter = render(image, affine, turns, truth, level)
     with FaceMeshDetector(max_faces=1) as detector:
         detections = detect_frames(frames_iter, detector, "astronaut", FPS, progress)
     return {
@@ -171,9 +217,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--frames", type=int, default=DEFAULT_FRAMES)
     p.add_argument(
         "--degrade",
-        action="store_true",
+        nargs="?",
+        const=DEFAULT_DEGRADATION,
+        choices=sorted(DEGRADATIONS),
         help="turn the face (±15°) and damage the frames as a camera would (blur, flicker, "
-        "noise, JPEG)",
+        f"noise, JPEG); LEVEL {' or '.join(sorted(DEGRADATIONS))} (default {DEFAULT_DEGRADATION})",
     )
     args = p.parse_args(argv)
     os.environ.setdefault("GLOG_minloglevel", "2")
