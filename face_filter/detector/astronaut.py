@@ -16,12 +16,15 @@ error are both measured against it. It covers in-plane rotation, scale, translat
 leaving and re-entering the image; not 3D head rotation, expressions, lighting, blur or
 occlusion by objects (the photograph is rigid and planar). ``--degrade`` adds what a camera does:
 a turn of the planar face (±15° about the vertical, a homography applied to the truth too),
-motion blur, flicker, sensor noise and JPEG compression (issue #23, item 8).
+motion blur, flicker, sensor noise and JPEG compression (issue #23, item 8), at a level of
+:data:`DEGRADATIONS`: ``real`` (the default: a low-light webcam, which puts the detector's white
+noise inside the range measured on real clips) or ``mild`` (a well-lit camera).
 
-``python -m face_filter.detector.astronaut --out FILE.npz [--frames N]`` writes the
-:class:`~face_filter.detector.mesh.Detections` of the sequence (tracking mode, as ``face-filter
-detect`` runs) plus ``truth_px`` (T, 478, 2), ``affine`` (T, 2, 3), ``in_view`` (T,) (every
-point of the truth at least 2 px inside the image) and ``reference_points`` (478, 3).
+``python -m face_filter.detector.astronaut --out FILE.npz [--frames N] [--degrade [LEVEL]]``
+writes the :class:`~face_filter.detector.mesh.Detections` of the sequence (tracking mode, as
+``face-filter detect`` runs) plus ``truth_px`` (T, 478, 2), ``affine`` (T, 2, 3), ``in_view``
+(T,) (every point of the truth at least 2 px inside the image) and ``reference_points``
+(478, 3).
 """
 
 from __future__ import annotations
