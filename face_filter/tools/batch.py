@@ -10,19 +10,16 @@ A corpus is a list of inputs; each input is an item itself or a folder searched 
 
 Folders that are not items are searched recursively (sorted, hidden entries and the ``--out``
 folder skipped); an item found is not searched further. Each item's outputs, exactly those of the
-single-input command, go to ``OUT/NAME``, NAME being the item's name without ``.mcap`` or a video
-suffix, made
-unique with ``-2``, ``-3``… in input order. An item writes into ``OUT/.NAME.partial-…`` and the
-folder is renamed into place when it is complete, so ``OUT/NAME`` holds a whole result or the
-previous one (replaced) or nothing.
+single-input command, go to ``OUT/NAME`` (the item's name without ``.mcap`` or a video suffix,
+made unique with ``-2``, ``-3``… in input order), written into ``OUT/.NAME.partial-…`` and renamed
+into place when complete: ``OUT/NAME`` holds a whole result, the previous one, or nothing.
 
 Items run one after the other (``workers = 1``, in this process), in ``workers`` spawned worker
 processes (``concurrent.futures.ProcessPoolExecutor`` with the ``spawn`` start method: no ROS or
 DDS state is forked), or on a Dask distributed cluster (``scheduler``: a scheduler address, or
 ``local`` for a ``LocalCluster`` of ``workers`` single-threaded processes on 127.0.0.1). Dask
-workers must have face_filter installed and see the inputs and OUT at the same paths (a shared
-file system). Items in one process run one at a time (pyplot is not thread-safe), so Dask workers
-should be started with one thread each (``dask worker ADDRESS --nthreads 1``).
+workers need face_filter installed and the inputs and OUT at the same paths (a shared file
+system), and one thread each (``dask worker ADDRESS --nthreads 1``): pyplot is not thread-safe.
 
 A failing item does not stop the others: it is reported in one line, and the batch's exit code is
 1. ``OUT/batch.json`` (written atomically at the end) lists per item its input, name, status
@@ -584,14 +581,9 @@ def run_batch_command(command: str, inputs: Sequence[Path], args) -> int:
         check_video_options(args, items)
     progress = Progress(command, len(items))
     try:
+        options = OPTIONS[command](args)
         result = run_batch(
-            command,
-            items,
-            args.out,
-            OPTIONS[command](args),
-            args.workers,
-            args.scheduler,
-            progress,
+            command, items, args.out, options, args.workers, args.scheduler, progress
         )
     finally:
         progress.close()
