@@ -37,6 +37,10 @@ def test_subprocess_node_tracks_hri_faces_under_a_prefix(ros_context, launch):
         "hri.frame_prefix:=filtered_",
         "-p",
         "camera.info_topic:=/camera/color/camera_info",
+        # the README's command, on synthetic faces with the database's 1 px noise: the paper's
+        # settings (hri.input alone picks real_faces, whose 8 px R carries MediaPipe's misfit)
+        "-p",
+        "profile:=paper",
     )
     detector = Detector(ros_context)
     info_pub = detector.create_publisher(type(camera_info()), "/camera/color/camera_info", 10)
