@@ -38,7 +38,6 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import PointCloud2
 from std_srvs.srv import Trigger
@@ -56,10 +55,10 @@ from face_filter.nodes.common import (
     FILTERED_SUBSCRIBERS_KEY,
     StartupError,
     create_draining_subscription,
-    declare_all,
     landmark_qos,
 )
 from face_filter.nodes.faces import FaceOutputs
+from face_filter.nodes.lifecycle import ManagedNode
 from face_filter.pipeline.parameters import SettingsError
 
 WARNING_THROTTLE_S = 5.0
@@ -120,41 +119,64 @@ class FaceTrack:
         return self.step.tracker
 
 
-class TrackingNode(Node):
-    """Base of the filter nodes (module docstring). Subclasses set ``STATUS_NAME`` and implement
-    :meth:`_settings`, :meth:`_new_step`, :meth:`_create_outputs`, :meth:`_publish`."""
+class TrackingNode(ManagedNode):
+    """Base of the filter nodes (module docstring), a managed node
+    (:mod:`face_filter.nodes.lifecycle`): configure builds the settings, the face model and the
+    first face's step; activate the publishers, the input subscription (or the topic discovery),
+    the timers and ``~/reset``; deactivate forgets the faces of the multi-face modes (their counts
+    stay in the totals; the one face of ``none`` keeps its step). Subclasses set ``STATUS_NAME``
+    and implement :meth:`_settings`, :meth:`_new_step`, :meth:`_create_outputs`,
+    :meth:`_publish`."""
 
     STATUS_NAME = "filter"
 
     def __init__(self, node_name: str, table, **node_kwargs) -> None:
-        super().__init__(node_name, **node_kwargs)
-        self.params = declare_all(self, table)
+        self.settings = None
+        self.single: FaceTrack | None = None
+        self.faces = None
+        super().__init__(node_name, table, **node_kwargs)
+        self.add_on_set_parameters_callback(self._validate_changes)
+        self.add_post_set_parameters_callback(self._apply_changes)
+
+    def _configure(self) -> None:
         self.settings = self._checked(lambda: self._settings(self.params))
         faces = self.settings.faces
         self.source = faces.source
         self._prepare()
-        first_step = self._checked(lambda: self._new_step(faces.face_id))
+        self.first_step = self._checked(lambda: self._new_step(faces.face_id))
         self.received = 0
         self.rejected = 0
         self.frame_mismatches = 0
         self.last_rejection = ""
-        self.window = DiagnosticWindow()
         node = self.settings.node
         self.qos = landmark_qos(node.qos_reliability, node.qos_depth)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.faces = FaceRegistry(self._new_face, faces.timeout_s, faces.max_faces)
         self.dropped_counts = TrackerCounts()
+
+    def _activate(self) -> None:
+        faces = self.settings.faces
+        node = self.settings.node
+        self.window = DiagnosticWindow()
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.face_subscriptions: dict[str, object] = {}
-        self.single: FaceTrack | None = None
         if self.source == "none":
-            self.single = FaceTrack(faces.face_id, first_step, self._create_outputs(faces.face_id))
+            self.single = FaceTrack(
+                faces.face_id, self.first_step, self._create_outputs(faces.face_id)
+            )
         self._subscribe_inputs()
         if self.source != "none":
             self.create_timer(min(faces.timeout_s / 4, 0.25), self._expire_faces)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(node.diagnostics_period_s, self._publish_diagnostics)
-        self.add_on_set_parameters_callback(self._validate_changes)
-        self.add_post_set_parameters_callback(self._apply_changes)
+
+    def _deactivate(self) -> None:
+        for face_id in list(self.faces.entries):
+            self._add_dropped_counts(self.faces.remove(face_id))
+        self.single = None
+        self.face_subscriptions = {}
+
+    def _cleanup(self) -> None:
+        self.settings = self.first_step = self.faces = None
 
     def _subscribe_inputs(self) -> None:
         """The input subscription (``none``, ``frame_id``) or the topic discovery
@@ -221,7 +243,10 @@ class TrackingNode(Node):
         return None if self.single is None else self.single.outputs.landmarks
 
     def _validate_changes(self, params: list[Parameter]) -> SetParametersResult:
-        """on_set callback: accept a change only if the resulting settings are valid."""
+        """on_set callback: accept a change only if the resulting settings are valid (while
+        unconfigured, rclpy's descriptor checks only: configure reads the values)."""
+        if self.settings is None:
+            return SetParametersResult(successful=True)
         try:
             self.settings.changed({p.name: p.value for p in params})
         except SettingsError as err:
@@ -230,6 +255,8 @@ class TrackingNode(Node):
 
     def _apply_changes(self, params: list[Parameter]) -> None:
         """post_set callback: the new settings into every face's step (and new faces')."""
+        if self.settings is None:
+            return
         changes = {p.name: p.value for p in params}
         self.settings = self.settings.changed(changes)
         self.params.update(changes)
@@ -250,7 +277,9 @@ class TrackingNode(Node):
         return FaceTrack(face_id, self._new_step(face_id), self._create_outputs(face_id))
 
     def _face_tracks(self) -> list[FaceTrack]:
-        return [self.single] if self.single is not None else list(self.faces.entries.values())
+        if self.single is not None:
+            return [self.single]
+        return [] if self.faces is None else list(self.faces.entries.values())
 
     def _expire_faces(self) -> None:
         """Drop the faces not heard from for ``face_timeout_s`` (their counts stay in the
@@ -262,10 +291,14 @@ class TrackingNode(Node):
 
     def _retire(self, face_id: str, face: FaceTrack, why: str) -> None:
         """A face the registry let go: its counts into the totals, its publishers destroyed."""
-        for name, value in vars(face.tracker.counts).items():
-            setattr(self.dropped_counts, name, getattr(self.dropped_counts, name) + value)
+        self._add_dropped_counts(face)
         face.outputs.destroy(self)
         self.get_logger().info(f"face {face_id!r} dropped {why}")
+
+    def _add_dropped_counts(self, face: FaceTrack) -> None:
+        """A face's counts into the totals of the dropped faces."""
+        for name, value in vars(face.tracker.counts).items():
+            setattr(self.dropped_counts, name, getattr(self.dropped_counts, name) + value)
 
     def _discover_faces(self) -> None:
         """namespace mode: subscribe to new ``<faces_namespace>/<id>/<input>`` topics, unsubscribe

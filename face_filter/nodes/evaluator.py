@@ -33,7 +33,6 @@ from pathlib import Path
 from typing import IO, Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.matching import Match, StampMatcher, mse_statistics
@@ -46,11 +45,11 @@ from face_filter.nodes.common import (
     ParamSpec,
     StartupError,
     create_draining_subscription,
-    declare_all,
     landmark_qos,
     qos_specs,
     run_node,
 )
+from face_filter.nodes.lifecycle import ManagedNode
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 MSE_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
@@ -91,12 +90,18 @@ EVALUATOR_SPECS = (
 )
 
 
-class EvaluatorNode(Node):
-    """Records and scores landmark topics (module docstring)."""
+class EvaluatorNode(ManagedNode):
+    """Records and scores landmark topics (module docstring). Managed
+    (:mod:`face_filter.nodes.lifecycle`): configure checks the parameters and opens the bag and
+    mse.csv, activate subscribes and publishes, deactivate pauses the recording, cleanup (and
+    shutdown) writes summary.json and closes the outputs."""
 
     def __init__(self, node_name: str = "evaluator_node", **node_kwargs) -> None:
-        super().__init__(node_name, **node_kwargs)
-        self.params = declare_all(self, EVALUATOR_SPECS)
+        self._closed = True
+        super().__init__(node_name, EVALUATOR_SPECS, **node_kwargs)
+
+    def _configure(self) -> None:
+        """Check the topics and ``output_dir``; open the bag and mse.csv."""
         self.truth_topic = self.resolve_topic_name(TRUTH_TOPIC)
         self.scored_topics = self._scored_topics()
         self.out_dir = self._output_dir()  # last: a refused start-up leaves no folder behind
@@ -111,13 +116,17 @@ class EvaluatorNode(Node):
         self.bag = Rosbag2Writer(self.out_dir / "bag", flush_period_s=FLUSH_PERIOD_S)
         self.csv: IO[str] = (self.out_dir / "mse.csv").open("w")
         self.csv.write(CSV_HEADER)
-        qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
-        self.mse_pub = self.create_publisher(DiagnosticArray, MSE_TOPIC, qos)
         self.bag.add_topic(
-            self.mse_pub.topic_name, MSE_TYPE, offered_qos_profiles=self._qos_yaml()
+            self.resolve_topic_name(MSE_TOPIC), MSE_TYPE, offered_qos_profiles=self._qos_yaml()
         )
         for topic in (self.truth_topic, *self.scored_topics):
             self.bag.add_topic(topic, CLOUD_TYPE, offered_qos_profiles=self._qos_yaml())
+
+    def _activate(self) -> None:
+        """evaluation/mse, the subscriptions, the CSV's flush timer."""
+        qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
+        self.mse_pub = self.create_publisher(DiagnosticArray, MSE_TOPIC, qos)
+        for topic in (self.truth_topic, *self.scored_topics):
             # draining: at 1 kHz × 3 topics the executor's per-message cost alone would saturate
             # the node
             create_draining_subscription(
@@ -128,6 +137,9 @@ class EvaluatorNode(Node):
             f"scoring {', '.join(self.scored_topics)} against {self.truth_topic}; "
             f"writing {self.out_dir}"
         )
+
+    def _cleanup(self) -> None:
+        self.close()
 
     # -- set-up -----------------------------------------------------------------------------------
     def _output_dir(self) -> Path:
@@ -270,11 +282,6 @@ class EvaluatorNode(Node):
         (self.out_dir / "summary.json").write_text(json.dumps(self.summary(), indent=2) + "\n")
         self.csv.close()
         self.bag.close()
-
-    def destroy_node(self) -> None:
-        """Close the outputs, then destroy the node."""
-        self.close()
-        super().destroy_node()
 
 
 def stop_on_sigint_as_on_sigterm() -> None:

@@ -61,8 +61,11 @@ class FilterNode(TrackingNode):
         self, preset_type: str | None = None, node_name: str = "filter_node", **node_kwargs
     ) -> None:
         self.preset_type = preset_type
+        super().__init__(node_name, landmark_params(preset_type), **node_kwargs)
+
+    def _read_params(self) -> dict:
         try:
-            super().__init__(node_name, landmark_params(preset_type), **node_kwargs)
+            return super()._read_params()
         except StartupError:
             model = getattr(self, "_parameter_overrides", {}).get("model")
             if model is not None and model.value in POSE_MODEL_NAMES:
@@ -72,6 +75,9 @@ class FilterNode(TrackingNode):
                     f"-p model:={model.value})"
                 ) from None
             raise
+
+    def _configure(self) -> None:
+        super()._configure()
         kind = self.settings.filter_type
         details = (
             ""
@@ -79,7 +85,9 @@ class FilterNode(TrackingNode):
             else f" / {self.settings.model} / {self.settings.implementation}"
         )
         wrapped = (
-            " + gating/Huber/adaptive" if isinstance(self.tracker_filter, RobustFilter) else ""
+            " + gating/Huber/adaptive"
+            if isinstance(self.first_step.tracker.filter, RobustFilter)
+            else ""
         )
         self.get_logger().info(
             f"{kind}{details}{wrapped} filter on {self.settings.n_landmarks} landmarks, "

@@ -77,12 +77,15 @@ class HeadPoseNode(TrackingNode):
         self.tracked_pub = None
         self._tracked_sent: list[str] | None = None
         super().__init__(node_name, head_pose_params(), **node_kwargs)
+
+    def _activate(self) -> None:
+        """The base's entities, then /tf, ``camera_info``, ``<faces_namespace>/tracked``."""
+        super()._activate()
         self.tf = tf_broadcaster(self, self.settings.faces.broadcast_tf)
         s = self.settings
         if s.model == "rigid_head_2d":
             self.create_subscription(CameraInfo, "camera_info", self._on_camera_info, 10)
         if s.hri.publish_tracked:
-            self._require_hri_msgs("hri.publish_tracked")
             self.tracked_pub = self.create_publisher(IdsList, tracked_topic(s.faces.namespace), 10)
             self.create_timer(min(s.faces.timeout_s / 4, 0.25), self._publish_tracked)
         self.get_logger().info(
@@ -108,6 +111,8 @@ class HeadPoseNode(TrackingNode):
         if self.settings.hri.input:
             self._require_hri_msgs("hri.input")
             self.source = "hri"
+        if self.settings.hri.publish_tracked:
+            self._require_hri_msgs("hri.publish_tracked")
 
     @staticmethod
     def _require_hri_msgs(parameter: str) -> None:
@@ -202,6 +207,11 @@ class HeadPoseNode(TrackingNode):
         msg.header.stamp = self.get_clock().now().to_msg()
         self.tracked_pub.publish(msg)
         self._tracked_sent = ids
+
+    def _deactivate(self) -> None:
+        super()._deactivate()
+        self.landmark_subscriptions = {}
+        self.tracked_pub = self.tf = self._tracked_sent = None
 
     def _retire(self, face_id: str, face: FaceTrack, why: str) -> None:
         super()._retire(face_id, face, why)

@@ -36,8 +36,6 @@ from pathlib import Path
 
 import numpy as np
 from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.task import Future
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.pose_models import project
@@ -49,11 +47,11 @@ from face_filter.io.pointcloud import landmarks_to_cloud, pixels_to_cloud
 from face_filter.nodes.common import (
     ParamSpec,
     StartupError,
-    declare_all,
     landmark_qos,
     qos_specs,
     run_node,
 )
+from face_filter.nodes.lifecycle import ManagedNode
 
 # Fast DDS answers wait_for_all_acked only after its next heartbeat, every 3 s by default; this
 # profile makes the publisher's writers heartbeat every 1 ms while data is unacknowledged, so
@@ -183,14 +181,22 @@ PUBLISHER_SPECS = (
 )
 
 
-class PublisherNode(Node):
+class PublisherNode(ManagedNode):
     """Plays a sequence on a worker thread; ``done`` resolves to the exit code (module
-    docstring)."""
+    docstring). Managed (:mod:`face_filter.nodes.lifecycle`): configure loads the sequence,
+    activate creates the publishers and starts a playback from the first frame, deactivate stops
+    it."""
 
     def __init__(self, node_name: str = "publisher_node", **node_kwargs) -> None:
-        super().__init__(node_name, **node_kwargs)
-        self.params = declare_all(self, PUBLISHER_SPECS)
+        self._stop = threading.Event()
+        self._worker: threading.Thread | None = None
+        super().__init__(node_name, PUBLISHER_SPECS, **node_kwargs)
+
+    def _configure(self) -> None:
         self.truth_m, self.truth_px = self._load_truth()
+
+    def _activate(self) -> None:
+        """The publishers, and a playback from the first frame on a worker thread."""
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
         self.truth_pub = self.create_publisher(PointCloud2, "landmarks/ground_truth", qos)
         self.measured_pub = self.create_publisher(PointCloud2, "landmarks/measured", qos)
@@ -200,10 +206,17 @@ class PublisherNode(Node):
             else None
         )
         self.frames_published = 0
-        self.done = Future()
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._play, name="playback", daemon=True)
         self._worker.start()
+
+    def _deactivate(self) -> None:
+        """Stop the playback thread (before the base destroys the publishers)."""
+        self._stop.set()
+        self._worker.join(timeout=FINAL_ACK_TIMEOUT_S)
+
+    def _cleanup(self) -> None:
+        self.truth_m = self.truth_px = None
 
     def _load_truth(self) -> tuple[np.ndarray, np.ndarray | None]:
         """Ground truth (T, 54, 3) m of the chosen sequence and, with ``publish_2d``, its
@@ -224,12 +237,6 @@ class PublisherNode(Node):
         if camera is None:
             return truth, None
         return truth, project(truth, camera.focal_length, camera.principal_point)
-
-    def destroy_node(self) -> None:
-        """Stop the playback thread, then destroy the node."""
-        self._stop.set()
-        self._worker.join(timeout=FINAL_ACK_TIMEOUT_S)
-        super().destroy_node()
 
     # -- playback (worker thread) -----------------------------------------------------------------
     def _play(self) -> None:
