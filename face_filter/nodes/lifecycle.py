@@ -37,7 +37,11 @@ import traceback
 from collections.abc import Callable, Iterable
 from typing import Any
 
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterUninitializedException,
+)
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.task import Future
 
@@ -94,7 +98,10 @@ def read_specs(node: LifecycleNode, specs: Iterable[Param], refused: dict[str, s
     for spec in specs:
         if spec.name in refused:
             raise StartupError(refused[spec.name])
-        value = node.get_parameter(spec.name).value
+        try:
+            value = node.get_parameter(spec.name).value
+        except ParameterUninitializedException:  # `-p name:=[]`: a value without a type
+            value = node.get_parameter_or(spec.name).value
         try:
             spec.check(value)
         except SettingsError as err:
@@ -163,7 +170,7 @@ class ManagedNode(LifecycleNode):
             self._configure()
             self.configured = True
 
-        return self._transition(configure, undo=self._release)
+        return self._transition(configure, undo=self._release_all)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         def activate() -> None:
@@ -171,29 +178,29 @@ class ManagedNode(LifecycleNode):
             self.active = True
             self._activate()
 
-        return self._transition(activate, undo=self._stop)
+        return self._transition(activate, undo=self._deactivate_all)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition(self._stop)
+        return self._transition(self._deactivate_all)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition(self._release)
+        return self._transition(self._release_all)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        result = self._transition(self._release)
+        result = self._transition(self._release_all)
         if not self.done.done():
             self.done.set_result(0)
         return result
 
     def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        self._release()
+        self._release_all()
         return SUCCESS
 
     def destroy_node(self) -> None:
         """Deactivate and clean up as due (not through the state machine: at SIGINT the context
         is already shut down), then destroy the node."""
         try:
-            self._release()
+            self._release_all()
         finally:
             super().destroy_node()
 
@@ -220,7 +227,7 @@ class ManagedNode(LifecycleNode):
             undo()
         return result
 
-    def _stop(self) -> None:
+    def _deactivate_all(self) -> None:
         """Deactivate: the hook, then destroy the entities created since activation."""
         if not self.active:
             return
@@ -233,9 +240,9 @@ class ManagedNode(LifecycleNode):
                     if id(entity) not in self._before_activation:
                         getattr(self, destroy)(entity)
 
-    def _release(self) -> None:
+    def _release_all(self) -> None:
         """Deactivate if active, clean up if configured."""
-        self._stop()
+        self._deactivate_all()
         if self.configured:
             self.configured = False
             self._cleanup()
