@@ -12,7 +12,6 @@ from face_filter.cli_args import (
     USAGE_ERROR,
     ArgumentParser,
     output_failure,
-    parse_range,  # noqa: F401 (bench/ scripts import it from here)
 )
 from face_filter.data import command as dataset_command
 from face_filter.detector import command as detect_command
