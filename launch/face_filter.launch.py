@@ -19,6 +19,11 @@ head_pose_ukf broadcasts /tf); with ``rigid_head_2d`` the publisher also emits
 ``landmarks/measured_2d`` and waits for the two filters there. The per-instance values go in a
 generated parameter file keyed by node name, after ``params_file``: rcl prefers a node-name entry
 to a ``/**`` one, so a dict (``/**``) could not override the file's node sections.
+
+Every node is a managed node (docs/DESIGN.md › Lifecycle) started with ``autostart`` false as a
+launch_ros ``LifecycleNode``: the launch configures each one as it starts and activates it once it
+is inactive (:func:`_managed`), so a node whose parameters are refused stays unconfigured, says
+why in one line, and can be configured again from ``ros2 lifecycle set``.
 """
 
 import os
@@ -26,9 +31,13 @@ import tempfile
 
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
+from launch_ros.actions import LifecycleNode
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
 
 from launch import LaunchDescription
 
@@ -81,8 +90,33 @@ def _node_params_file(entries: dict[str, dict]) -> str:
     return handle.name
 
 
-def _nodes(context) -> list[Node]:
-    """The four nodes, with the ``model`` argument applied (module docstring)."""
+def _managed(**node) -> list:
+    """A ``LifecycleNode`` with ``autostart`` false, the event that configures it at launch, and
+    the handler that activates it when that configure has made it inactive."""
+    parameters = [*node.pop("parameters"), {"autostart": False}]
+    action = LifecycleNode(namespace="", parameters=parameters, **node)
+
+    def change(transition: int) -> EmitEvent:
+        return EmitEvent(
+            event=ChangeState(
+                lifecycle_node_matcher=matches_action(action), transition_id=transition
+            )
+        )
+
+    activate = RegisterEventHandler(
+        OnStateTransition(
+            target_lifecycle_node=action,
+            start_state="configuring",
+            goal_state="inactive",
+            entities=[change(Transition.TRANSITION_ACTIVATE)],
+        )
+    )
+    return [action, activate, change(Transition.TRANSITION_CONFIGURE)]
+
+
+def _nodes(context) -> list:
+    """The four nodes and their lifecycle actions, with the ``model`` argument applied (module
+    docstring)."""
     params_file = LaunchConfiguration("params_file")
     output_dir = LaunchConfiguration("output_dir")
     rate_scale = LaunchConfiguration("rate_scale")
@@ -113,7 +147,7 @@ def _nodes(context) -> list[Node]:
             }
         )
         filters = [
-            Node(
+            _managed(
                 package=PACKAGE,
                 executable="head_pose_node",
                 name=f"head_pose_{kind}",
@@ -132,7 +166,7 @@ def _nodes(context) -> list[Node]:
             {name: {"model": model} for name in ("ekf_node", "ukf_node")} if model else {}
         )
         filters = [
-            Node(
+            _managed(
                 package=PACKAGE,
                 executable=f"{kind}_node",
                 name=f"{kind}_node",
@@ -143,7 +177,7 @@ def _nodes(context) -> list[Node]:
             for kind in ("ekf", "ukf")
         ]
     return [
-        Node(
+        *_managed(
             package=PACKAGE,
             executable="evaluator_node",
             name="evaluator_node",
@@ -154,8 +188,8 @@ def _nodes(context) -> list[Node]:
                 {"output_dir": output_dir},
             ],
         ),
-        *filters,
-        Node(
+        *(action for actions in filters for action in actions),
+        *_managed(
             package=PACKAGE,
             executable="publisher_node",
             name="publisher_node",

@@ -112,13 +112,14 @@ def read_specs(node: LifecycleNode, specs: Iterable[Param], refused: dict[str, s
 
 class ManagedNode(LifecycleNode):
     """A lifecycle node whose subclass supplies :meth:`_configure`, :meth:`_activate`,
-    :meth:`_deactivate` and :meth:`_cleanup` (module docstring). ``params`` holds the values
-    read at the last configure; ``done`` (an ``rclpy.task.Future``) resolves to the process's
+    :meth:`_deactivate` and :meth:`_cleanup` (module docstring). ``params`` holds the values of
+    ``specs`` (the node's own table; ``autostart`` is the base's, read at construction: a bad
+    value is a StartupError there) read at the last configure; ``done`` (an ``rclpy.task.Future``) resolves to the process's
     exit code: 0 at shutdown, or whatever the node sets when its job is over."""
 
     def __init__(self, node_name: str, specs: Iterable[Param], **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
-        self.specs = (*specs, AUTOSTART)
+        self.specs = tuple(specs)
         self.params: dict[str, Any] = {}
         self.done = Future()
         self.configured = False
@@ -126,9 +127,9 @@ class ManagedNode(LifecycleNode):
         self.transition_error: BaseException | None = None
         self._starting = False
         self._before_activation: set[int] = set()
-        self._refused = declare_specs(self, self.specs)
+        self._refused = declare_specs(self, (*self.specs, AUTOSTART))
         self.add_post_set_parameters_callback(self._forget_refused)
-        if self.get_parameter(AUTOSTART.name).value:
+        if read_specs(self, (AUTOSTART,), self._refused)[AUTOSTART.name]:
             self.start()
 
     # -- the hooks (subclasses) ---------------------------------------------------------------

@@ -35,7 +35,7 @@ import argparse
 import re
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +46,7 @@ from face_filter.nodes.common import FILTERED_SUBSCRIBERS_KEY
 from face_filter.nodes.evaluator import EVALUATOR_SPECS, MSE_TOPIC, TRUTH_TOPIC
 from face_filter.nodes.faces import output_names
 from face_filter.nodes.landmark_detector_node import DETECTOR_SPECS
+from face_filter.nodes.lifecycle import AUTOSTART
 from face_filter.nodes.publisher import PUBLISHER_SPECS
 from face_filter.pipeline.head_pose import INPUT_TOPICS, head_pose_params
 from face_filter.pipeline.landmarks import ESTIMATE_FIELDS, INPUT_TOPIC, landmark_params
@@ -263,12 +264,31 @@ def node_apis() -> dict[str, NodeApi]:
         tables={"landmark_detector_node": DETECTOR_SPECS},
     )
     return {
-        "filter_node": filters,
-        "head_pose_node": pose,
-        "publisher_node": publisher,
-        "evaluator_node": evaluator,
+        "filter_node": managed(filters),
+        "head_pose_node": managed(pose),
+        "publisher_node": managed(publisher),
+        "evaluator_node": managed(evaluator),
         "landmark_detector_node": detector,
     }
+
+
+def managed(api: NodeApi) -> NodeApi:
+    """``api`` of a managed node (:mod:`face_filter.nodes.lifecycle`): with the lifecycle
+    services and the ``autostart`` row."""
+    services = (
+        Topic(
+            "~/change_state",
+            "lifecycle_msgs/ChangeState",
+            "lifecycle transition: configure, activate, deactivate, cleanup, shutdown "
+            "(docs/DESIGN.md › Lifecycle)",
+        ),
+        Topic("~/get_state", "lifecycle_msgs/GetState", "the current lifecycle state"),
+    )
+    return replace(
+        api,
+        services=(*api.services, *services),
+        tables={name: (*rows, AUTOSTART) for name, rows in api.tables.items()},
+    )
 
 
 def _escape(text: str) -> str:
