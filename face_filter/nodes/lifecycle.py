@@ -113,9 +113,10 @@ def read_specs(node: LifecycleNode, specs: Iterable[Param], refused: dict[str, s
 class ManagedNode(LifecycleNode):
     """A lifecycle node whose subclass supplies :meth:`_configure`, :meth:`_activate`,
     :meth:`_deactivate` and :meth:`_cleanup` (module docstring). ``params`` holds the values of
-    ``specs`` (the node's own table; ``autostart`` is the base's, read at construction: a bad
-    value is a StartupError there) read at the last configure; ``done`` (an ``rclpy.task.Future``) resolves to the process's
-    exit code: 0 at shutdown, or whatever the node sets when its job is over."""
+    ``specs`` (the node's own table) read at the last configure; ``autostart`` is the base's,
+    read at construction (a bad value is a StartupError there). ``done`` (an
+    ``rclpy.task.Future``) resolves to the process's exit code: 0 at shutdown, or whatever the
+    node sets when its job is over."""
 
     def __init__(self, node_name: str, specs: Iterable[Param], **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
