@@ -52,8 +52,6 @@ from pathlib import Path
 
 import numpy as np
 from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from face_filter.core.layouts import LAYOUTS
@@ -82,11 +80,11 @@ from face_filter.io.pointcloud_cdr import pointcloud2_cdr
 from face_filter.nodes.common import (
     ParamSpec,
     StartupError,
-    declare_all,
     landmark_qos,
     qos_specs,
     run_node,
 )
+from face_filter.nodes.lifecycle import ManagedNode
 
 try:  # hri_msgs comes with a ROS4HRI install, not from PyPI
     from hri_msgs.msg import IdsList
@@ -221,12 +219,18 @@ class _FacePublishers:
     flat: object
 
 
-class LandmarkDetectorNode(Node):
-    """The node of the module docstring; ``done`` resolves to the exit code."""
+class LandmarkDetectorNode(ManagedNode):
+    """The node of the module docstring; ``done`` resolves to the exit code. Managed
+    (:mod:`face_filter.nodes.lifecycle`): configure checks the parameters and files, activate
+    creates the publishers and subscriptions and starts the child, deactivate stops it."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
-        self.values = values = declare_all(self, DETECTOR_SPECS)
+        self._child: subprocess.Popen | None = None
+        self._reader: threading.Thread | None = None
+        super().__init__(node_name, DETECTOR_SPECS, **kwargs)
+
+    def _configure(self) -> None:
+        self.values = values = self.params
         self.source = _check_source(values["source"])
         self._camera = self.source.startswith("camera:")
         self.python = _check_python(values["detector_python"])
@@ -238,7 +242,6 @@ class LandmarkDetectorNode(Node):
         self.associator = FaceAssociator(values["gate"], values["max_missed"])
         self.counts = {"frames": 0, "failed_frames": 0, "bad_images": 0, "dropped_images": 0}
         self.restarts = 0
-        self.done = Future()
         self._intrinsics: dict[tuple[int, int], object] = {}
         self._faces: dict[str, _FacePublishers] = {}
         self._waited: set[int] = set()
@@ -249,6 +252,9 @@ class LandmarkDetectorNode(Node):
         self._reader: threading.Thread | None = None
         self._stderr_tail: deque[str] = deque(maxlen=1)
         self._base_ns: int | None = None
+
+    def _activate(self) -> None:
+        values = self.values
         self._stopping = False
         self.camera_info_pub = self.create_publisher(
             CameraInfo, values["camera_info_topic"], self.qos
@@ -384,13 +390,14 @@ class LandmarkDetectorNode(Node):
             child.kill()
             child.wait()
 
-    def destroy_node(self) -> None:
+    def _deactivate(self) -> None:
         """Stop the child, then wait for its reader thread (it ends at the child's end of stream
         and its stderr reader's join), so that it never triggers a destroyed guard condition."""
         self.stop_child()
         if self._reader is not None:
             self._reader.join(2 * CHILD_STOP_S)
-        super().destroy_node()
+        self._faces = {}
+        self.associator.reset()
 
     # -- images in (topic source) ----------------------------------------------------------
     def _on_image(self, msg: Image) -> None:

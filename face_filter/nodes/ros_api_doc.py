@@ -268,7 +268,7 @@ def node_apis() -> dict[str, NodeApi]:
         "head_pose_node": managed(pose),
         "publisher_node": managed(publisher),
         "evaluator_node": managed(evaluator),
-        "landmark_detector_node": detector,
+        "landmark_detector_node": managed(detector),
     }
 
 
