@@ -269,3 +269,37 @@ def test_autostart_true_is_active_at_once(ros_context):
     state_id, label = node._state_machine.current_state
     assert (state_id, label) == (State.PRIMARY_STATE_ACTIVE, "active")
     assert node.estimate_pub is not None
+
+
+def test_landmark_detector_node_starts_its_child_only_while_active(ros_context, tmp_path):
+    from face_filter.nodes.landmark_detector_node import LandmarkDetectorNode
+
+    video = tmp_path / "clip.mp4"
+    video.write_bytes(b"not read")  # the stand-in child never opens it
+    child = tmp_path / "python"
+    child.write_text("#!/bin/sh\nexec sleep 60\n")
+    child.chmod(0o755)
+    managed = Managed(
+        ros_context,
+        LandmarkDetectorNode,
+        "landmark_detector_node",
+        source=str(video),
+        detector_python=str(child),
+    )
+    outputs = ("/camera/camera_info", "/diagnostics")
+    _configure_to_inactive(managed, outputs, ())
+    assert managed.node._child is None
+    assert managed.transition(Transition.TRANSITION_ACTIVATE)
+    first = managed.node._child
+    assert first is not None and first.poll() is None
+    spin_until(
+        managed.executor,
+        lambda: managed.client.count_publishers("/camera/camera_info") == 1,
+        what="the camera_info publisher",
+    )
+    assert managed.transition(Transition.TRANSITION_DEACTIVATE)
+    assert first.poll() is not None  # stopped, not left running
+    assert managed.transition(Transition.TRANSITION_ACTIVATE)  # a new child
+    assert managed.node._child is not first and managed.node._child.poll() is None
+    assert managed.transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
+    assert managed.state() == "finalized" and managed.node._child.poll() is not None
