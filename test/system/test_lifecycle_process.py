@@ -5,6 +5,7 @@ right lets configure pass, and the shutdown transition ends the process with cod
 
 from __future__ import annotations
 
+import pytest
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
@@ -13,8 +14,16 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_env import ros_args, spin_until
 
+from face_filter.nodes.common import EXECUTOR_ENV, EXECUTORS
 
-def test_ukf_node_configured_activated_and_shut_down_over_its_services(ros_context, launch):
+
+@pytest.mark.parametrize("executor_name", EXECUTORS)
+def test_ukf_node_configured_activated_and_shut_down_over_its_services(
+    ros_env, ros_context, launch, executor_name
+):
+    """Under either executor (``FACE_FILTER_EXECUTOR``): the hooks create and destroy entities
+    from inside the ChangeState service's callback."""
+    ros_env[EXECUTOR_ENV] = executor_name
     proc = launch("ukf_node", *ros_args(autostart=False, measurement_noise_std=-1.0))
     client = Node("lifecycle_driver", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -57,6 +66,14 @@ def test_ukf_node_configured_activated_and_shut_down_over_its_services(ros_conte
         10.0,
         what="the activated ukf_node's output on the graph",
     )
+    assert transition(Transition.TRANSITION_DEACTIVATE)
+    spin_until(
+        executor,
+        lambda: client.count_publishers("/landmarks/filtered") == 0,
+        10.0,
+        what="the deactivated ukf_node's output to leave the graph",
+    )
+    assert transition(Transition.TRANSITION_ACTIVATE)
     assert transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
     assert proc.wait(timeout_s=20) == 0
     errors = [line for line in proc.stderr().splitlines() if "ERROR" in line]
