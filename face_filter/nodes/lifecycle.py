@@ -33,8 +33,8 @@ is already shut down, so the state machine is left alone), then destroys the nod
 
 from __future__ import annotations
 
-import traceback
 from collections.abc import Callable, Iterable
+from traceback import format_exception
 from typing import Any
 
 from rclpy.exceptions import (
@@ -223,7 +223,8 @@ class ManagedNode(LifecycleNode):
             self.transition_error = err
             result = ERROR
         if not self._starting:
-            text = one_line(self.transition_error) if result == FAILURE else traceback.format_exc()
+            error = self.transition_error
+            text = one_line(error) if result == FAILURE else "".join(format_exception(error))
             self.get_logger().error(text)
         if undo is not None:
             undo()

@@ -213,7 +213,8 @@ class PublisherNode(ManagedNode):
     def _deactivate(self) -> None:
         """Stop the playback thread (before the base destroys the publishers)."""
         self._stop.set()
-        self._worker.join(timeout=FINAL_ACK_TIMEOUT_S)
+        if self._worker is not None:
+            self._worker.join(timeout=FINAL_ACK_TIMEOUT_S)
 
     def _cleanup(self) -> None:
         self.truth_m = self.truth_px = None

@@ -20,6 +20,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_env import spin_until
@@ -32,6 +33,7 @@ from face_filter.nodes.common import landmark_qos
 from face_filter.nodes.evaluator import EvaluatorNode
 from face_filter.nodes.filter_node import FilterNode
 from face_filter.nodes.head_pose_node import HeadPoseNode
+from face_filter.nodes.lifecycle import ManagedNode
 
 T0_NS = 1_700_000_000_000_000_000
 FRAME_NS = 33_333_333
@@ -303,3 +305,37 @@ def test_landmark_detector_node_starts_its_child_only_while_active(ros_context, 
     assert managed.node._child is not first and managed.node._child.poll() is None
     assert managed.transition(Transition.TRANSITION_ACTIVE_SHUTDOWN)
     assert managed.state() == "finalized" and managed.node._child.poll() is not None
+
+
+class Broken(ManagedNode):
+    """A managed node whose activate fails with a bug (not a StartupError)."""
+
+    def __init__(self, **kwargs) -> None:
+        self.calls: list[str] = []
+        super().__init__("broken_node", (), **kwargs)
+
+    def _configure(self) -> None:
+        self.calls.append("configure")
+
+    def _activate(self) -> None:
+        self.create_publisher(PointCloud2, "broken/out", 1)
+        raise ZeroDivisionError("a bug in activate")
+
+    def _cleanup(self) -> None:
+        self.calls.append("cleanup")
+
+
+def test_an_exception_in_a_hook_is_an_error_that_releases_everything(ros_context):
+    node = Broken(context=ros_context, parameter_overrides=[Parameter("autostart", value=False)])
+    assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+    assert node.trigger_activate() == TransitionCallbackReturn.ERROR
+    # rclpy's on_error: released, back to unconfigured
+    assert node._state_machine.current_state[1] == "unconfigured"
+    assert node.calls == ["configure", "cleanup"]
+    assert not [p for p in node.publishers if p.topic_name == "/broken/out"]
+    assert isinstance(node.transition_error, ZeroDivisionError)
+
+
+def test_with_autostart_the_hook_s_exception_reaches_the_caller(ros_context):
+    with pytest.raises(ZeroDivisionError, match="a bug in activate"):
+        Broken(context=ros_context)
