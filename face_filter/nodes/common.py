@@ -18,7 +18,11 @@ from typing import Any, NoReturn
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterUninitializedException,
+)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -90,23 +94,49 @@ def landmark_qos(reliability: str, depth: int) -> QoSProfile:
 
 def declare_all(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:
     """Declare every spec on ``node`` and return ``{name: value}``; StartupError on a bad value
-    (:meth:`~face_filter.pipeline.parameters.Param.check`, which names the parameter).
+    (:meth:`~face_filter.pipeline.parameters.Param.check`, which names the parameter): a plain
+    node's start-up (:func:`declare_params` then :func:`read_params`; the managed nodes do the
+    second in *configure*, :mod:`face_filter.nodes.lifecycle`)."""
+    specs = tuple(specs)
+    return read_params(node, specs, declare_params(node, specs))
+
+
+def declare_params(node: Node, specs: Iterable[ParamSpec]) -> dict[str, str]:
+    """Declare every spec on ``node``; returns ``{name: error line}`` for the overrides rclpy
+    refused (out of the descriptor's range, another type): those parameters are declared with
+    their default instead, and :func:`read_params` reports the line.
 
     An override the node does not declare (a misspelt name, or one meant for another node) is
     ignored by rclpy; the node logs it in one warning line, as ``face-filter replay`` does."""
     specs = tuple(specs)
-    values = {}
+    refused = {}
     for spec in specs:
         try:
-            value = node.declare_parameter(spec.name, spec.default, descriptor(spec)).value
+            node.declare_parameter(spec.name, spec.default, descriptor(spec))
         except (InvalidParameterValueException, InvalidParameterTypeException) as err:
-            raise StartupError(f"{spec.error()} ({_one_line(err)})") from None
+            refused[spec.name] = f"{spec.error()} ({_one_line(err)})"
+            node.declare_parameter(spec.name, spec.default, descriptor(spec), ignore_override=True)
+    warn_undeclared(node, specs)
+    return refused
+
+
+def read_params(node: Node, specs: Iterable[ParamSpec], refused: dict[str, str]) -> dict:
+    """``{name: value}`` of the declared ``specs``, each checked against its row; StartupError
+    with the one line of the first bad one in table order (``refused``, from
+    :func:`declare_params`, where it names the row)."""
+    values = {}
+    for spec in specs:
+        if spec.name in refused:
+            raise StartupError(refused[spec.name])
+        try:
+            value = node.get_parameter(spec.name).value
+        except ParameterUninitializedException:  # `-p name:=[]`: a value without a type
+            value = node.get_parameter_or(spec.name).value
         try:
             spec.check(value)
         except SettingsError as err:
             raise StartupError(str(err)) from None
         values[spec.name] = value
-    warn_undeclared(node, specs)
     return values
 
 

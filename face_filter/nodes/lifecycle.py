@@ -37,16 +37,11 @@ from collections.abc import Callable, Iterable
 from traceback import format_exception
 from typing import Any
 
-from rclpy.exceptions import (
-    InvalidParameterTypeException,
-    InvalidParameterValueException,
-    ParameterUninitializedException,
-)
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.task import Future
 
-from face_filter.nodes.common import StartupError, descriptor, warn_undeclared
-from face_filter.pipeline.parameters import Param, SettingsError
+from face_filter.nodes.common import StartupError, _one_line, declare_params, read_params
+from face_filter.pipeline.parameters import Param
 
 AUTOSTART = Param(
     "autostart",
@@ -68,48 +63,6 @@ _ENTITY_KINDS = (
 )
 
 
-def one_line(err: BaseException) -> str:
-    """An exception's text on one line."""
-    return " ".join(str(err).split())
-
-
-def declare_specs(node: LifecycleNode, specs: Iterable[Param]) -> dict[str, str]:
-    """Declare every row of ``specs`` on ``node``; returns ``{name: error line}`` for the
-    overrides rclpy refused (out of the descriptor's range, another type): those parameters are
-    declared with their default instead, and configure reports the line (:func:`read_specs`).
-    Warns once about overrides the node does not declare (``common.warn_undeclared``)."""
-    specs = tuple(specs)
-    refused = {}
-    for spec in specs:
-        try:
-            node.declare_parameter(spec.name, spec.default, descriptor(spec))
-        except (InvalidParameterValueException, InvalidParameterTypeException) as err:
-            refused[spec.name] = f"{spec.error()} ({one_line(err)})"
-            node.declare_parameter(spec.name, spec.default, descriptor(spec), ignore_override=True)
-    warn_undeclared(node, specs)
-    return refused
-
-
-def read_specs(node: LifecycleNode, specs: Iterable[Param], refused: dict[str, str]) -> dict:
-    """``{name: value}`` of the declared ``specs``, each checked against its row; StartupError
-    with the one line of the first bad one, in table order (``refused`` from
-    :func:`declare_specs` first where it names the row)."""
-    values = {}
-    for spec in specs:
-        if spec.name in refused:
-            raise StartupError(refused[spec.name])
-        try:
-            value = node.get_parameter(spec.name).value
-        except ParameterUninitializedException:  # `-p name:=[]`: a value without a type
-            value = node.get_parameter_or(spec.name).value
-        try:
-            spec.check(value)
-        except SettingsError as err:
-            raise StartupError(str(err)) from None
-        values[spec.name] = value
-    return values
-
-
 class ManagedNode(LifecycleNode):
     """A lifecycle node whose subclass supplies :meth:`_configure`, :meth:`_activate`,
     :meth:`_deactivate` and :meth:`_cleanup` (module docstring). ``params`` holds the values of
@@ -128,9 +81,9 @@ class ManagedNode(LifecycleNode):
         self.transition_error: BaseException | None = None
         self._starting = False
         self._before_activation: set[int] = set()
-        self._refused = declare_specs(self, (*self.specs, AUTOSTART))
+        self._refused = declare_params(self, (*self.specs, AUTOSTART))
         self.add_post_set_parameters_callback(self._forget_refused)
-        if read_specs(self, (AUTOSTART,), self._refused)[AUTOSTART.name]:
+        if read_params(self, (AUTOSTART,), self._refused)[AUTOSTART.name]:
             self.start()
 
     # -- the hooks (subclasses) ---------------------------------------------------------------
@@ -148,8 +101,8 @@ class ManagedNode(LifecycleNode):
         """Release what :meth:`_configure` built."""
 
     def _read_params(self) -> dict[str, Any]:
-        """The parameters' values, checked (:func:`read_specs`)."""
-        return read_specs(self, self.specs, self._refused)
+        """The parameters' values, checked (:func:`~face_filter.nodes.common.read_params`)."""
+        return read_params(self, self.specs, self._refused)
 
     # -- autostart ----------------------------------------------------------------------------
     def start(self) -> None:
@@ -217,14 +170,14 @@ class ManagedNode(LifecycleNode):
             work()
             return SUCCESS
         except StartupError as err:
-            self.transition_error = StartupError(one_line(err))
+            self.transition_error = StartupError(_one_line(err))
             result = FAILURE
         except Exception as err:  # noqa: BLE001 — rclpy would swallow it without a word
             self.transition_error = err
             result = ERROR
         if not self._starting:
             error = self.transition_error
-            text = one_line(error) if result == FAILURE else "".join(format_exception(error))
+            text = _one_line(error) if result == FAILURE else "".join(format_exception(error))
             self.get_logger().error(text)
         if undo is not None:
             undo()
