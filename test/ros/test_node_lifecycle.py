@@ -339,3 +339,23 @@ def test_an_exception_in_a_hook_is_an_error_that_releases_everything(ros_context
 def test_with_autostart_the_hook_s_exception_reaches_the_caller(ros_context):
     with pytest.raises(ZeroDivisionError, match="a bug in activate"):
         Broken(context=ros_context)
+
+
+def test_publisher_node_plays_only_while_active(ros_context):
+    from face_filter.nodes.publisher import PublisherNode
+
+    managed = Managed(
+        ros_context, PublisherNode, "publisher_node", loop=True, wait_for_subscribers=1
+    )
+    outputs = ("/landmarks/ground_truth", "/landmarks/measured")
+    received: list[PointCloud2] = []
+    managed.client.create_subscription(
+        PointCloud2, "landmarks/ground_truth", received.append, landmark_qos("reliable", 100)
+    )
+    _configure_to_inactive(managed, outputs, ())
+    assert managed.transition(Transition.TRANSITION_ACTIVATE)
+    spin_until(managed.executor, lambda: len(received) >= 3, what="three played frames")
+    truth = ground_truth_m(open_database(), 1, 1)
+    np.testing.assert_allclose(cloud_to_points(received[0]), truth[0], atol=1e-7)  # float32
+
+    _deactivate_to_finalized(managed, outputs, (), lambda: None, received)
