@@ -349,9 +349,10 @@ def test_publisher_node_plays_only_while_active(ros_context):
     )
     outputs = ("/landmarks/ground_truth", "/landmarks/measured")
     received: list[PointCloud2] = []
-    managed.client.create_subscription(
-        PointCloud2, "landmarks/ground_truth", received.append, landmark_qos("reliable", 100)
-    )
+    qos = landmark_qos("reliable", 100)
+    managed.client.create_subscription(PointCloud2, "landmarks/ground_truth", received.append, qos)
+    # wait_for_subscribers counts every topic's readers
+    managed.client.create_subscription(PointCloud2, "landmarks/measured", lambda _: None, qos)
     _configure_to_inactive(managed, outputs, ())
     assert managed.transition(Transition.TRANSITION_ACTIVATE)
     spin_until(managed.executor, lambda: len(received) >= 3, what="three played frames")
