@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
@@ -21,6 +22,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import (
     InvalidParameterTypeException,
     InvalidParameterValueException,
+    ParameterNotDeclaredException,
     ParameterUninitializedException,
 )
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -30,7 +32,12 @@ from rclpy.subscription import Subscription
 
 from face_filter.pipeline.common import QOS_PARAMS
 from face_filter.pipeline.parameters import Param, SettingsError, undeclared
-from face_filter.pipeline.params_files import file_has_entry_for
+from face_filter.pipeline.params_files import (
+    file_has_entry_for,
+    params_file_problem,
+    params_files_in,
+    rcl_error_text,
+)
 
 RELIABILITY = {
     "reliable": ReliabilityPolicy.RELIABLE,
@@ -117,6 +124,7 @@ def declare_params(node: Node, specs: Iterable[ParamSpec]) -> dict[str, str]:
             refused[spec.name] = f"{spec.error()} ({_one_line(err)})"
             node.declare_parameter(spec.name, spec.default, descriptor(spec), ignore_override=True)
     warn_undeclared(node, specs)
+    name_undeclared_on_set(node)
     return refused
 
 
@@ -138,6 +146,44 @@ def read_params(node: Node, specs: Iterable[ParamSpec], refused: dict[str, str])
             raise StartupError(str(err)) from None
         values[spec.name] = value
     return values
+
+
+class UndeclaredParameterError(ParameterNotDeclaredException):
+    """A set request names parameters the node does not declare; the text names them."""
+
+    def __init__(self, node_name: str, names: Sequence[str]) -> None:
+        self.parameters = list(names)
+        listed = ", ".join(repr(name) for name in names)
+        Exception.__init__(
+            self,
+            f"{node_name} has no parameter {listed} (undeclared; list_parameters shows the "
+            "ones it has)",
+        )
+
+
+def name_undeclared_on_set(node: Node) -> None:
+    """Make ``node.set_parameters`` and ``set_parameters_atomically`` (which the SetParameters
+    services call) refuse undeclared names with a reason that names them.
+
+    rclpy's own check (``Node._check_undeclared_parameters``, Jazzy) builds its list from a
+    generator that its ``any()`` test has already consumed, so the service answered "Invalid access
+    to undeclared parameter(s): []". The exception is still a ParameterNotDeclaredException, which
+    the services turn into an unsuccessful result with this text as its reason.
+    """
+    for method_name in ("set_parameters", "set_parameters_atomically"):
+        method = getattr(node, method_name)
+
+        def checked(parameter_list, _method=method):
+            unknown = [
+                p.name
+                for p in parameter_list
+                if isinstance(getattr(p, "name", None), str) and not node.has_parameter(p.name)
+            ]
+            if unknown:
+                raise UndeclaredParameterError(node.get_name(), unknown)
+            return _method(parameter_list)
+
+        setattr(node, method_name, checked)
 
 
 def warn_undeclared(node: Node, specs: Iterable[ParamSpec]) -> None:
@@ -291,13 +337,24 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
     Returns the exit code: 0 after SIGINT/SIGTERM or when the node finishes its job (a node may
     expose ``done``, an ``rclpy.task.Future`` whose result is the exit code), and
     ``STARTUP_ERROR_EXIT_CODE`` with a one-line message on stderr when the ``--ros-args`` (``-p``
-    rule, params file) cannot be parsed. An invalid parameter prints its one line and ends the
-    process with that code at once (:func:`_exit_at_once`).
+    rule, params file) cannot be parsed. SIGHUP stops the node as SIGTERM does. An invalid
+    parameter prints its one line and ends the process with that code at once
+    (:func:`_exit_at_once`).
     """
+    signal.signal(signal.SIGHUP, _stop_as_on_sigterm)
+    for path in params_files_in(sys.argv if args is None else args):
+        problem = params_file_problem(path)
+        if problem is not None:  # before rcl, which would log a line of its own as well
+            print(
+                f"{_program_name()}: error: cannot read parameter file {path} (--params-file): "
+                f"{problem}",
+                file=sys.stderr,
+            )
+            return STARTUP_ERROR_EXIT_CODE
     try:
         rclpy.init(args=args)
     except RuntimeError as err:  # rclpy's RCLError: unparsable --ros-args or params file
-        print(f"{_program_name()}: error: {_one_line(err)}", file=sys.stderr)
+        print(f"{_program_name()}: error: {rcl_error_text(err)}", file=sys.stderr)
         return STARTUP_ERROR_EXIT_CODE
     node = None
     try:
@@ -327,6 +384,14 @@ def run_node(node_factory: Callable[[], Node], args: Sequence[str] | None = None
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _stop_as_on_sigterm(signum: int, frame: Any) -> None:
+    """SIGHUP (the terminal closed, ``kill -HUP``) stops the node as SIGTERM does: rclpy handles
+    only SIGINT and SIGTERM, and SIGHUP's default action ended the process on the spot (the
+    evaluator's bag left without its summary, summary.json not written). Runs in the main thread
+    at its next bytecode: at the latest when the executor's wait ends at the node's next timer."""
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _exit_at_once(code: int) -> NoReturn:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -76,6 +77,37 @@ def _write_with_mcap(path: Path, topics: tuple[str, str] = (TRUTH, MEASURED), **
         writer.finish()
 
 
+def _restamped(frames: set[int], nanosec: int | None = None, shift_ns: int = 0):
+    """``_clouds()`` with the measurement of each of ``frames`` given header.stamp.nanosec
+    ``nanosec`` (malformed when >= 1e9), or its stamp moved by ``shift_ns`` (then unmatched)."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import PointCloud2
+
+    messages = []
+    for k, (topic, log_time_ns, cdr) in enumerate(_clouds()):
+        if topic == MEASURED and k // 2 in frames:
+            msg = deserialize_message(cdr, PointCloud2)
+            if nanosec is not None:
+                msg.header.stamp.nanosec = nanosec
+            else:
+                msg.header.stamp.nanosec += shift_ns
+            cdr = serialize_message(msg)
+        messages.append((topic, log_time_ns, cdr))
+    return messages
+
+
+def _write_messages(path: Path, messages) -> None:
+    """A closed bare .mcap of ``messages`` (topic, log time, CDR) on the two cloud topics."""
+    with path.open("wb") as stream:
+        writer = McapWriter(stream)
+        writer.start(profile="ros2")
+        schema = writer.register_schema(CLOUD, "ros2msg", ros2msg_definition(CLOUD).encode())
+        channels = {t: writer.register_channel(t, "cdr", schema) for t in (TRUTH, MEASURED)}
+        for topic, log_time_ns, cdr in messages:
+            writer.add_message(channels[topic], log_time_ns, cdr, log_time_ns)
+        writer.finish()
+
+
 def _flip_chunk_offset(path: Path, byte: int, mask: int) -> None:
     """Flip bits of one byte of the second chunk index's ``chunk_start_offset`` field (little
     endian: byte 0 is the lowest) in the summary section."""
@@ -125,6 +157,12 @@ def inputs(tmp_path_factory) -> Path:
         (root / name).mkdir()
         _write_with_mcap(root / name / f"{name}.mcap", **options)
     _write_with_mcap(root / "no_slash.mcap", topics=(TRUTH[1:], MEASURED[1:]))
+    (root / "junk.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 8)
+    (root / "empty.mcap").write_bytes(b"")
+    every = set(range(FRAMES))
+    _write_messages(root / "all_bad_stamps.mcap", _restamped(every, nanosec=1_500_000_000))
+    _write_messages(root / "some_bad_stamps.mcap", _restamped({0, 1, 2, 3}, nanosec=10**9))
+    _write_messages(root / "unmatched.mcap", _restamped(every, shift_ns=1))
     return root
 
 
@@ -196,7 +234,100 @@ def _check_flipped_recovered(stdout: str, root: Path) -> None:
     assert _rosbags_count(folder) == MESSAGES
 
 
+def _scored_frames(count: int) -> Callable[[str, Path], None]:
+    def check(stdout: str, root: Path) -> None:
+        rows = (root / "out" / "mse.csv").read_text().splitlines()[1:]
+        assert [int(r.split(",")[2]) for r in rows] == list(range(FRAMES - count, FRAMES))
+
+    return check
+
+
 ROWS = [
+    # the MCAP magic then junk: bag info reported a bag of 0 messages with exit code 0
+    *[
+        Row(
+            f"{' '.join(args[:2]).replace(' {in}', '')} on the MCAP magic followed by junk",
+            "junk.mcap",
+            args,
+            2,
+            rf"face-filter {args[0]}: error: .*junk\.mcap is not an MCAP file: the magic is "
+            "followed by byte 0x00, not a header record$",
+        )
+        for args in (
+            ("bag", "info", "{in}"),
+            ("analyze", "{in}", "--out", "{out}"),
+            ("bag", "recover", "{in}", "--out", "{out}"),
+        )
+    ],
+    # a 0-byte file: recover wrote an empty bag with exit code 0, which info and analyze refused
+    *[
+        Row(
+            f"{' '.join(args[:2]).replace(' {in}', '')} on a 0-byte file",
+            "empty.mcap",
+            args,
+            2,
+            rf"face-filter {args[0]}: error: .*empty\.mcap{tail}",
+        )
+        for args, tail in (
+            (("bag", "info", "{in}"), r" is empty \(0 bytes\), not an MCAP file$"),
+            (("analyze", "{in}", "--out", "{out}"), r" is empty \(0 bytes\), not an MCAP file$"),
+            (
+                ("bag", "recover", "{in}", "--out", "{out}"),
+                r": nothing to recover \(empty\.mcap 0",
+            ),
+        )
+    ],
+    # an OverflowError traceback (numpy's int64) before the ground truth's count was checked
+    # (the scorer refuses such numbers too, when called from Python)
+    Row(
+        "analyze --landmarks beyond any integer",
+        "good",
+        ("analyze", "{in}", "--out", "{out}", "--landmarks", "9" * 23),
+        2,
+        r"face-filter analyze: error: argument --landmarks: expected numbers up to 100000, "
+        rf"got '{'9' * 23}'",
+    ),
+    # the ground truth named as what to score was dropped without a word
+    Row(
+        "analyze --estimate the ground truth",
+        "good",
+        ("analyze", "{in}", "--out", "{out}", "--estimate", TRUTH),
+        2,
+        r"face-filter analyze: error: --estimate /landmarks/ground_truth is the ground truth",
+    ),
+    Row(
+        "analyze --measured the ground truth",
+        "good",
+        ("analyze", "{in}", "--out", "{out}", "--measured", TRUTH),
+        2,
+        r"face-filter analyze: error: --measured /landmarks/ground_truth is the ground truth",
+    ),
+    # analyze said "success" with an empty table when every message was rejected
+    Row(
+        "analyze, every measurement malformed (nanosec 1.5e9)",
+        "all_bad_stamps.mcap",
+        ("analyze", "{in}", "--out", "{out}"),
+        2,
+        rf"face-filter analyze: error: nothing scored: {FRAMES} malformed message\(s\) rejected, "
+        r"first: /landmarks/measured: header\.stamp\.nanosec = 1500000000 is outside \[0, 1e9\)",
+    ),
+    Row(
+        "analyze, some measurements malformed: warned, the rest scored",
+        "some_bad_stamps.mcap",
+        ("analyze", "{in}", "--out", "{out}"),
+        0,
+        r"face-filter analyze: warning: 4 malformed message\(s\) rejected, first: "
+        r"/landmarks/measured: header\.stamp\.nanosec = 1000000000",
+        check=_scored_frames(FRAMES - 4),
+    ),
+    Row(
+        "analyze, no measurement has a ground-truth stamp",
+        "unmatched.mcap",
+        ("analyze", "{in}", "--out", "{out}"),
+        2,
+        r"face-filter analyze: error: nothing scored: no message of /landmarks/measured has the "
+        rf"header stamp of a /landmarks/ground_truth message \({FRAMES} ground-truth frames\)",
+    ),
     Row(
         "bag info into a closed pipe",
         "good",
@@ -396,3 +527,158 @@ def test_row(row: Row, inputs: Path, tmp_path: Path) -> None:
     elif not row.changes_input:
         assert {k: v for k, v in after.items() if k in before} == before
         assert all(k.startswith("out/") for k in set(after) - set(before)), sorted(after)
+
+
+# --- OSErrors not tied to --out: one line and an exit code each (they were tracebacks) ---------
+
+
+def _unreadable(path: Path) -> list[str]:
+    """``path`` made unreadable; the command prefix that makes it so for us (root ignores
+    permission bits unless it gives up CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH)."""
+    path.chmod(0)
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("setpriv") is None:
+        pytest.skip("root without setpriv(1): no way to make a folder unreadable for us")
+    return ["setpriv", "--bounding-set=-dac_override,-dac_read_search"]
+
+
+def _tiny_disk(folder: Path) -> list[str]:
+    """A 16 kB tmpfs mounted on ``folder`` for the command alone (a private mount namespace)."""
+    if os.geteuid() != 0 or shutil.which("unshare") is None:
+        pytest.skip("a tmpfs needs root and unshare(1)")
+    folder.mkdir()
+    script = 'mount -t tmpfs -o size=16k tmpfs "$0" && exec "$@"'
+    return ["unshare", "-m", "sh", "-c", script, str(folder)]
+
+
+# (case, command after ``face-filter``, how: "full stdout" | "unreadable" | "full disk",
+#  exit code, stderr's only line as a regular expression)
+OS_ROWS = [
+    (
+        "analyze, stdout a full device",
+        ("analyze", "{in}", "--out", "{out}", "--no-figures"),
+        "full stdout",
+        1,
+        r"face-filter analyze: error: cannot write to stdout: No space left on device$",
+    ),
+    (
+        "bag info, stdout a full device",
+        ("bag", "info", "{in}"),
+        "full stdout",
+        1,
+        r"face-filter bag: error: cannot write to stdout: No space left on device$",
+    ),
+    (
+        "analyze an unreadable bag folder",
+        ("analyze", "{in}", "--out", "{out}"),
+        "unreadable",
+        2,
+        r"face-filter analyze: error: .*good/metadata\.yaml: Permission denied$",
+    ),
+    (
+        "bag info on an unreadable bag folder",
+        ("bag", "info", "{in}"),
+        "unreadable",
+        2,
+        r"face-filter bag: error: .*good.*: Permission denied$",
+    ),
+    (
+        "bag recover of an unreadable bag folder",
+        ("bag", "recover", "{in}"),
+        "unreadable",
+        2,
+        r"face-filter bag: error: .*good.*: Permission denied$",
+    ),
+    (
+        "analyze into a full disk (the figures' PNG writes carry no filename)",
+        ("analyze", "{in}", "--out", "{disk}/out"),
+        "full disk",
+        1,
+        r"face-filter analyze: error: cannot write .*/disk/out: No space left on device$",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "args, how, code, stderr", [r[1:] for r in OS_ROWS], ids=[r[0] for r in OS_ROWS]
+)
+def test_os_error_row(inputs: Path, tmp_path: Path, args, how, code, stderr) -> None:
+    target = tmp_path / "good"
+    shutil.copytree(inputs / "good", target)
+    disk = tmp_path / "disk"
+    prefix = {"unreadable": lambda: _unreadable(target), "full disk": lambda: _tiny_disk(disk)}
+    command = prefix.get(how, lambda: [])()
+    command += [sys.executable, "-m", "face_filter.cli"]
+    command += [
+        a.replace("{in}", str(target))
+        .replace("{out}", str(tmp_path / "out"))
+        .replace("{disk}", str(disk))
+        for a in args
+    ]
+    try:
+        with open("/dev/full" if how == "full stdout" else os.devnull, "w") as stdout:
+            done = subprocess.run(
+                command, stdout=stdout, stderr=subprocess.PIPE, text=True, timeout=300
+            )
+    finally:
+        target.chmod(0o755)
+    lines = [
+        line
+        for line in done.stderr.splitlines()
+        if line.strip() and not line.startswith("analyze:")
+    ]
+    assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr
+    assert len(lines) == 1 and re.match(stderr, lines[0]), done.stderr
+    assert done.returncode == code, done.stderr
+    if how == "full stdout" and args[0] == "analyze":  # OUT whole, only the report lost
+        assert (tmp_path / "out" / "summary.json").is_file()
+    else:
+        assert not (tmp_path / "out").exists()
+
+
+@pytest.fixture(scope="module")
+def long_bag(tmp_path_factory) -> Path:
+    """A bag that takes analyze several seconds (30000 messages): time to signal it mid-way."""
+    folder = tmp_path_factory.mktemp("long") / "bag"
+    points = np.random.default_rng(0).normal(0.0, 0.05, (N_LANDMARKS, 3))
+    with Rosbag2Writer(folder, flush_period_s=3600.0) as writer:
+        for topic in (TRUTH, MEASURED):
+            writer.add_topic(topic, CLOUD)
+        for k in range(15_000):
+            for offset, topic in enumerate((TRUTH, MEASURED)):
+                cloud = landmarks_to_cloud(points + offset * 1e-3, 10**9 + k * 10**7, "cam")
+                writer.write(topic, serialize_message(cloud), 10**9 + k * 10**7 + offset)
+    return folder
+
+
+@pytest.mark.parametrize(
+    "sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=lambda s: s.name
+)
+def test_a_stop_signal_mid_analysis_is_one_line_and_leaves_no_staging(long_bag, tmp_path, sig):
+    """Ctrl-C printed a KeyboardInterrupt traceback; SIGTERM and SIGHUP left the staging folder
+    (``.out.partial-*``) beside OUT. Now: one line, exit code 128 + signal, the folder as it
+    was, also when the signal lands inside rclpy's deserialiser (pybind11 wraps it)."""
+    work = tmp_path / "work"
+    work.mkdir()
+    command = [sys.executable, "-m", "face_filter.cli", "analyze", str(long_bag)]
+    proc = subprocess.Popen(
+        [*command, "--out", str(work / "out")], stderr=subprocess.PIPE, text=True
+    )
+    try:
+        for line in proc.stderr:  # the first progress line: the analysis is under way
+            if line.startswith("analyze: ") and "/30000 messages" in line:
+                break
+        proc.send_signal(sig)
+        rest = proc.stderr.read()
+        code = proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    lines = [
+        line for line in rest.splitlines() if line.strip() and not line.startswith("analyze:")
+    ]
+    assert lines == [f"face-filter analyze: stopped by {sig.name}"], rest
+    assert code == 128 + sig
+    assert list(work.iterdir()) == []
