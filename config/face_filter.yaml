@@ -16,6 +16,10 @@
 # The publisher's added noise is `noise_std` (m) and `pixel_noise_std` (px), its face model file
 # `face_model_path`; a filter's `measurement_noise_std` is its R = sigma_m^2 I, and
 # head_pose_node's face model comes from `face_model.*`, `dataset`, `user`.
+#
+# Every value here is the paper's (profile 'paper'): a filter given this file runs the paper's
+# settings even on real faces, since a value in a file is the user's and wins over `profile`.
+# Without a file, profile 'auto' picks the real-face defaults on real-face input (README).
 
 
 /**:
@@ -65,6 +69,8 @@ ekf_node:
   ros__parameters:
     # Filter: 'ekf', 'ukf', 'hybrid' (EKF or UKF step per frame from the NIS) or 'one_euro' (One Euro low-pass, no covariance); preset by ekf_node / ukf_node (ekf | ukf | hybrid | one_euro; read-only)
     filter_type: ekf
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # Per-landmark motion model (the rigid-head pose models run in head_pose_node) (static | random_walk | constant_velocity; read-only)
     model: random_walk
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)
@@ -125,6 +131,22 @@ ekf_node:
     one_euro.d_cutoff: 1.0
     # one_euro only: MediaPipe-style speed in face sizes/s (face size = mean of the cloud's x and y extents), so one beta fits near and far faces
     one_euro.scale_by_face_size: false
+    # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
+    coordinates: cartesian
+    # image_depth: answer each measurement L frames later with the fixed-lag RTS smoother over those frames (the estimate keeps the stamp of the measurement it answers and is published L frames after it); 0 = the causal filter, frames ([0, 10]; read-only)
+    fixed_lag_frames: 0
+    # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
+    image_depth.image_acceleration_std: 0.5
+    # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
+    image_depth.depth_acceleration_std: 0.2
+    # image_depth: white acceleration std of each landmark's relief (depth less the face's), m/s^2 ([1e-06, 10000.0])
+    image_depth.relief_acceleration_std: 0.01
+    # image_depth: memory of the face's size in metres (depth x image size), which turns the image size into a depth, s ([0.001, 10000.0])
+    image_depth.scale_time_constant_s: 3.0
+    # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
+    image_depth.noise_time_constant_s: 3.0
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    image_depth.lead_s: 0.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -152,6 +174,8 @@ ukf_node:
   ros__parameters:
     # Filter: 'ekf', 'ukf', 'hybrid' (EKF or UKF step per frame from the NIS) or 'one_euro' (One Euro low-pass, no covariance); preset by ekf_node / ukf_node (ekf | ukf | hybrid | one_euro; read-only)
     filter_type: ukf
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # Per-landmark motion model (the rigid-head pose models run in head_pose_node) (static | random_walk | constant_velocity; read-only)
     model: random_walk
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)
@@ -212,6 +236,22 @@ ukf_node:
     one_euro.d_cutoff: 1.0
     # one_euro only: MediaPipe-style speed in face sizes/s (face size = mean of the cloud's x and y extents), so one beta fits near and far faces
     one_euro.scale_by_face_size: false
+    # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
+    coordinates: cartesian
+    # image_depth: answer each measurement L frames later with the fixed-lag RTS smoother over those frames (the estimate keeps the stamp of the measurement it answers and is published L frames after it); 0 = the causal filter, frames ([0, 10]; read-only)
+    fixed_lag_frames: 0
+    # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
+    image_depth.image_acceleration_std: 0.5
+    # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
+    image_depth.depth_acceleration_std: 0.2
+    # image_depth: white acceleration std of each landmark's relief (depth less the face's), m/s^2 ([1e-06, 10000.0])
+    image_depth.relief_acceleration_std: 0.01
+    # image_depth: memory of the face's size in metres (depth x image size), which turns the image size into a depth, s ([0.001, 10000.0])
+    image_depth.scale_time_constant_s: 3.0
+    # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
+    image_depth.noise_time_constant_s: 3.0
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    image_depth.lead_s: 0.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -239,6 +279,8 @@ filter_node:
   ros__parameters:
     # filter_type (ekf | ukf | hybrid | one_euro, read-only): give it on the command line,
     # -p filter_type:=one_euro; a value here would win over -p.
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # Per-landmark motion model (the rigid-head pose models run in head_pose_node) (static | random_walk | constant_velocity; read-only)
     model: random_walk
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)
@@ -299,6 +341,22 @@ filter_node:
     one_euro.d_cutoff: 1.0
     # one_euro only: MediaPipe-style speed in face sizes/s (face size = mean of the cloud's x and y extents), so one beta fits near and far faces
     one_euro.scale_by_face_size: false
+    # What the filter runs on: 'cartesian' (x, y, z of each landmark, the model above) or 'image_depth' (x/z, y/z of each landmark, one depth for the face fused from the measured depths and the face's image size, and each landmark's relief; noise estimated from the stream; constant velocity; docs/results/REAL_VIDEO.md); one_euro ignores it (cartesian | image_depth; read-only)
+    coordinates: cartesian
+    # image_depth: answer each measurement L frames later with the fixed-lag RTS smoother over those frames (the estimate keeps the stamp of the measurement it answers and is published L frames after it); 0 = the causal filter, frames ([0, 10]; read-only)
+    fixed_lag_frames: 0
+    # image_depth: white acceleration std of x/z and y/z, 1/s^2 ([1e-06, 10000.0])
+    image_depth.image_acceleration_std: 0.5
+    # image_depth: white acceleration std of the face's depth, m/s^2 ([1e-06, 10000.0])
+    image_depth.depth_acceleration_std: 0.2
+    # image_depth: white acceleration std of each landmark's relief (depth less the face's), m/s^2 ([1e-06, 10000.0])
+    image_depth.relief_acceleration_std: 0.01
+    # image_depth: memory of the face's size in metres (depth x image size), which turns the image size into a depth, s ([0.001, 10000.0])
+    image_depth.scale_time_constant_s: 3.0
+    # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
+    image_depth.noise_time_constant_s: 3.0
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    image_depth.lead_s: 0.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -326,6 +384,8 @@ head_pose_node:
   ros__parameters:
     # Pose filter: 'ekf' or 'ukf' (error-state on the rotation manifold) (ekf | ukf; read-only)
     filter_type: ekf
+    # Defaults for the input: 'paper' (the reproduction's table defaults), 'real_faces' (measured on MediaPipe faces, docs/results/REAL_VIDEO.md) or 'auto' (real_faces when the input comes from per-face topics under /humans/faces, face_id_source 'namespace' or hri.input; paper otherwise); a value the user sets always wins (auto | paper | real_faces; read-only)
+    profile: auto
     # rigid_head_3d (input landmarks/measured, m) or rigid_head_2d (landmarks/measured_2d, u v px; needs the camera); docs/results/POSE.md (rigid_head_3d | rigid_head_2d; read-only)
     model: rigid_head_3d
     # 'fast' (batched per-landmark filters) or 'reference' (filterpy full state, slow) (fast | reference; read-only)

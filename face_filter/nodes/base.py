@@ -60,6 +60,7 @@ from face_filter.nodes.common import (
 from face_filter.nodes.faces import FaceOutputs
 from face_filter.nodes.lifecycle import ManagedNode
 from face_filter.pipeline.parameters import SettingsError
+from face_filter.pipeline.profiles import ProfileChoice, choose_profile, with_profile_defaults
 
 WARNING_THROTTLE_S = 5.0
 
@@ -129,6 +130,7 @@ class TrackingNode(ManagedNode):
     :meth:`_publish`."""
 
     STATUS_NAME = "filter"
+    PRODUCT = "landmarks"  # pipeline.profiles product whose profile values apply
 
     def __init__(self, node_name: str, table, **node_kwargs) -> None:
         self.settings = None
@@ -138,8 +140,15 @@ class TrackingNode(ManagedNode):
         self.add_on_set_parameters_callback(self._validate_changes)
         self.add_post_set_parameters_callback(self._apply_changes)
 
+    def _table(self, table) -> tuple:
+        """The table with the defaults of the ``profile`` in force (:meth:`_choose_profile`),
+        chosen once, at construction: it decides what is declared."""
+        self.profile = self._checked(lambda: self._choose_profile(table))
+        return with_profile_defaults(table, self.profile.name, self.PRODUCT)
+
     def _configure(self) -> None:
         self.settings = self._checked(lambda: self._settings(self.params))
+        self.get_logger().info(self.profile.log_line)  # after the checks: an error is one line
         faces = self.settings.faces
         self.source = faces.source
         self._prepare()
@@ -177,6 +186,30 @@ class TrackingNode(ManagedNode):
 
     def _cleanup(self) -> None:
         self.settings = self.first_step = self.faces = None
+
+    def _choose_profile(self, table) -> ProfileChoice:
+        """The ``profile`` in force (``pipeline.profiles.choose_profile``) from the overrides
+        given to this node (``-p``, ``--params-file``) and the table defaults: ``auto`` looks at
+        the input topic after remapping, ``face_id_source``, ``faces_namespace`` and
+        ``hri.input``."""
+        given = {name: p.value for name, p in getattr(self, "_parameter_overrides", {}).items()}
+        values = {row.name: given.get(row.name, row.default) for row in table}
+        topic = self._profile_input_topic(values)
+        try:
+            topic = self.resolve_topic_name(topic)
+        except Exception:  # noqa: BLE001 - an unresolvable name is the subscription's error
+            pass
+        return choose_profile(
+            str(values.get("profile", "auto")),
+            input_topic=topic,
+            face_id_source=str(values.get("face_id_source", "none")),
+            faces_namespace=str(values.get("faces_namespace", "")),
+            hri_input=values.get("hri.input") is True,
+        )
+
+    def _profile_input_topic(self, values: dict) -> str:
+        """The (relative) input topic for the values about to be declared."""
+        return self.input_topic
 
     def _subscribe_inputs(self) -> None:
         """The input subscription (``none``, ``frame_id``) or the topic discovery

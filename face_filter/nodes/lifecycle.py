@@ -73,7 +73,7 @@ class ManagedNode(LifecycleNode):
 
     def __init__(self, node_name: str, specs: Iterable[Param], **node_kwargs) -> None:
         super().__init__(node_name, **node_kwargs)
-        self.specs = tuple(specs)
+        self.specs = tuple(self._table(tuple(specs)))
         self.params: dict[str, Any] = {}
         self.done = Future()
         self.configured = False
@@ -87,6 +87,10 @@ class ManagedNode(LifecycleNode):
             self.start()
 
     # -- the hooks (subclasses) ---------------------------------------------------------------
+    def _table(self, specs: tuple[Param, ...]) -> tuple[Param, ...]:
+        """The rows to declare (the node exists, nothing is declared yet): ``specs``."""
+        return specs
+
     def _configure(self) -> None:
         """Build what ``self.params`` describes; StartupError (one line) for a bad value."""
 

@@ -369,3 +369,27 @@ def test_2d_camera_info_replaces_the_fallback_and_restarts_the_face(ros_context,
         "c (320.0, 240.0) px",
     )
     assert diagnostics["received"] == "12"
+
+
+@pytest.mark.parametrize(
+    "overrides, profile",
+    [
+        ({}, "paper"),
+        ({"face_id_source": "namespace"}, "real_faces"),
+        ({"profile": "real_faces"}, "real_faces"),
+    ],
+)
+def test_head_pose_node_resolves_its_profile_from_the_input(ros_context, overrides, profile):
+    from face_filter.pipeline.profiles import PROFILES
+
+    node = HeadPoseNode(
+        "head_pose_node",
+        context=ros_context,
+        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()],
+    )
+    try:
+        assert node.profile.name == profile
+        for name, value in PROFILES[profile]["head_pose"].items():  # the camera helper's values
+            assert node.params[name] == value
+    finally:
+        node.destroy_node()
