@@ -372,9 +372,11 @@ class HeadPoseNode(TrackingNode):
         self._tracked_sent = ids
 
     def _deactivate(self) -> None:
+        """The base's, and the messages queued for a frame (their faces are gone)."""
         super()._deactivate()
         self.landmark_subscriptions = {}
-        self.tracked_pub = self.tf = self._tracked_sent = None
+        self.tracked_pub = self.tf = self._tracked_sent = self._flush_guard = None
+        self._pending = []
 
     def _retire(self, face_id: str, face: FaceTrack, why: str) -> None:
         super()._retire(face_id, face, why)
