@@ -208,7 +208,23 @@ def test_head_pose_node_walks_the_state_machine(ros_context):
     true_m = open_database().pose(1, 1)[1, :3] / 1000.0
     assert np.linalg.norm([position.x, position.y, position.z] - true_m) < 0.01
 
-    _deactivate_to_finalized(managed, outputs, inputs, lambda: pub.publish(cloud(2, z[2])), poses)
+    # deactivate and activate again: the one face keeps its filter, new entities carry frame 2
+    assert managed.transition(Transition.TRANSITION_DEACTIVATE)
+    assert managed.transition(Transition.TRANSITION_ACTIVATE)
+    spin_until(
+        managed.executor,
+        lambda: (
+            pub.get_subscription_count() >= 1
+            and managed.node.single.outputs.pose.get_subscription_count() >= 1
+        ),
+        what="matching again",
+    )
+    pub.publish(cloud(2, z[2]))
+    spin_until(managed.executor, lambda: len(poses) == 3, what="a pose after re-activation")
+    counts = managed.node.single.tracker.counts
+    assert (counts.initialized, counts.updated) == (1, 2)  # not initialised afresh
+
+    _deactivate_to_finalized(managed, outputs, inputs, lambda: pub.publish(cloud(3, z[2])), poses)
 
 
 def test_evaluator_node_walks_the_state_machine(ros_context, tmp_path):
