@@ -20,6 +20,7 @@ from face_filter.core.metrics import MM_PER_M
 from face_filter.core.pose_filters import make_pose_filter
 from face_filter.core.pose_models import PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker
+from face_filter.data.face_model import mean_face_model
 from face_filter.data.sequence import open_database
 from face_filter.io.pointcloud import (
     cloud_stamp_ns,
@@ -379,7 +380,9 @@ def test_2d_camera_info_replaces_the_fallback_and_restarts_the_face(ros_context,
         ({"profile": "real_faces"}, "real_faces"),
     ],
 )
-def test_head_pose_node_resolves_its_profile_from_the_input(ros_context, overrides, profile):
+def test_head_pose_node_resolves_its_profile_from_the_input(
+    ros_context, capfd, overrides, profile
+):
     from face_filter.pipeline.profiles import PROFILES
 
     node = HeadPoseNode(
@@ -391,5 +394,14 @@ def test_head_pose_node_resolves_its_profile_from_the_input(ros_context, overrid
         assert node.profile.name == profile
         for name, value in PROFILES[profile]["head_pose"].items():  # the camera helper's values
             assert node.params[name] == value
+        # real faces: the layout's mean face; the paper's reproduction: synthetic user 1
+        expected = mean_face_model() if profile == "real_faces" else open_database().face_model(1)
+        np.testing.assert_array_equal(node.face_model_m, expected / MM_PER_M)
+        said = (
+            "the 54-point mean face (face_model.source mean)"
+            if profile == "real_faces"
+            else "user 1 of the embedded synthetic database (face_model.source dataset)"
+        )
+        assert f"face model: {said}" in capfd.readouterr().err
     finally:
         node.destroy_node()
