@@ -100,6 +100,10 @@ class HeadPoseNode(TrackingNode):
         self._defer = executor_name() != "events"
         self._flush_guard = None
         super().__init__(node_name, head_pose_params(), **node_kwargs)
+
+    def _activate(self) -> None:
+        """The base's entities, then /tf, ``camera_info``, ``<faces_namespace>/tracked``."""
+        super()._activate()
         self.tf = tf_broadcaster(self, self.settings.faces.broadcast_tf)
         s = self.settings
         self.intrinsics_source = "camera.* fallback"
@@ -109,7 +113,6 @@ class HeadPoseNode(TrackingNode):
             )
             self._info_wait = self.create_timer(CAMERA_INFO_WAIT_S, self._no_camera_info)
         if s.hri.publish_tracked:
-            self._require_hri_msgs("hri.publish_tracked")
             self.tracked_pub = self.create_publisher(IdsList, tracked_topic(s.faces.namespace), 10)
             self.create_timer(min(s.faces.timeout_s / 4, 0.25), self._publish_tracked)
         self.get_logger().info(
@@ -139,6 +142,8 @@ class HeadPoseNode(TrackingNode):
         if self.settings.hri.input:
             self._require_hri_msgs("hri.input")
             self.source = "hri"
+        if self.settings.hri.publish_tracked:
+            self._require_hri_msgs("hri.publish_tracked")
 
     @staticmethod
     def _require_hri_msgs(parameter: str) -> None:
@@ -367,6 +372,13 @@ class HeadPoseNode(TrackingNode):
         msg.header.stamp = self.get_clock().now().to_msg()
         self.tracked_pub.publish(msg)
         self._tracked_sent = ids
+
+    def _deactivate(self) -> None:
+        """The base's, and the messages queued for a frame (their faces are gone)."""
+        super()._deactivate()
+        self.landmark_subscriptions = {}
+        self.tracked_pub = self.tf = self._tracked_sent = self._flush_guard = None
+        self._pending = []
 
     def _retire(self, face_id: str, face: FaceTrack, why: str) -> None:
         super()._retire(face_id, face, why)

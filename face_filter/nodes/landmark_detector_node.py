@@ -68,8 +68,6 @@ from dataclasses import dataclass
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.duration import Duration
-from rclpy.node import Node
-from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from face_filter.core.layouts import LAYOUTS
@@ -94,7 +92,6 @@ from face_filter.detector.geometry import measure
 from face_filter.io.diagnostics_cdr import diagnostic_array_cdr
 from face_filter.io.pointcloud_cdr import pointcloud2_cdr
 from face_filter.nodes.common import (
-    declare_all,
     landmark_qos,
     run_node,
 )
@@ -113,6 +110,7 @@ from face_filter.nodes.detector_support import (
     image_to_rgb,
     intrinsics_of_camera_info,
 )
+from face_filter.nodes.lifecycle import ManagedNode
 
 try:  # hri_msgs comes with a ROS4HRI install, not from PyPI
     from hri_msgs.msg import IdsList
@@ -133,12 +131,18 @@ class _FacePublishers:
     flat: object
 
 
-class LandmarkDetectorNode(Node):
-    """The node of the module docstring; ``done`` resolves to the exit code."""
+class LandmarkDetectorNode(ManagedNode):
+    """The node of the module docstring; ``done`` resolves to the exit code. Managed
+    (:mod:`face_filter.nodes.lifecycle`): configure checks the parameters and files, activate
+    creates the publishers and subscriptions and starts the child, deactivate stops it."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
-        super().__init__(node_name, **kwargs)
-        self.values = values = declare_all(self, DETECTOR_SPECS)
+        self._child: subprocess.Popen | None = None
+        self._reader: threading.Thread | None = None
+        super().__init__(node_name, DETECTOR_SPECS, **kwargs)
+
+    def _configure(self) -> None:
+        self.values = values = self.params
         self.source = check_source(values["source"])
         self._topic = self.source == "topic"
         self._camera = self.source.startswith("camera:")
@@ -155,7 +159,6 @@ class LandmarkDetectorNode(Node):
         self.counts = {"frames": 0, "failed_frames": 0, "bad_images": 0, "dropped_images": 0}
         self.health = DetectorHealth()
         self.restarts = 0
-        self.done = Future()
         self._intrinsics: dict[tuple[int, int], object] = {}
         self._camera_intrinsics = None  # the camera's CameraInfo (source topic)
         self._intrinsics_state = ""  # what the last intrinsics line said
@@ -170,6 +173,9 @@ class LandmarkDetectorNode(Node):
         self._reader: threading.Thread | None = None
         self._stderr_tail: deque[str] = deque(maxlen=1)
         self._base_ns: int | None = None
+
+    def _activate(self) -> None:
+        values = self.values
         self._stopping = False
         self.camera_info_pub = self._camera_info_publisher(values["publish_camera_info"])
         self.tracked_pub = None
@@ -371,13 +377,14 @@ class LandmarkDetectorNode(Node):
             child.kill()
             child.wait()
 
-    def destroy_node(self) -> None:
+    def _deactivate(self) -> None:
         """Stop the child, then wait for its reader thread (it ends at the child's end of stream
         and its stderr reader's join), so that it never triggers a destroyed guard condition."""
         self.stop_child()
         if self._reader is not None:
             self._reader.join(2 * CHILD_STOP_S)
-        super().destroy_node()
+        self._faces = {}
+        self.associator.reset()
 
     # -- the camera (topic source) ---------------------------------------------------------
     def _on_image(self, msg: Image) -> None:
