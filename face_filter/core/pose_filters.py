@@ -478,9 +478,19 @@ def make_pose_filter(
     and ``FACE_FILTER_POSE_KERNEL`` is not ``numpy``, else ``numpy``) | numpy (batched numpy,
     this module) | compiled (``pose_compiled``, the numba kernels) | reference (filterpy UKF;
     filterpy's EKF adds K y to the state with no ``state_add`` hook, so it has no manifold form).
-    ``camera`` (focal_length, principal_point in px) is required by ``rigid_head_2d``."""
+    ``camera`` (focal_length, principal_point in px) is required by ``rigid_head_2d``. The
+    kernels take one face model for all heads: a model per head, (..., N, 3) beyond (N, 3), runs
+    the numpy filters (``compiled`` refuses it)."""
     if kind not in POSE_FILTER_KINDS:
         raise ValueError(f"filter kind must be one of {POSE_FILTER_KINDS}, got {kind!r}")
+    per_head_model = np.ndim(face_model_m) > 2
+    if implementation == "compiled" and per_head_model:
+        raise ValueError(
+            "the compiled pose filters take one face model (N, 3) for every head, "
+            f"got {np.shape(face_model_m)}: use implementation 'numpy'"
+        )
+    if implementation == "fast" and per_head_model:
+        implementation = "numpy"  # a face model per head (the pose experiment's estimated ones)
     if implementation in ("fast", "compiled"):
         choice = pose_compiled.kernel_choice()
         if implementation == "compiled" or choice in ("numba", "jit"):

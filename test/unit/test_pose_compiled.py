@@ -137,6 +137,18 @@ def test_the_numpy_path_is_selected_by_the_environment(monkeypatch):
         make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M)
 
 
+def test_a_face_model_per_head_runs_the_numpy_filters(monkeypatch):
+    """The kernels take one (N, 3) model for every head: a model per head (the pose experiment's
+    estimated ones, (R, V, N, 3)) ran them with the first head's model under the ahead-of-time
+    build and failed to type under the JIT; it runs the numpy filters, and 'compiled' refuses."""
+    models = np.stack([MODEL_M, MODEL_M * 1.01])
+    monkeypatch.setenv(pose_compiled.KERNEL_ENV, "")
+    filt = make_pose_filter("ekf", CONFIG["rigid_head_3d"], models, batch_shape=(2,))
+    assert type(filt) is PoseEKF
+    with pytest.raises(ValueError, match="one face model"):
+        make_pose_filter("ekf", CONFIG["rigid_head_3d"], models, None, "compiled", (2,))
+
+
 @pytest.mark.parametrize("kind, model", [("ekf", "rigid_head_3d"), ("ukf", "rigid_head_2d")])
 def test_the_ahead_of_time_build_equals_the_jit_kernels(kind, model, monkeypatch):
     """Same source, two compilations (the build for a generic CPU, the JIT for this one). Two of
