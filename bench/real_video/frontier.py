@@ -48,7 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
-LAG_RANGE = (-15, 30)
+from face_filter.tools.annotate_smoothing import pearson_lag_frames
+
 FACE_PREFIX, FACE_SUFFIX = "/humans/faces/", "/landmarks/measured"
 ONE_FRAME = 1.0
 SWEEPS: dict[str, list[tuple[str, dict, int]]] = {
@@ -101,37 +102,9 @@ def project(points: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([u, v], axis=-1)
 
 
-def xcorr_lag_frames(est: np.ndarray, raw: np.ndarray) -> float:
-    """The shift k maximising the mean Pearson correlation of est(t + k) with raw(t) over the
-    coordinates, parabola-refined."""
-    T = raw.shape[0]
-    e, r = est.reshape(T, -1), raw.reshape(T, -1)
-    ks = np.arange(max(LAG_RANGE[0], -(T - 3)), min(LAG_RANGE[1], T - 3) + 1)
-    cc = np.full(ks.size, np.nan)
-    for j, k in enumerate(ks):
-        a, b = (e[k:], r[: T - k]) if k >= 0 else (e[: T + k], r[-k:])
-        m = np.isfinite(a) & np.isfinite(b)
-        n = m.sum(axis=0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ma = np.where(m, a, 0).sum(0) / n
-            mb = np.where(m, b, 0).sum(0) / n
-            da, db = np.where(m, a - ma, 0), np.where(m, b - mb, 0)
-            rk = (da * db).sum(0) / np.sqrt((da**2).sum(0) * (db**2).sum(0))
-        rk = np.where(n >= 3, rk, np.nan)
-        if np.isfinite(rk).any():
-            cc[j] = np.nanmean(rk)
-    j = int(np.nanargmax(cc))
-    delta = 0.0
-    if 0 < j < ks.size - 1 and np.isfinite(cc[j - 1 : j + 2]).all():
-        y0, y1, y2 = cc[j - 1 : j + 2]
-        if y0 - 2 * y1 + y2 < 0:
-            delta = float(np.clip(0.5 * (y0 - y2) / (y0 - 2 * y1 + y2), -0.5, 0.5))
-    return float(ks[j] + delta)
-
-
 def score(est: np.ndarray, raw: np.ndarray, period_s: float, K, delay_frames: int) -> dict:
     est = np.where(np.isfinite(raw), est, np.nan)
-    lag = xcorr_lag_frames(est, raw) + delay_frames
+    lag = pearson_lag_frames(est, raw) + delay_frames
     out = {"J": jitter(est, raw), "lag_frames": lag, "lag_ms": lag * period_s * 1e3}
     out["J_px"] = jitter(project(est, K), project(raw, K)) if K is not None else float("nan")
     return out

@@ -14,7 +14,7 @@ overrides) and the project's per-frame baseline with the same face model and cam
   and yaw to first order), Δ²φ_k = φ_{k+1} − 2φ_k + φ_{k−1}, over the three components and every
   frame triple where both are finite; φ̂ the filter's, φ the per-frame fit's;
 - **lag** = the shift (frames) maximising the mean correlation of φ̂(t + k) with φ(t)
-  (``bench.real_video.frontier.xcorr_lag_frames``, the landmarks' definition);
+  (``face_filter.tools.annotate_smoothing.pearson_lag_frames``, the landmarks' definition);
 - **NIS/dof** = the mean over updated frames of yᵀS⁻¹y / (d · visible points), d = 2 (px) or 3
   (m): about 1 for a filter whose R and Q match what it sees.
 
@@ -31,7 +31,7 @@ import numpy as np
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo
 
-from bench.real_video.frontier import second_diff, xcorr_lag_frames
+from bench.real_video.frontier import second_diff
 from bench.real_video.real_face_pose_noise import main_face
 from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton
 from face_filter.core.rotations import log_matrix
@@ -41,6 +41,7 @@ from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.pipeline.head_pose import HeadPoseStep, head_pose_settings, load_face_model
 from face_filter.pipeline.hri import camera_from_info
 from face_filter.pipeline.profiles import profile_values
+from face_filter.tools.annotate_smoothing import pearson_lag_frames
 
 #: model -> (topic suffix, point fields, degrees of freedom per landmark)
 INPUT = {
@@ -131,7 +132,7 @@ def score(filtered_R: np.ndarray, fit_R: np.ndarray) -> dict:
     ok = np.isfinite(dh) & np.isfinite(d)
     return {
         "jitter_ratio": float(np.mean(dh[ok] ** 2) / np.mean(d[ok] ** 2)),
-        "lag_frames": xcorr_lag_frames(phi_hat, phi),
+        "lag_frames": pearson_lag_frames(phi_hat, phi),
         "fit_jitter_deg2": float(np.mean(d[ok] ** 2) * np.degrees(1) ** 2),
     }
 
