@@ -72,6 +72,30 @@ class Intrinsics:
             width, height, f, f, (width - 1) / 2, (height - 1) / 2, source=f"--fov {fov_deg:g}"
         )
 
+    @classmethod
+    def from_k(
+        cls,
+        width: int,
+        height: int,
+        k: np.ndarray,
+        distortion_model: str,
+        distortion: tuple[float, ...],
+        source: str,
+    ) -> Intrinsics:
+        """From a row-major 3×3 K as 9 numbers (checked by :func:`valid_k`): f_x = K[0],
+        f_y = K[4], c = (K[2], K[5])."""
+        return cls(
+            width,
+            height,
+            float(k[0]),
+            float(k[4]),
+            float(k[2]),
+            float(k[5]),
+            distortion_model,
+            distortion,
+            source=source,
+        )
+
     @property
     def k(self) -> np.ndarray:
         """The 3×3 camera matrix K."""
@@ -96,23 +120,20 @@ def intrinsics_from_camera_info(data: Any, name: str = "--camera-info") -> Intri
         raise ValueError(
             f"{name}: needs image_width, image_height and camera_matrix.data ({err!r})"
         ) from None
-    if k.shape != (9,) or not np.all(np.isfinite(k)) or k[0] <= 0 or k[4] <= 0:
+    if not valid_k(k):
         raise ValueError(f"{name}: camera_matrix.data must be 9 finite numbers with fx, fy > 0")
     if width <= 0 or height <= 0:
         raise ValueError(f"{name}: image_width and image_height must be positive")
     coefficients = data.get("distortion_coefficients") or {}
     distortion = tuple(float(c) for c in (coefficients.get("data") or ()))
-    return Intrinsics(
-        width,
-        height,
-        float(k[0]),
-        float(k[4]),
-        float(k[2]),
-        float(k[5]),
-        str(data.get("distortion_model", "plumb_bob")),
-        distortion,
-        source=name,
+    return Intrinsics.from_k(
+        width, height, k, str(data.get("distortion_model", "plumb_bob")), distortion, name
     )
+
+
+def valid_k(k: np.ndarray) -> bool:
+    """Whether ``k`` is a camera matrix as 9 finite numbers with f_x = K[0] > 0, f_y = K[4] > 0."""
+    return k.shape == (9,) and bool(np.all(np.isfinite(k))) and k[0] > 0 and k[4] > 0
 
 
 def eye_distance_px(mesh: np.ndarray) -> np.ndarray:

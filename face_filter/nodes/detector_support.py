@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from face_filter.detector.geometry import Intrinsics
+from face_filter.detector.geometry import Intrinsics, valid_k
 from face_filter.io.diagnostics_cdr import OK, Status
 
 WARN = 1  # diagnostic_msgs/DiagnosticStatus.WARN
@@ -52,20 +52,15 @@ def intrinsics_of_camera_info(msg, topic: str) -> Intrinsics | None:
     size is unset (an uncalibrated driver's CameraInfo)."""
     k = np.asarray(msg.k, dtype=float)
     width, height = int(msg.width), int(msg.height)
-    if k.shape != (9,) or not np.isfinite(k).all() or k[0] <= 0 or k[4] <= 0:
+    if not valid_k(k) or width <= 0 or height <= 0:
         return None
-    if width <= 0 or height <= 0:
-        return None
-    return Intrinsics(
+    return Intrinsics.from_k(
         width,
         height,
-        float(k[0]),
-        float(k[4]),
-        float(k[2]),
-        float(k[5]),
+        k,
         str(msg.distortion_model or "plumb_bob"),
         tuple(float(c) for c in msg.d),
-        source=f"CameraInfo on {topic}",
+        f"CameraInfo on {topic}",
     )
 
 
