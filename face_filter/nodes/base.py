@@ -380,16 +380,25 @@ class TrackingNode(ManagedNode):
 
     # -- messages ---------------------------------------------------------------------------------
     def _handle_measurement(self, cdr: bytes, face_id: str | None) -> None:
-        """Parse, run the face's step, publish (header copied from the measurement's)."""
+        """Parse one cloud, find its face, run :meth:`_run_step` on it (a malformed cloud or a face
+        beyond max_faces is rejected here) and hand the result to :meth:`_accept`."""
         start_s = time.perf_counter()
         self.received += 1
         self.window.received += 1
         try:
             face, msg = self._face_of(parse_pointcloud2(cdr), face_id)
-            output = face.step.process(msg)
+            result = self._run_step(face, msg)
         except (MalformedCloudError, TooManyFacesError) as err:
             self._reject(str(err))
             return
+        self._accept(face, result, start_s)
+
+    def _run_step(self, face: FaceTrack, msg):
+        """The face's step on one parsed measurement: its whole output (a node may only decode)."""
+        return face.step.process(msg)
+
+    def _accept(self, face: FaceTrack, output, start_s: float) -> None:
+        """Publish one step output (header copied from the measurement's) and count it."""
         if output.frame_mismatch:
             self.frame_mismatches += 1
             self.get_logger().warning(

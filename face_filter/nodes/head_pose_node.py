@@ -50,7 +50,6 @@ from sensor_msgs.msg import CameraInfo, PointCloud2
 
 from face_filter.core.faces import TooManyFacesError, face_topic
 from face_filter.io.pointcloud import MalformedCloudError
-from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.nodes.base import WARNING_THROTTLE_S, FaceTrack, TrackingNode
 from face_filter.nodes.common import StartupError, drain_queued, executor_name, run_node
 from face_filter.nodes.faces import FaceOutputs, create_outputs, tf_broadcaster
@@ -183,17 +182,11 @@ class HeadPoseNode(TrackingNode):
                 PointCloud2, self.input_topic, on_message, self.qos, raw=True
             )
 
-    def _handle_measurement(self, cdr: bytes, face_id: str | None) -> None:
-        """Parse and decode one cloud (a malformed one is rejected here) and queue it."""
-        start_s = time.perf_counter()
-        self.received += 1
-        self.window.received += 1
-        try:
-            face, msg = self._face_of(parse_pointcloud2(cdr), face_id)
-            measurement = face.step.measure(msg)
-        except (MalformedCloudError, TooManyFacesError) as err:
-            self._reject(str(err))
-            return
+    def _run_step(self, face: FaceTrack, msg) -> Measurement:
+        """Only decode the cloud: the filter runs on the frame's batch (:meth:`_flush`)."""
+        return face.step.measure(msg)
+
+    def _accept(self, face: FaceTrack, measurement: Measurement, start_s: float) -> None:
         self._queue(face, measurement, start_s)
 
     def _queue(self, face: FaceTrack, measurement: Measurement, start_s: float) -> None:
