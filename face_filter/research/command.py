@@ -311,10 +311,27 @@ def _count_videos(db, users, videos) -> int:
     return sum(len(videos) if videos else len(db.videos(user)) for user in users)
 
 
-def run(args) -> int:
-    """Run ``--case``; print the summary table and the files written."""
+def _run_over_videos(args, experiment, setup, db, **options):
+    """``experiment(setup, db, users, videos, realizations, seed, progress=…, **options)`` under a
+    progress bar over the videos, once ``--out`` is known to be writable (before any work)."""
     from face_filter.outputs import check_writable
 
+    check_writable(args.out)
+    with _progress(args, _count_videos(db, args.users, args.videos), "videos") as bar:
+        return experiment(
+            setup,
+            db,
+            args.users,
+            args.videos,
+            args.realizations,
+            args.seed,
+            progress=bar.update,
+            **options,
+        )
+
+
+def run(args) -> int:
+    """Run ``--case``; print the summary table and the files written."""
     if args.case in ("pose3d", "pose2d"):
         return run_pose(args)
     if args.case == "robustness":
@@ -334,21 +351,16 @@ def run(args) -> int:
     db = open_database(args.dataset)
     if args.frames != "all":
         check_snapshot_frame(db, args.users, args.videos, args.snapshot_frame, args.frames)
-    check_writable(args.out)
-    with _progress(args, _count_videos(db, args.users, args.videos), "videos") as bar:
-        result = run_experiment(
-            setup,
-            db,
-            args.users,
-            args.videos,
-            args.realizations,
-            args.seed,
-            implementation=args.implementation,
-            fps=args.fps,
-            dt_s=args.dt,
-            progress=bar.update,
-            workers=args.workers,
-        )
+    result = _run_over_videos(
+        args,
+        run_experiment,
+        setup,
+        db,
+        implementation=args.implementation,
+        fps=args.fps,
+        dt_s=args.dt,
+        workers=args.workers,
+    )
     summary = write_outputs(
         result, args.out, args.frames, args.snapshot_frame, figures=args.figures
     )
@@ -361,7 +373,6 @@ def run(args) -> int:
 def run_pose(args) -> int:
     """``--case pose3d|pose2d``: the pose experiment, its tables and the step time."""
     from face_filter.data.sequence import open_database
-    from face_filter.outputs import check_writable
     from face_filter.research.pose import measure_step_us, run_pose_experiment
     from face_filter.research.pose_outputs import format_pose_table, write_pose_outputs
 
@@ -369,17 +380,7 @@ def run_pose(args) -> int:
     db = open_database(args.dataset)
     if args.case == "pose2d":
         db.camera()  # a bad camera file is reported before any work
-    check_writable(args.out)
-    with _progress(args, _count_videos(db, args.users, args.videos), "videos") as bar:
-        result = run_pose_experiment(
-            setup,
-            db,
-            args.users,
-            args.videos,
-            args.realizations,
-            args.seed,
-            progress=bar.update,
-        )
+    result = _run_over_videos(args, run_pose_experiment, setup, db)
     step_us = measure_step_us(
         setup, db, user=args.users[0], video=(args.videos or db.videos(args.users[0]))[0]
     )
