@@ -398,7 +398,11 @@ class TrackingNode(ManagedNode):
         return face.step.process(msg)
 
     def _accept(self, face: FaceTrack, output, start_s: float) -> None:
-        """Publish one step output (header copied from the measurement's) and count it."""
+        self._publish_output(face, output, start_s)
+
+    def _publish_output(self, face: FaceTrack, output, start_s: float) -> None:
+        """Publish one step output (header copied from the measurement's) and count it: a frame
+        mismatch warned (throttled), the latency since ``start_s`` into the window."""
         if output.frame_mismatch:
             self.frame_mismatches += 1
             self.get_logger().warning(

@@ -226,17 +226,9 @@ class HeadPoseNode(TrackingNode):
         outputs = process_frame([(face.step, m) for face, m, _ in live], wanted)
         transforms = []
         for (face, _, start_s), output in zip(live, outputs):
-            if output.frame_mismatch:
-                self.frame_mismatches += 1
-                self.get_logger().warning(
-                    f"{output.frame_mismatch} ({self.frame_mismatches} so far)",
-                    throttle_duration_sec=WARNING_THROTTLE_S,
-                )
-            outcome = self._publish(face, output)
+            self._publish_output(face, output, start_s)
             if output.frames is not None:
                 transforms.extend(output.frames)
-            if outcome is not None:
-                self.window.add_processed(time.perf_counter() - start_s, outcome)
         if transforms and self.tf is not None:
             self.tf.sendTransform(transforms)
 
