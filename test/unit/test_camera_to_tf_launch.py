@@ -4,52 +4,13 @@ one publisher of /humans/faces/tracked per variant (the detector, or hri_face_de
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-import types
-from pathlib import Path
-
 import pytest
-
-LAUNCH_FILE = Path(__file__).resolve().parents[2] / "launch" / "camera_to_tf.launch.py"
-
-
-class _Recorded:
-    def __init__(self, *args, **kwargs) -> None:
-        self.args, self.kwargs = args, kwargs
-
-
-class _Configuration:
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def perform(self, context: dict) -> str:
-        return context[self.name]
+from launch_stubs import load_launch_file
 
 
 @pytest.fixture
 def launch_module(monkeypatch):
-    stubs = {
-        "launch": types.ModuleType("launch"),
-        "launch.actions": types.ModuleType("launch.actions"),
-        "launch.substitutions": types.ModuleType("launch.substitutions"),
-        "launch_ros": types.ModuleType("launch_ros"),
-        "launch_ros.actions": types.ModuleType("launch_ros.actions"),
-        "ament_index_python": types.ModuleType("ament_index_python"),
-        "ament_index_python.packages": types.ModuleType("ament_index_python.packages"),
-    }
-    stubs["launch"].LaunchDescription = _Recorded
-    stubs["launch.actions"].DeclareLaunchArgument = _Recorded
-    stubs["launch.actions"].OpaqueFunction = _Recorded
-    stubs["launch.substitutions"].LaunchConfiguration = _Configuration
-    stubs["launch_ros.actions"].Node = _Recorded
-    stubs["ament_index_python.packages"].get_package_share_directory = lambda p: f"/share/{p}"
-    for name, module in stubs.items():
-        monkeypatch.setitem(sys.modules, name, module)
-    spec = importlib.util.spec_from_file_location("camera_to_tf_launch", LAUNCH_FILE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_launch_file(monkeypatch, "camera_to_tf.launch.py")
 
 
 def _context(**values) -> dict:

@@ -5,62 +5,16 @@ by an event at launch and activated by a handler once that configure has left it
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import tempfile
-import types
-from pathlib import Path
 
 import pytest
+from launch_stubs import load_launch_file
 from lifecycle_msgs.msg import Transition
-
-LAUNCH_FILE = Path(__file__).resolve().parents[2] / "launch" / "face_filter.launch.py"
-
-
-class _Recorded:
-    def __init__(self, *args, **kwargs) -> None:
-        self.args, self.kwargs = args, kwargs
-
-
-class _Configuration:
-    def __init__(self, name: str) -> None:
-        self.name = name
-
-    def perform(self, context: dict) -> str:
-        return context[self.name]
 
 
 @pytest.fixture
 def launch_module(monkeypatch):
-    names = (
-        "launch",
-        "launch.actions",
-        "launch.events",
-        "launch.substitutions",
-        "launch_ros",
-        "launch_ros.actions",
-        "launch_ros.event_handlers",
-        "launch_ros.events",
-        "launch_ros.events.lifecycle",
-        "ament_index_python",
-        "ament_index_python.packages",
-    )
-    stubs = {name: types.ModuleType(name) for name in names}
-    stubs["launch"].LaunchDescription = _Recorded
-    for action in ("DeclareLaunchArgument", "OpaqueFunction", "EmitEvent", "RegisterEventHandler"):
-        setattr(stubs["launch.actions"], action, type(action, (_Recorded,), {}))
-    stubs["launch.events"].matches_action = lambda action: ("matches", action)
-    stubs["launch.substitutions"].LaunchConfiguration = _Configuration
-    stubs["launch_ros.actions"].LifecycleNode = type("LifecycleNode", (_Recorded,), {})
-    stubs["launch_ros.event_handlers"].OnStateTransition = _Recorded
-    stubs["launch_ros.events.lifecycle"].ChangeState = _Recorded
-    stubs["ament_index_python.packages"].get_package_share_directory = lambda p: f"/share/{p}"
-    for name, module in stubs.items():
-        monkeypatch.setitem(sys.modules, name, module)
-    spec = importlib.util.spec_from_file_location("face_filter_launch", LAUNCH_FILE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_launch_file(monkeypatch, "face_filter.launch.py")
 
 
 def _context(**values) -> dict:
