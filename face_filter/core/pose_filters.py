@@ -336,8 +336,9 @@ class PoseUKF(PoseFilter):
         z_flat, w = flat_measurement(self.model, z)
         y = np.where(w > 0, z_flat - z_hat, 0.0)
         Pxz = weighted_outer(Wc, D, Zc)
+        A, C = self._innovation_factors(Zc, Wc, z_flat, self.model.common_scale_variance(z))
         SiB = self._solve_innovation(
-            Zc, w, Wc, np.concatenate([y[..., None], np.swapaxes(Pxz, -1, -2)], axis=-1)
+            A, w, C, np.concatenate([y[..., None], np.swapaxes(Pxz, -1, -2)], axis=-1)
         )
         Siy, G = SiB[..., 0], SiB[..., 1:]
         delta = (Pxz @ Siy[..., None])[..., 0]
@@ -345,15 +346,31 @@ class PoseUKF(PoseFilter):
         return np.sum(y * Siy, axis=-1)
 
     @staticmethod
+    def _innovation_factors(
+        Zc: np.ndarray, Wc: np.ndarray, z_flat: np.ndarray, scale_var: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(Zc, Wc) with S = R + Zcᵀ diag(Wc) Zc; under a common scale error (3D face_size,
+        R = W⁻¹ + σ_ε² u uᵀ, ``pose_models``) u = z is one more row of Zc with weight σ_ε²
+        (per head), so the same Woodbury solve carries the correlated R."""
+        if not np.any(scale_var > 0):
+            return Zc, Wc
+        A = np.concatenate([Zc, z_flat[..., None, :]], axis=-2)
+        C = np.concatenate(
+            [np.broadcast_to(Wc, scale_var.shape + Wc.shape), scale_var[..., None]], axis=-1
+        )
+        return A, C
+
+    @staticmethod
     def _solve_innovation(
         Zc: np.ndarray, w: np.ndarray, Wc: np.ndarray, B: np.ndarray
     ) -> np.ndarray:
-        """S⁻¹ B by Woodbury (class docstring): W B − W A C (I + Aᵀ W A C)⁻¹ Aᵀ W B, A = Zcᵀ."""
+        """S⁻¹ B by Woodbury (class docstring): W B − W A C (I + Aᵀ W A C)⁻¹ Aᵀ W B, A = Zcᵀ;
+        Wc (K,) or per head (..., K)."""
         ZW = Zc * w[..., None, :]
-        inner = np.eye(len(Wc)) + (ZW @ np.swapaxes(Zc, -1, -2)) * Wc
+        inner = np.eye(Wc.shape[-1]) + (ZW @ np.swapaxes(Zc, -1, -2)) * Wc[..., None, :]
         WB = w[..., None] * B
         X = np.linalg.solve(inner, Zc @ WB)
-        return WB - np.swapaxes(ZW, -1, -2) @ (Wc[:, None] * X)
+        return WB - np.swapaxes(ZW, -1, -2) @ (Wc[..., :, None] * X)
 
 
 def _state_add(x: np.ndarray, dx: np.ndarray) -> np.ndarray:
@@ -447,9 +464,10 @@ class ReferencePoseUKF(PoseFilter):
             return np.array(np.nan)
         ukf = self._filterpy()
         m = int(visible.sum()) * self.model.measurement_dim
-        ukf.update(
-            z[visible].ravel(), R=self.model.measurement_variance() * np.eye(m), visible=visible
-        )
+        u = z[visible].ravel()
+        R = self.model.measurement_variances(z) * np.eye(m)
+        R = R + self.model.common_scale_variance(z) * np.outer(u, u)
+        ukf.update(u, R=R, visible=visible)
         self._load(ukf)
         return np.array(ukf.y @ ukf.SI @ ukf.y)
 

@@ -23,6 +23,23 @@ Measurements, per visible landmark (NaN rows are occluded and carry no informati
 ``rigid_head_2d``  z_i = π(p_i) = (f_x p_x/p_z + c_x, f_y p_y/p_z + c_y) (px), R = σ_px² I;
                    H_i = J_π(p_i) [I, −[R m_i]×, 0, 0],  J_π = [[f_x/p_z, 0, −f_x p_x/p_z²],
                                                              [0, f_y/p_z, −f_y p_y/p_z²]]
+
+Measurement noise relative to the face's size (``noise_scale`` ``face_size``; ``fixed``, the
+paper's, keeps the constant R above). R is computed per head and frame from the measurement z
+itself (its visible rows), so a node and an offline run give the same R:
+
+- 2D: the rigid model's misfit (shape, expression) and the detector's error scale with the face's
+  image size, s = √(mean_i |z_i − z̄|²) (px, the RMS radius of the visible landmarks):
+  R = (σ_px² + (k s)²) I, with σ_px now the size-independent floor and k =
+  ``relative_noise_std`` (px of misfit per px of face radius). In angle the information is then
+  the same for a 20 px and a 200 px face (∂z/∂θ ∝ s), as the misfit is.
+- 3D: the per-point misfit is metric (σ_m), but a monocular detector's depth comes from the face's
+  image size (Z = f·size/s), so its error is common to all points of a frame: a relative scale
+  error ε of every point, z_i = (1 + ε) p_i + e_i, σ_ε = k_z Z̄ (Z̄ the mean depth of the visible
+  points, m; k_z = ``depth_noise_per_m`` [1/m] = σ_s/(f·size), σ_z = k_z Z̄² as for stereo):
+  R = σ_m² I + σ_ε² u uᵀ, u = (z_1, …, z_N) stacked. The rank-one term enters the information as
+  W' = W − γ W u uᵀ W, γ = σ_ε² / (1 + σ_ε² uᵀWu) (Sherman–Morrison), so a frame's depth jitter
+  moves the head along its ray instead of turning it.
 """
 
 from __future__ import annotations
@@ -46,6 +63,7 @@ from face_filter.core.rotations import (
 )
 
 POSE_MODEL_NAMES = ("rigid_head_3d", "rigid_head_2d")
+NOISE_SCALES = ("fixed", "face_size")
 ERROR_STATE_DIM = 12
 POSITION, ROTATION, VELOCITY, ANGULAR_VELOCITY = (slice(3 * i, 3 * i + 3) for i in range(4))
 _EYE3, _EYE12 = np.eye(3), np.eye(ERROR_STATE_DIM)
@@ -65,11 +83,18 @@ class PoseFilterConfig:
     σ_a = 0.3 m/s² and σ_α = 1 rad/s² were chosen on held-out synthetic users 9–10 (30 fps, σ_m = 1
     mm, EKF; ``bench/reproduction/pose_study.py``), the best of σ_a ∈ {0.1, 0.3, 1}, σ_α ∈ {0.25,
     0.5, 1, 2, 4}.
+
+    ``noise_scale`` fixed (the paper's constant R) | face_size (R from the face's measured size
+    per frame, module docstring) with ``relative_noise_std`` k (2D, px per px of face radius) and
+    ``depth_noise_per_m`` k_z (3D, the relative depth error per metre of depth, 1/m).
     """
 
     model: str = "rigid_head_3d"
     measurement_noise_std: float = 0.001
     pixel_noise_std: float = 1.0
+    noise_scale: str = "fixed"
+    relative_noise_std: float = 0.08
+    depth_noise_per_m: float = 0.02
     acceleration_noise_std: float = 0.3
     angular_acceleration_noise_std: float = 1.0
     velocity_noise_std: float = 0.1
@@ -80,6 +105,8 @@ class PoseFilterConfig:
 
     def __post_init__(self) -> None:
         require_choice("model", self.model, POSE_MODEL_NAMES)
+        require_choice("noise_scale", self.noise_scale, NOISE_SCALES)
+        require_finite(self, ("relative_noise_std", "depth_noise_per_m"))
         require_finite(
             self,
             (
@@ -197,6 +224,14 @@ def camera_landmarks_m(
         rotated = np.swapaxes(np.tensordot(rotation, face_model_m, axes=([-1], [-1])), -1, -2)
         return rotated + position_m[..., None, :]
     return face_model_m @ np.swapaxes(rotation, -1, -2) + position_m[..., None, :]
+
+
+def face_radius(z: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """s = √(mean_i |z_i − z̄|²) over the visible rows of z (..., N, d), (...,); 0 with none."""
+    count = np.maximum(visible.sum(axis=-1), 1)[..., None]
+    zv = np.where(visible[..., None], z, 0.0)
+    centred = np.where(visible[..., None], z - zv.sum(axis=-2) / count, 0.0)
+    return np.sqrt(np.sum(centred**2, axis=(-2, -1)) / count[..., 0])
 
 
 def pose_jacobian_3d(rotation: np.ndarray, face_model_m: np.ndarray) -> np.ndarray:
@@ -335,12 +370,30 @@ class RigidHeadModel:
         return H.reshape(H.shape[:-3] + (-1, ERROR_STATE_DIM))
 
     def measurement_variance(self) -> float:
-        """r, the variance of one measured coordinate (m² or px²)."""
+        """r, the variance of one measured coordinate (m² or px²) under ``noise_scale`` fixed
+        (the size-independent part under face_size)."""
         raise NotImplementedError
 
+    def measurement_variances(self, z: np.ndarray) -> np.ndarray:
+        """r (...,) per head for the frame z (..., N, d): ``measurement_variance`` (fixed), or
+        with the face-size term (module docstring)."""
+        r = self.measurement_variance()
+        return np.full(z.shape[:-2], r) + self._size_variance(z)
+
+    def _size_variance(self, z: np.ndarray) -> np.ndarray | float:
+        """The face-size part of r (...,); 0 unless a model defines one."""
+        return 0.0
+
+    def common_scale_variance(self, z: np.ndarray) -> np.ndarray:
+        """σ_ε² (...,) of the frame's common relative scale error (module docstring); 0 unless
+        ``rigid_head_3d`` under face_size."""
+        return np.zeros(z.shape[:-2])
+
     def landmark_weights(self, z: np.ndarray) -> np.ndarray:
-        """w (..., N): 1/r for a visible landmark, 0 for an occluded one (W = w I per landmark)."""
-        return np.where(self.visible(z), 1.0 / self.measurement_variance(), 0.0)
+        """w (..., N): 1/r for a visible landmark, 0 for an occluded one (W = w I per landmark),
+        r of ``measurement_variances``."""
+        visible = self.visible(z)
+        return np.where(visible, 1.0 / self.measurement_variances(z)[..., None], 0.0)
 
     def information(
         self, state: HeadState, face_model_m: np.ndarray, z: np.ndarray
@@ -379,13 +432,43 @@ class RigidHead3DModel(RigidHeadModel):
     def measurement_variance(self) -> float:
         return self.config.measurement_noise_std**2
 
+    def common_scale_variance(self, z: np.ndarray) -> np.ndarray:
+        """σ_ε² = (k_z Z̄)², Z̄ the mean depth of the visible points (module docstring)."""
+        if self.config.noise_scale != "face_size":
+            return np.zeros(z.shape[:-2])
+        visible = self.visible(z)
+        depth = np.where(visible, z[..., 2], 0.0).sum(axis=-1) / np.maximum(visible.sum(-1), 1)
+        return (self.config.depth_noise_per_m * depth) ** 2
+
     def information(
         self, state: HeadState, face_model_m: np.ndarray, z: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``RigidHeadModel.information`` in closed form from weighted moments of a_i = R m_i
         (J_i = [I, −[a_i]×], so no (N·3) × 6 Jacobian is formed):
         Λ = [[s I, −[c]×], [[c]×, tr(M) I − M]],  b = (Σ w_i y_i, Σ w_i a_i × y_i),
-        with s = Σ w_i, c = Σ w_i a_i, M = Σ w_i a_i a_iᵀ ([a]×ᵀ[a]× = |a|² I − a aᵀ)."""
+        with s = Σ w_i, c = Σ w_i a_i, M = Σ w_i a_i a_iᵀ ([a]×ᵀ[a]× = |a|² I − a aᵀ).
+        Under face_size the common scale term (module docstring) subtracts γ g gᵀ from Λ,
+        γ g (uᵀWy) from b and γ (uᵀWy)² from yᵀWy, g = JᵀWu = (Σ w_i z_i, Σ w_i a_i × z_i)."""
+        Lam, b, yWy = self._information(state, face_model_m, z)
+        var = self.common_scale_variance(z)
+        if not np.any(var > 0):
+            return Lam, b, yWy
+        w = self.landmark_weights(z)
+        u = np.where(w[..., None] > 0, z, 0.0)
+        a = face_model_m @ np.swapaxes(state.rotation, -1, -2)
+        y = np.where(w[..., None] > 0, z - (a + state.position_m[..., None, :]), 0.0)
+        wu = w[..., None] * u
+        g = np.concatenate([wu.sum(axis=-2), cross(a, wu).sum(axis=-2)], axis=-1)
+        uWu, uWy = np.sum(wu * u, axis=(-2, -1)), np.sum(wu * y, axis=(-2, -1))
+        gamma = var / (1.0 + var * uWu)
+        Lam = Lam - gamma[..., None, None] * g[..., :, None] * g[..., None, :]
+        b = b - (gamma * uWy)[..., None] * g
+        return Lam, b, yWy - gamma * uWy**2
+
+    def _information(
+        self, state: HeadState, face_model_m: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Λ, b, yᵀWy of the diagonal W (``information``'s moments)."""
         w = self.landmark_weights(z)
         a = face_model_m @ np.swapaxes(state.rotation, -1, -2)
         y = np.where(w[..., None] > 0, z - (a + state.position_m[..., None, :]), 0.0)
@@ -433,6 +516,12 @@ class RigidHead2DModel(RigidHeadModel):
 
     def measurement_variance(self) -> float:
         return self.config.pixel_noise_std**2
+
+    def _size_variance(self, z: np.ndarray) -> np.ndarray | float:
+        """(k s)², s the RMS radius (px) of the visible landmarks about their centroid."""
+        if self.config.noise_scale != "face_size":
+            return 0.0
+        return (self.config.relative_noise_std * face_radius(z, self.visible(z))) ** 2
 
 
 _POSE_MODELS = {cls.name: cls for cls in (RigidHead3DModel, RigidHead2DModel)}

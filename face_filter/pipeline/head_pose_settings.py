@@ -14,7 +14,7 @@ import numpy as np
 
 from face_filter.core.metrics import MM_PER_M
 from face_filter.core.pose_filters import POSE_FILTER_KINDS
-from face_filter.core.pose_models import POSE_MODEL_NAMES, PoseFilterConfig
+from face_filter.core.pose_models import NOISE_SCALES, POSE_MODEL_NAMES, PoseFilterConfig
 from face_filter.core.ransac import DEFAULT_HYPOTHESES
 from face_filter.pipeline.common import (
     DIAGNOSTICS_PARAMS,
@@ -186,6 +186,34 @@ def head_pose_params() -> tuple[Param, ...]:
             low=1.0e-3,
             high=100.0,
             field="config.pixel_noise_std",
+        ),
+        Param(
+            "pose.noise_scale",
+            d.noise_scale,
+            "Measurement noise: 'fixed' (R from sigma_px / sigma_m, the paper's) or "
+            "'face_size' (per frame from the measured face: 2D R = (sigma_px^2 + (k s)^2) I, s "
+            "the landmarks' RMS radius in px, k = pose.relative_noise_std; 3D R = sigma_m^2 I + "
+            "a common depth error of relative std pose.depth_noise_per_m x mean depth)",
+            choices=NOISE_SCALES,
+            field="config.noise_scale",
+        ),
+        Param(
+            "pose.relative_noise_std",
+            d.relative_noise_std,
+            "rigid_head_2d, noise_scale face_size: k, the landmarks' misfit per px of the "
+            "face's RMS radius (dimensionless)",
+            low=0.0,
+            high=10.0,
+            field="config.relative_noise_std",
+        ),
+        Param(
+            "pose.depth_noise_per_m",
+            d.depth_noise_per_m,
+            "rigid_head_3d, noise_scale face_size: k_z, the relative depth error of the whole "
+            "face per metre of depth, 1/m (depth std k_z Z^2)",
+            low=0.0,
+            high=10.0,
+            field="config.depth_noise_per_m",
         ),
         Param(
             "pose.acceleration_noise_std",
