@@ -115,7 +115,9 @@ def main(argv: list[str] | None = None) -> int:
             setting = {**chosen["process"], **chosen[model]}
             r = runs[clip][model][key(setting)]
             held_out[clip]["scores"][model] = r
-            shown = {k.removeprefix("pose."): v for k, v in setting.items() if k != "pose.noise_scale"}
+            shown = {
+                k.removeprefix("pose."): v for k, v in setting.items() if k != "pose.noise_scale"
+            }
             print(
                 f"| {clip} | {', '.join(tuning)} | {shown} | {model} | {r['jitter_ratio']:.3f} | "
                 f"{r['lag_frames']:.2f} | {r['nis_per_dof']:.2f} |",

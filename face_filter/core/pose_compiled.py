@@ -192,11 +192,14 @@ class _Compiled:
         return nis.reshape(self.batch_shape)
 
     def _update_kernel(self, x, P, z, active, nis) -> int:
+        """One update over the flattened heads; 1/r and (3D) σ_ε² per head from z itself
+        (``pose_models.RigidHeadModel.measurement_variances``, ``common_scale_variance``)."""
         k, m = _kernels(), self.model
-        r_inv = 1.0 / m.measurement_variance()
+        r_inv = np.ascontiguousarray(1.0 / m.measurement_variances(z), dtype=float)
         face = self._face_model()
         if m.measurement_dim == 3:
-            return self._kernel_3d(k, x, P, z, face, r_inv, active, nis)
+            scale_var = np.ascontiguousarray(m.common_scale_variance(z), dtype=float)
+            return self._kernel_3d(k, x, P, z, face, r_inv, scale_var, active, nis)
         return self._kernel_2d(
             k, x, P, z, face, m.focal_length_px, m.principal_point_px, r_inv, active, nis
         )
@@ -213,8 +216,8 @@ class EKFKernels(_Compiled):
         _kernels().ekf_predict(x, P, dt_s, var_a, var_alpha, active)
 
     @staticmethod
-    def _kernel_3d(k, x, P, z, face, r_inv, active, nis) -> int:
-        return k.ekf_update_3d(x, P, z, face, r_inv, active, nis)
+    def _kernel_3d(k, x, P, z, face, r_inv, scale_var, active, nis) -> int:
+        return k.ekf_update_3d(x, P, z, face, r_inv, scale_var, active, nis)
 
     @staticmethod
     def _kernel_2d(k, x, P, z, face, focal, principal, r_inv, active, nis) -> int:
@@ -241,9 +244,9 @@ class UKFKernels(_Compiled):
         if status:
             _raise_for(status)
 
-    def _kernel_3d(self, k, x, P, z, face, r_inv, active, nis) -> int:
+    def _kernel_3d(self, k, x, P, z, face, r_inv, scale_var, active, nis) -> int:
         Wm, Wc, spread = self._weights()
-        return k.ukf_update_3d(x, P, z, face, r_inv, Wm, Wc, float(spread), active, nis)
+        return k.ukf_update_3d(x, P, z, face, r_inv, scale_var, Wm, Wc, float(spread), active, nis)
 
     def _kernel_2d(self, k, x, P, z, face, focal, principal, r_inv, active, nis) -> int:
         Wm, Wc, spread = self._weights()

@@ -402,13 +402,47 @@ def _ekf_correct(xb, Pb, Lam, bvec, yWy):
 
 
 @_jit
-def ekf_update_3d(x, P, z, model, r_inv, active, nis):
-    """``PoseEKF._correct`` for ``rigid_head_3d``; NIS into ``nis`` (B,)."""
+def _common_scale_3d(xb, z, model, r_inv, var, Lam, bvec, yWy):
+    """The common scale error of ``RigidHead3DModel.information`` (R = r I + σ_ε² u uᵀ, u = z):
+    Λ −= γ g gᵀ, b −= γ (uᵀWy) g, returns yᵀWy − γ (uᵀWy)², g = (Σ w z_i, Σ w a_i × z_i),
+    γ = σ_ε² / (1 + σ_ε² uᵀWu)."""
+    R = np.empty((3, 3))
+    _rotation(xb[3:7], R)
+    g = np.zeros(6)
+    a = np.empty(3)
+    uWu, uWy = 0.0, 0.0
+    for i in range(model.shape[0]):
+        if not (np.isfinite(z[i, 0]) and np.isfinite(z[i, 1]) and np.isfinite(z[i, 2])):
+            continue
+        for r in range(3):
+            a[r] = R[r, 0] * model[i, 0] + R[r, 1] * model[i, 1] + R[r, 2] * model[i, 2]
+        for r in range(3):
+            u = z[i, r]
+            g[r] += r_inv * u
+            uWu += r_inv * u * u
+            uWy += r_inv * u * (u - (a[r] + xb[r]))
+        g[3] += r_inv * (a[1] * z[i, 2] - a[2] * z[i, 1])
+        g[4] += r_inv * (a[2] * z[i, 0] - a[0] * z[i, 2])
+        g[5] += r_inv * (a[0] * z[i, 1] - a[1] * z[i, 0])
+    gamma = var / (1.0 + var * uWu)
+    for r in range(6):
+        bvec[r] -= gamma * uWy * g[r]
+        for q in range(6):
+            Lam[r, q] -= gamma * g[r] * g[q]
+    return yWy - gamma * uWy * uWy
+
+
+@_jit
+def ekf_update_3d(x, P, z, model, r_inv, scale_var, active, nis):
+    """``PoseEKF._correct`` for ``rigid_head_3d``, r_inv (B,) = 1/r and scale_var (B,) = σ_ε²
+    per head (``pose_models``); NIS into ``nis`` (B,)."""
     Lam = np.empty((6, 6))
     bvec = np.empty(6)
     for b in range(x.shape[0]):
         if active[b]:
-            yWy = _information_3d(x[b], z[b], model, r_inv, Lam, bvec)
+            yWy = _information_3d(x[b], z[b], model, r_inv[b], Lam, bvec)
+            if scale_var[b] > 0.0:
+                yWy = _common_scale_3d(x[b], z[b], model, r_inv[b], scale_var[b], Lam, bvec, yWy)
             ok, nis[b] = _ekf_correct(x[b], P[b], Lam, bvec, yWy)
             if not ok:
                 return SINGULAR + b
@@ -417,12 +451,13 @@ def ekf_update_3d(x, P, z, model, r_inv, active, nis):
 
 @_jit
 def ekf_update_2d(x, P, z, model, focal, principal, r_inv, active, nis):
-    """``PoseEKF._correct`` for ``rigid_head_2d``; NIS into ``nis`` (B,)."""
+    """``PoseEKF._correct`` for ``rigid_head_2d``, r_inv (B,) = 1/r per head; NIS into ``nis``
+    (B,)."""
     Lam = np.empty((6, 6))
     bvec = np.empty(6)
     for b in range(x.shape[0]):
         if active[b]:
-            yWy = _information_2d(x[b], z[b], model, focal, principal, r_inv, Lam, bvec)
+            yWy = _information_2d(x[b], z[b], model, focal, principal, r_inv[b], Lam, bvec)
             ok, nis[b] = _ekf_correct(x[b], P[b], Lam, bvec, yWy)
             if not ok:
                 return SINGULAR + b

@@ -32,11 +32,11 @@ KERNELS = {
 }
 SIGNATURES = {
     "ekf_predict": f"i8({_X}, {_P}, f8, f8, f8, {_B})",
-    "ekf_update_3d": f"i8({_X}, {_P}, {_Z}, {_M}, f8, {_B}, {_V})",
-    "ekf_update_2d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, f8, {_B}, {_V})",
+    "ekf_update_3d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, {_B}, {_V})",
+    "ekf_update_2d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, {_V}, {_B}, {_V})",
     "ukf_predict": f"i8({_X}, {_P}, f8, f8, f8, {_V}, {_V}, f8, {_B})",
-    "ukf_update_3d": f"i8({_X}, {_P}, {_Z}, {_M}, f8, {_V}, {_V}, f8, {_B}, {_V})",
-    "ukf_update_2d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, f8, {_V}, {_V}, f8, {_B}, {_V})",
+    "ukf_update_3d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, {_V}, {_V}, f8, {_B}, {_V})",
+    "ukf_update_2d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, {_V}, {_V}, {_V}, f8, {_B}, {_V})",
     "landmark_estimates": f"i8({_X}, {_P}, {_M}, {_P}, {_P})",
 }
 

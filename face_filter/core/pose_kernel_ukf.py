@@ -166,8 +166,49 @@ def _ukf_correct(xb, Pb, D, G, g, yWy, Wc):
 
 
 @_jit
-def ukf_update_3d(x, P, z, model, r_inv, Wm, Wc, spread, active, nis):
-    """``PoseUKF._correct`` for ``rigid_head_3d``, G and g from moments (module docstring)."""
+def _with_common_scale(G, g, D, Wc, Rk, S, zb, model, r_inv, var):
+    """G, g, D, Wc of ``_ukf_correct`` with one more row, u = z with weight σ_ε² and no sigma
+    deviation (``PoseUKF._innovation_factors``): G_ku = tr(A_kᵀ Σ w z mᵀ) + t_k · Σ w z,
+    G_uu = Σ w |z|², g_u = Σ w z · y (y = z − ẑ, ẑ_i = z_i − … from g's moments below); Rk and
+    S[:, :3] hold A_k and t_k."""
+    K = Wc.shape[0]
+    Zm = np.zeros((3, 3))
+    zs = np.zeros(3)
+    uWu = 0.0
+    for i in range(model.shape[0]):
+        if not (np.isfinite(zb[i, 0]) and np.isfinite(zb[i, 1]) and np.isfinite(zb[i, 2])):
+            continue
+        for r in range(3):
+            wz = r_inv * zb[i, r]
+            zs[r] += wz
+            uWu += wz * zb[i, r]
+            for q in range(3):
+                Zm[r, q] += wz * model[i, q]
+    Ga = np.zeros((K + 1, K + 1))
+    ga = np.empty(K + 1)
+    Da = np.zeros((K + 1, 12))
+    Wca = np.empty(K + 1)
+    Ga[:K, :K] = G
+    ga[:K] = g
+    Da[:K] = D
+    Wca[:K] = Wc
+    for k in range(K):
+        s = 0.0
+        for r in range(3):
+            s += S[k, r] * zs[r]
+            for q in range(3):
+                s += Rk[k, r, q] * Zm[r, q]
+        Ga[k, K] = s
+        Ga[K, k] = s
+    Ga[K, K] = uWu
+    Wca[K] = var
+    return Ga, ga, Da, Wca
+
+
+@_jit
+def ukf_update_3d(x, P, z, model, r_inv_b, scale_var, Wm, Wc, spread, active, nis):
+    """``PoseUKF._correct`` for ``rigid_head_3d``, G and g from moments (module docstring);
+    r_inv_b (B,) = 1/r and scale_var (B,) = σ_ε² per head (``pose_models``)."""
     K = Wm.shape[0]
     N = model.shape[0]
     D = np.empty((K, 12))
@@ -182,6 +223,8 @@ def ukf_update_3d(x, P, z, model, r_inv, Wm, Wc, spread, active, nis):
             continue
         if not _sigma_deviations(P[b], spread, D):
             return CHOLESKY_FAILED + b
+        r_inv = r_inv_b[b]
+        uWy = 0.0
         for k in range(K):
             _boxplus(x[b], D[k], S[k])
             _rotation(S[k, 3:7], Rk[k])
@@ -215,6 +258,7 @@ def ukf_update_3d(x, P, z, model, r_inv, Wm, Wc, spread, active, nis):
                 wy = r_inv * yr
                 ys[r] += wy
                 yWy += wy * yr
+                uWy += wy * zb[i, r]
                 Y[r, 0] += wy * m0
                 Y[r, 1] += wy * m1
                 Y[r, 2] += wy * m2
@@ -253,16 +297,24 @@ def ukf_update_3d(x, P, z, model, r_inv, Wm, Wc, spread, active, nis):
                         s += Rk[k, r, q] * AM[ll, r, q]
                 G[k, ll] = s
                 G[ll, k] = s
-        ok, nis[b] = _ukf_correct(x[b], P[b], D, G, g, yWy, Wc)
+        if scale_var[b] > 0.0:
+            Ga, ga, Da, Wca = _with_common_scale(
+                G, g, D, Wc, Rk, S, zb, model, r_inv, scale_var[b]
+            )
+            ga[K] = uWy
+            ok, nis[b] = _ukf_correct(x[b], P[b], Da, Ga, ga, yWy, Wca)
+        else:
+            ok, nis[b] = _ukf_correct(x[b], P[b], D, G, g, yWy, Wc)
         if not ok:
             return SINGULAR + b
     return 0
 
 
 @_jit
-def ukf_update_2d(x, P, z, model, focal, principal, r_inv, Wm, Wc, spread, active, nis):
+def ukf_update_2d(x, P, z, model, focal, principal, r_inv_b, Wm, Wc, spread, active, nis):
     """``PoseUKF._correct`` for ``rigid_head_2d``: Zc of the projected sigma points on the
-    visible rows, G = Zc W Zcᵀ and g = Zc W y by matrix products (BLAS)."""
+    visible rows, G = Zc W Zcᵀ and g = Zc W y by matrix products (BLAS); r_inv_b (B,) = 1/r
+    per head."""
     K = Wm.shape[0]
     N = model.shape[0]
     D = np.empty((K, 12))
@@ -274,6 +326,7 @@ def ukf_update_2d(x, P, z, model, focal, principal, r_inv, Wm, Wc, spread, activ
             continue
         if not _sigma_deviations(P[b], spread, D):
             return CHOLESKY_FAILED + b
+        r_inv = r_inv_b[b]
         for k in range(K):
             _boxplus(x[b], D[k], S[k])
             _rotation(S[k, 3:7], R)

@@ -228,10 +228,10 @@ def camera_landmarks_m(
 
 def face_radius(z: np.ndarray, visible: np.ndarray) -> np.ndarray:
     """s = √(mean_i |z_i − z̄|²) over the visible rows of z (..., N, d), (...,); 0 with none."""
-    count = np.maximum(visible.sum(axis=-1), 1)[..., None]
-    zv = np.where(visible[..., None], z, 0.0)
-    centred = np.where(visible[..., None], z - zv.sum(axis=-2) / count, 0.0)
-    return np.sqrt(np.sum(centred**2, axis=(-2, -1)) / count[..., 0])
+    count = np.maximum(visible.sum(axis=-1), 1)
+    mean = np.where(visible[..., None], z, 0.0).sum(axis=-2) / count[..., None]
+    centred = np.where(visible[..., None], z - mean[..., None, :], 0.0)
+    return np.sqrt(np.sum(centred**2, axis=(-2, -1)) / count)
 
 
 def pose_jacobian_3d(rotation: np.ndarray, face_model_m: np.ndarray) -> np.ndarray:

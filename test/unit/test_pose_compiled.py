@@ -102,6 +102,55 @@ def test_compiled_batch_with_a_late_head_equals_the_numpy_batch(kind, model):
     np.testing.assert_array_equal(nis_c[:, 2], nis_1)
 
 
+SIZE_CONFIG = {
+    "rigid_head_3d": PoseFilterConfig(
+        model="rigid_head_3d", noise_scale="face_size", depth_noise_per_m=0.02
+    ),
+    "rigid_head_2d": PoseFilterConfig(
+        model="rigid_head_2d", noise_scale="face_size", relative_noise_std=0.08
+    ),
+}
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf"])
+@pytest.mark.parametrize("model", ["rigid_head_3d", "rigid_head_2d"])
+def test_compiled_face_size_noise_equals_the_numpy_filter(kind, model):
+    """noise_scale face_size: R per head and frame (2D radius, 3D common scale term), heads at
+    0.6, 1.2 and 2.4 m batched, one starting late, with occlusions: the kernels take the per-head
+    1/r and σ_ε² and equal the numpy filters to the same rounding bound."""
+    z = sequence(model, frames=20, heads=3)
+    m = make_pose_model(CONFIG[model], CAMERA)
+    rng = np.random.default_rng(3)
+    for h, scale in ((1, 2.0), (2, 4.0)):  # move heads 1 and 2 back along their rays
+        for k in range(z.shape[0]):
+            state = HeadState(
+                np.array([0.02 + 0.05 * h, -0.03, 0.6]) * scale + 0.002 * k,
+                exp_quat(np.array([0.01, 0.02 + 0.01 * h, -0.01]) * k),
+                np.zeros(3),
+                np.zeros(3),
+            )
+            noise = 1e-3 * scale if model == "rigid_head_3d" else 1.0
+            zk = m.measure(state, MODEL_M)
+            z[k, h] = zk + rng.normal(scale=noise, size=zk.shape)
+    z[::7, :, 3, :] = np.nan
+    z[:5, 1] = np.nan
+    config = SIZE_CONFIG[model]
+    runs = []
+    for implementation in ("compiled", "numpy"):
+        filt = make_pose_filter(kind, config, MODEL_M, CAMERA, implementation, (3,))
+        filt.initialize(z[0])
+        nis = [filt.update(zk) if filt.predict(1 / 30) is None else None for zk in z[1:]]
+        runs.append((filt, np.array(nis)))
+    (compiled, nis_c), (numpy_, nis_n) = runs
+    assert_same(compiled, numpy_, nis_c, nis_n)
+    r = numpy_.model.measurement_variances(z[-1])
+    if model == "rigid_head_2d":  # the far heads' R is smaller: it follows their image radius
+        assert r[0] > r[1] > r[2]
+    else:
+        var = numpy_.model.common_scale_variance(z[-1])
+        assert var[0] < var[1] < var[2]
+
+
 def test_reading_p_before_a_step_keeps_that_value():
     z = sequence("rigid_head_3d", frames=3)
     filt = make_pose_filter("ekf", CONFIG["rigid_head_3d"], MODEL_M, None, "compiled")

@@ -217,22 +217,25 @@ def test_ekf_update_equals_the_textbook_update_without_occluded_rows():
         assert nis == pytest.approx(y @ np.linalg.solve(S, y), rel=1e-9)
 
 
+@pytest.mark.parametrize("noise_scale", ["fixed", "face_size"])
 @pytest.mark.parametrize("name", ["rigid_head_3d", "rigid_head_2d"])
-def test_fast_ukf_equals_the_filterpy_ukf(name):
+def test_fast_ukf_equals_the_filterpy_ukf(name, noise_scale):
     """The fast UKF and filterpy's agree to the bound of ``numerics.filter_agreement_bound``: both
     stop their Karcher means at ``KARCHER_TOL_RAD``, and rounding differs with the BLAS kernel,
     so states are compared in units of the filter's standard deviations (whitened) against
     κ(C) · (tol / σ_rot + n eps), P likewise (ΔP_ij / (σ_i σ_j)), and the NIS relative to the same
-    bound. Seen: ≤ 4.3e-9 whitened against a bound of 4e-8 (2D), 2e-9 against 3e-8 (3D)."""
+    bound. Seen: ≤ 4.3e-9 whitened against a bound of 4e-8 (2D), 2e-9 against 3e-8 (3D).
+    face_size: filterpy gets the dense R = r I + σ_ε² u uᵀ (3D), the fast UKF its Woodbury
+    column."""
     seq = synthetic_sequence(1, 11, frames=12)
     std = 0.001 if name == "rigid_head_3d" else 1.0
     truth = seq.landmarks_3d_mm / 1000 if name == "rigid_head_3d" else seq.landmarks_2d_px
     z = truth + np.random.default_rng(2).normal(size=truth.shape) * std
     z[5:8, 10:30] = np.nan
     model_m = seq.face_model_mm / 1000
+    config = CONFIG[name].with_changes(noise_scale=noise_scale)
     fast, ref = (
-        make_pose_filter("ukf", CONFIG[name], model_m, CAMERA, impl)
-        for impl in ("fast", "reference")
+        make_pose_filter("ukf", config, model_m, CAMERA, impl) for impl in ("fast", "reference")
     )
     for f in (fast, ref):
         f.initialize(z[0])
