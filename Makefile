@@ -10,9 +10,9 @@ STAMP := $(VENV)/.face_filter-installed
 # into the venv by colcon; rebuilt when their definitions or build wheels change.
 IFACE_STAMP := $(VENV)/.face_filter-interfaces
 IFACE_SRC := requirements-interfaces.txt $(shell find interfaces -type f -not -path "*/__pycache__/*")
-# The pose kernels built ahead of time (core/pose_kernel_aot.py): no numba import nor JIT at a
-# node's start; rebuilt when pose_kernel*.py change (a stale build is ignored at run time).
-AOT_STAMP := face_filter/core/_pose_kernel_aot.sha256
+# The pose kernels built ahead of time (core/pose/kernel_aot.py): no numba import nor JIT at a
+# node's start; rebuilt when core/pose/kernel*.py change (a stale build is ignored at run time).
+AOT_STAMP := face_filter/core/pose/_pose_kernel_aot.sha256
 READY := $(STAMP) $(IFACE_STAMP) $(AOT_STAMP)
 OUT ?= out/demo
 
@@ -32,8 +32,8 @@ $(IFACE_STAMP): $(IFACE_SRC) | $(STAMP)
 	bash interfaces/build_venv.sh $(VENV)
 	touch $(IFACE_STAMP)
 
-$(AOT_STAMP): $(wildcard face_filter/core/pose_kernel*.py) | $(STAMP)
-	$(BIN)/python -m face_filter.core.pose_kernel_aot || echo "no ahead-of-time pose kernels: numba's JIT runs them"
+$(AOT_STAMP): $(wildcard face_filter/core/pose/kernel*.py) | $(STAMP)
+	$(BIN)/python -m face_filter.core.pose.kernel_aot || echo "no ahead-of-time pose kernels: numba's JIT runs them"
 
 demo: $(READY)
 	$(BIN)/face-filter demo --out $(OUT)

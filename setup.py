@@ -21,8 +21,8 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*", "bench", "bench.*"]),
-    # the pose kernels built ahead of time by `make venv` (core/pose_kernel_aot.py), when built
-    package_data={"face_filter.core": ["_pose_kernel_aot*.so", "_pose_kernel_aot.sha256"]},
+    # the pose kernels built ahead of time by `make venv` (core/pose/kernel_aot.py), when built
+    package_data={"face_filter.core.pose": ["_pose_kernel_aot*.so", "_pose_kernel_aot.sha256"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

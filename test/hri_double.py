@@ -5,7 +5,7 @@ TFMessage subscription; ``face_<id>`` looked up in the camera frame, ``gaze_<id>
 
 Truth: the faces are the 70-point mean face moved by the synthetic database's poses and
 projected through its camera; the true REP-155 axes come from the pose directly (forward = −R e_z,
-left = R e_x, up = −R e_y of the face model frame), not from ``core.rep155``.
+left = R e_x, up = −R e_y of the face model frame), not from ``core.geometry.rep155``.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from tf2_msgs.msg import TFMessage
 
-from face_filter.core.geometry import rotation_matrices
-from face_filter.core.rotations import matrix_from_quat
+from face_filter.core.geometry.rigid_head import rotation_matrices
+from face_filter.core.geometry.rotations import matrix_from_quat
 from face_filter.data.face_model_70 import SELLION, mean_face_model_70
 from face_filter.data.synthetic import CAMERA, IMAGE_SIZE_PX, synthetic_pose
 from face_filter.nodes.common import landmark_qos

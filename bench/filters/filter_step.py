@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 
 from bench.common import ratio_summary  # noqa: E402
 from face_filter.core.filters import BatchedEKF, BatchedUKF, make_filter  # noqa: E402
-from face_filter.core.models import MODEL_NAMES, FilterConfig, make_model  # noqa: E402
+from face_filter.core.filters.models import MODEL_NAMES, FilterConfig, make_model  # noqa: E402
 
 DT_S = 1.0 / 30.0
 FLOPS_PER_COORDINATE = {("ekf", 1): 15, ("ukf", 1): 48, ("ekf", 2): 26, ("ukf", 2): 45}

@@ -19,9 +19,9 @@ import argparse
 
 import numpy as np
 
-from face_filter.core.geometry import rotation_matrices
-from face_filter.core.pose_baselines import pnp_gauss_newton
-from face_filter.core.rotations import geodesic_distance_deg
+from face_filter.core.geometry.rigid_head import rotation_matrices
+from face_filter.core.geometry.rotations import geodesic_distance_deg
+from face_filter.core.pose.baselines import pnp_gauss_newton
 from face_filter.data.face_model_70 import SELLION, mean_face_model_70
 from face_filter.data.synthetic import CAMERA, synthetic_pose
 from face_filter.pipeline.head_pose import HeadPoseStep, head_pose_settings

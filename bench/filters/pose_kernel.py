@@ -30,8 +30,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.filters.pose_step import CAMERA, DT_S, scene  # noqa: E402
-from face_filter.core.pose_filters import make_pose_filter  # noqa: E402
-from face_filter.core.pose_models import PoseFilterConfig  # noqa: E402
+from face_filter.core.pose.filters import make_pose_filter  # noqa: E402
+from face_filter.core.pose.models import PoseFilterConfig  # noqa: E402
 
 BATCH = 8
 LIMITS = {"ekf": 1.0, "ukf": 2.0, "batch8_per_head": 0.25}

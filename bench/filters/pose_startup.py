@@ -99,7 +99,7 @@ def run(rounds: int = 3, filter: str = "ekf", keep: bool = False) -> dict[str, A
     frames = landmark_frames(50)
     result: dict[str, Any] = {"benchmark": "pose_startup", "filter": filter, "rounds": rounds}
     result["machine"] = machine()
-    from face_filter.core import pose_kernel_aot
+    from face_filter.core.pose import kernel_aot as pose_kernel_aot
 
     variants = [v for v in VARIANTS if v != "aot" or pose_kernel_aot.load() is not None]
     times: dict[str, list[float]] = {v: [] for v in variants}

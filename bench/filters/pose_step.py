@@ -27,10 +27,10 @@ from types import SimpleNamespace  # noqa: E402
 import numpy as np  # noqa: E402
 
 from bench.common import ratio_summary  # noqa: E402
-from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton  # noqa: E402
-from face_filter.core.pose_filters import make_pose_filter  # noqa: E402
-from face_filter.core.pose_models import HeadState, PoseFilterConfig, make_pose_model  # noqa: E402
-from face_filter.core.rotations import exp_quat  # noqa: E402
+from face_filter.core.geometry.rotations import exp_quat  # noqa: E402
+from face_filter.core.pose.baselines import kabsch_pose, pnp_gauss_newton  # noqa: E402
+from face_filter.core.pose.filters import make_pose_filter  # noqa: E402
+from face_filter.core.pose.models import HeadState, PoseFilterConfig, make_pose_model  # noqa: E402
 
 DT_S = 1.0 / 30.0
 CAMERA = SimpleNamespace(

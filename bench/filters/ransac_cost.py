@@ -1,4 +1,5 @@
-"""Cost per message of the RANSAC outlier rule (``core.ransac.RansacGate``) against the plain and
+"""Cost per message of the RANSAC outlier rule (``core.robust.ransac.RansacGate``) against the
+plain and
 the χ²-gated EKF, one face of N = 54 landmarks, constant-velocity model (the robustness
 experiment's ``KALMAN``), 1 mm noise with 5 % of landmarks spiked by 20 mm.
 
@@ -12,8 +13,8 @@ import time
 import numpy as np
 
 from face_filter.core.filters import make_filter
-from face_filter.core.ransac import RansacGate
-from face_filter.core.robust import RobustFilter, RobustOptions
+from face_filter.core.robust.ransac import RansacGate
+from face_filter.core.robust.robust_filter import RobustFilter, RobustOptions
 from face_filter.data.corruption import CorruptionConfig, corrupt_measurements
 from face_filter.data.sequence import ground_truth_m, open_database
 from face_filter.research.robustness import GATE_PROBABILITY, KALMAN

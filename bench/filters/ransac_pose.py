@@ -1,5 +1,6 @@
 """The rigid-head RANSAC option of the pose filters (``pose.ransac.enabled``,
-``core.ransac.RansacPoseGate``): accuracy against mislabelled landmarks, and cost per message.
+``core.robust.ransac.RansacPoseGate``): accuracy against mislabelled landmarks, and cost per
+message.
 
 A synthetic head (user 1's face model, N = 54) moves along user 1 video 7's ground-truth pose;
 measurements carry 1 mm (3D) or 1 px (2D) Gaussian noise, and from frame 10 on, 5 landmarks
@@ -16,11 +17,11 @@ import time
 
 import numpy as np
 
-from face_filter.core.geometry import rotation_matrices
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig, project
-from face_filter.core.ransac import RansacPoseGate
-from face_filter.core.rotations import geodesic_distance_deg
+from face_filter.core.geometry.rigid_head import rotation_matrices
+from face_filter.core.geometry.rotations import geodesic_distance_deg
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig, project
+from face_filter.core.robust.ransac import RansacPoseGate
 from face_filter.data.synthetic import CAMERA, synthetic_pose, synthetic_user_model
 from face_filter.pipeline.head_pose import DEFAULT_RANSAC_THRESHOLD_M, DEFAULT_RANSAC_THRESHOLD_PX
 

@@ -48,7 +48,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     from sensor_msgs.msg import PointCloud2
 
     from face_filter.core.filters import make_filter
-    from face_filter.core.models import FilterConfig
+    from face_filter.core.filters.models import FilterConfig
     from face_filter.core.tracker import LandmarkTracker
     from face_filter.io import filter_messages as fm
     from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points

@@ -23,8 +23,9 @@ node publishes with those parameters. The figures are those of issue #23 (and of
 
 Methods and their sweeps (``SWEEPS``): the paper's default (EKF random walk), the
 constant-velocity EKF over σ_a, One Euro over min_cutoff × β, ``coordinates: image_depth``
-(``core.image_depth``) over σ_ab, and the same with the fixed-lag smoother
-(``core.fixed_lag``) at L = 1 and 2 frames. **Tuning rotates**: for each clip, every method's
+(``core.filters.image_depth``) over σ_ab, and the same with the fixed-lag smoother
+(``core.filters.fixed_lag``) at L = 1 and 2 frames. **Tuning rotates**: for each clip, every
+method's
 setting is chosen on the *other* clips only (least mean J among the settings whose lag is at most
 one frame, plus the fixed lag's L frames, on every tuning clip; the least-lag setting if none is)
 and reported on the clip.
@@ -154,7 +155,7 @@ def clip_bag(path: Path, work: Path) -> Path:
 def run(kind: str, values: dict, lag: int, clip: dict) -> np.ndarray:
     """What the node publishes for each frame (fixed lag: the answer L frames later, placed at
     the frame it answers)."""
-    from face_filter.core.image_depth import ImageDepthFilter
+    from face_filter.core.filters.image_depth import ImageDepthFilter
     from face_filter.core.tracker import LandmarkTracker
     from face_filter.pipeline.landmarks import landmark_settings, make_landmark_tracker
 

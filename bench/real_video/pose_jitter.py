@@ -7,7 +7,7 @@ Each BAG is a ``face-filter detect`` bag (upna54). For its face with the most de
 (``landmarks/measured_2d`` and ``landmarks/measured``, the bag's ``/camera/camera_info``) it runs
 head_pose_node's step (``HeadPoseStep``, the ``real_faces`` profile's values under the ``-p``
 overrides) and the project's per-frame baseline with the same face model and camera
-(``core.pose_baselines``: Kabsch in 3D, Gauss–Newton PnP in 2D), and reports:
+(``core.pose.baselines``: Kabsch in 3D, Gauss–Newton PnP in 2D), and reports:
 
 - **jitter ratio** = mean (Δ²φ̂)² / mean (Δ²φ)², φ_k = Log(R_k R_refᵀ) the rotation vector of
   frame k relative to the per-frame fit's first pose (rad; about the camera axes, so roll, pitch
@@ -33,8 +33,8 @@ from sensor_msgs.msg import CameraInfo
 
 from bench.real_video.frontier import second_diff
 from bench.real_video.real_face_pose_noise import main_face
-from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton
-from face_filter.core.rotations import log_matrix
+from face_filter.core.geometry.rotations import log_matrix
+from face_filter.core.pose.baselines import kabsch_pose, pnp_gauss_newton
 from face_filter.io.bag import iter_bag_messages
 from face_filter.io.pointcloud import PIXEL_FIELDS, cloud_to_points
 from face_filter.io.pointcloud_cdr import parse_pointcloud2

@@ -8,7 +8,7 @@ pipeline of ``bench/real_video/real_video_study.py`` (face mesh, upna54, default
 63 mm prior); the face with the most detections is the signal z_t (54 × 3, m; NaN when unseen).
 Every estimator runs in-process through the nodes' own builder (``pipeline.landmarks``:
 ``landmark_settings`` → ``make_landmark_tracker``, stamps from the container), so a row is what
-the node would publish with those parameters; RTS is ``core.smoother.rts_smooth`` over the
+the node would publish with those parameters; RTS is ``core.filters.smoother.rts_smooth`` over the
 constant-velocity EKF (offline, it sees the future).
 
 - **Jitter** J = mean (Δ²x)² over every coordinate and every three consecutive frames with the
@@ -80,7 +80,7 @@ def run_node_filter(kind: str, values: dict, z: np.ndarray, stamps_ns: np.ndarra
 
 def run_rts(z: np.ndarray, stamps_ns: np.ndarray) -> np.ndarray:
     """RTS smoothing through the node's constant-velocity EKF (one pass, then backwards)."""
-    from face_filter.core.smoother import rts_smooth
+    from face_filter.core.filters.smoother import rts_smooth
     from face_filter.pipeline.landmarks import landmark_settings, make_landmark_tracker
 
     settings = landmark_settings({"model": "constant_velocity", "n_landmarks": z.shape[1]}, "ekf")

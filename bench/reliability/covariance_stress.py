@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 
 N = 54
 FRAME_S = 1.0 / 30.0

@@ -21,7 +21,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 
 from bench.common import filter_measurement
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.pointcloud import MalformedCloudError, landmarks_to_cloud
 

@@ -30,7 +30,7 @@ from sensor_msgs.msg import PointCloud2
 from bench.common import DEEP_HISTORY, filter_measurement, ros_args
 from bench.common import VenvNodeProcess as NodeProcess
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.pointcloud import landmarks_to_cloud
 from face_filter.nodes.common import FILTERED_SUBSCRIBERS_KEY, landmark_qos, writer_matched_all

@@ -22,8 +22,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.rotations import geodesic_distance_deg
+from face_filter.core.geometry.rotations import geodesic_distance_deg
+from face_filter.core.pose.filters import make_pose_filter
 from face_filter.core.tracker import frame_stamps_ns
 from face_filter.data.sequence import open_database
 from face_filter.research.pose import (

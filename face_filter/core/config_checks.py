@@ -1,5 +1,5 @@
 """Validation shared by the filter configurations (``models.FilterConfig``,
-``pose_models.PoseFilterConfig``): one wording for every error, naming the field."""
+``pose.models.PoseFilterConfig``): one wording for every error, naming the field."""
 
 from __future__ import annotations
 

@@ -31,7 +31,7 @@ DROPPED_STALE = "dropped_stale"
 RESET = "reset"
 GAP_RESET = "gap_reset"
 ENROLLING = (
-    "enrolling"  # core.pose_tracking: a frame collected for the face model, no estimate yet
+    "enrolling"  # core.pose.tracking: a frame collected for the face model, no estimate yet
 )
 
 
@@ -72,7 +72,7 @@ class LandmarkTracker:
     landmark_filter : LandmarkFilterAPI
         Any filter with ``initialize``, ``predict``, ``update`` and ``reset``
         (``filters.make_filter``, ``robust.RobustFilter``, ``hybrid.HybridFilter``,
-        ``one_euro.OneEuroLandmarks``, or a ``pose_filters`` pose filter).
+        ``one_euro.OneEuroLandmarks``, or a ``pose.filters`` pose filter).
     dt_s : float
         Fixed step Δt in s for every predict; 0 (default) uses the stamps' differences.
     reset_jump_s : float
@@ -99,7 +99,7 @@ class LandmarkTracker:
     --------
     >>> import numpy as np
     >>> from face_filter.core.filters import make_filter
-    >>> from face_filter.core.models import FilterConfig
+    >>> from face_filter.core.filters.models import FilterConfig
     >>> tracker = LandmarkTracker(make_filter("ekf", FilterConfig(), n_landmarks=1))
     >>> tracker.process(np.array([[0.0, 0.0, 0.6]]), stamp_ns=0).status
     'initialized'

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from face_filter.core.geometry import landmarks_from_pose, project_pinhole
+from face_filter.core.geometry.rigid_head import landmarks_from_pose, project_pinhole
 from face_filter.data.face_model import synthetic_face_model
 from face_filter.data.upna import (
     CAMERA_FILE,

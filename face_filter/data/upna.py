@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from face_filter.core.geometry import landmarks_from_pose
+from face_filter.core.geometry.rigid_head import landmarks_from_pose
 from face_filter.data.face_model import N_LANDMARKS
 
 POSE_COLUMNS = ("Tx", "Ty", "Tz", "Roll", "Yaw", "Pitch")

@@ -39,8 +39,8 @@ from collections.abc import Sequence
 
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.pose_models import POSE_MODEL_NAMES
-from face_filter.core.robust import RobustFilter
+from face_filter.core.pose.models import POSE_MODEL_NAMES
+from face_filter.core.robust.robust_filter import RobustFilter
 from face_filter.nodes.base import FaceTrack, TrackingNode
 from face_filter.nodes.common import StartupError, run_node
 from face_filter.nodes.faces import FaceOutputs, output_names

@@ -38,7 +38,7 @@ import numpy as np
 from rclpy.duration import Duration
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.pose_models import project
+from face_filter.core.pose.models import project
 from face_filter.core.tracker import frame_stamps_ns
 from face_filter.data.noise import gaussian_measurements, pixel_measurements
 from face_filter.data.sequence import ground_truth_m, open_database

@@ -6,7 +6,7 @@ landmarks CDR, head pose and transform messages + counters; a camera frame's fac
 ``head_pose_node`` and ``face-filter replay`` (with a head_pose_node parameter file) build their
 trackers here and call :meth:`HeadPoseStep.process` for each message, so they publish the same
 bytes. Models: ``rigid_head_3d`` (input ``landmarks/measured``, x, y, z m) and ``rigid_head_2d``
-(``landmarks/measured_2d``, u, v px); ``filter_type`` ekf or ukf (``core.pose_filters``).
+(``landmarks/measured_2d``, u, v px); ``filter_type`` ekf or ukf (``core.pose.filters``).
 
 Outputs (all with the measurement's header, stamp and frame, i.e. the camera frame):
 
@@ -39,10 +39,10 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 
-from face_filter.core import pose_compiled
-from face_filter.core.pose_filters import PoseFilter, make_pose_filter
-from face_filter.core.pose_tracking import EnrollingPoseTracker
-from face_filter.core.ransac import RansacPoseGate
+from face_filter.core.pose import compiled as pose_compiled
+from face_filter.core.pose.filters import PoseFilter, make_pose_filter
+from face_filter.core.pose.tracking import EnrollingPoseTracker
+from face_filter.core.robust.ransac import RansacPoseGate
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns
 from face_filter.pipeline.common import FrameRule, decode_pixels, decode_points
@@ -266,7 +266,7 @@ class HeadPoseStep:
 
     def batch_key(self, measurement: Measurement) -> tuple | None:
         """What this face's step shares with the faces it can be batched with
-        (:func:`process_frame`): Δt and ``pose_compiled.batch_key``; None when its tracker would
+        (:func:`process_frame`): Δt and ``pose.compiled.batch_key``; None when its tracker would
         not just predict and update (a start, a reset, a drop, RANSAC, enrollment, numpy)."""
         tracker = self.tracker
         if type(tracker) is not LandmarkTracker:
@@ -371,7 +371,7 @@ def process_frame(
     """The faces of one camera frame: each (step, measurement) gives what ``step.finish(m,
     step.track(m))`` gives, in order, but the faces whose trackers just predict and update with
     the same Δt, kind and model (:meth:`HeadPoseStep.batch_key`) step together, one batched
-    kernel call (``pose_compiled.step_filters``, bit for bit each face's own step). A face
+    kernel call (``pose.compiled.step_filters``, bit for bit each face's own step). A face
     listed twice, or a batch whose kernel fails numerically, is stepped one face at a time."""
     tracked: list[TrackOutcome | str | None] = [None] * len(items)
     groups: dict[tuple, list[int]] = {}

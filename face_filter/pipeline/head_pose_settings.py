@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 
 from face_filter.core.metrics import MM_PER_M
-from face_filter.core.pose_filters import POSE_FILTER_KINDS
-from face_filter.core.pose_models import POSE_MODEL_NAMES, PoseFilterConfig
-from face_filter.core.ransac import DEFAULT_HYPOTHESES
+from face_filter.core.pose.filters import POSE_FILTER_KINDS
+from face_filter.core.pose.models import POSE_MODEL_NAMES, PoseFilterConfig
+from face_filter.core.robust.ransac import DEFAULT_HYPOTHESES
 from face_filter.pipeline.common import (
     DIAGNOSTICS_PARAMS,
     INPUT_PARAMS,
@@ -299,7 +299,8 @@ class FaceModelSettings:
 
 @dataclass(frozen=True)
 class RansacSettings:
-    """``pose.ransac.*``: the rigid-head RANSAC outlier rule (``core.ransac.RansacPoseGate``)."""
+    """``pose.ransac.*``: the rigid-head RANSAC outlier rule
+    (``core.robust.ransac.RansacPoseGate``)."""
 
     enabled: bool = False
     threshold_m: float = DEFAULT_RANSAC_THRESHOLD_M

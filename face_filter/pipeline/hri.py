@@ -10,13 +10,14 @@ the mouth corners 48, 54). The camera is the latest ``sensor_msgs/CameraInfo`` (
 0 fy cy; 0 0 1]), the ``camera.*`` parameters until one arrives.
 
 Outputs (:func:`rep155_frames`, :func:`rep155_pose`), from the filter's p = R m + T through
-:mod:`face_filter.core.rep155` (the one conversion):
+:mod:`face_filter.core.geometry.rep155` (the one conversion):
 
 - /tf: ``<prefix>face_<id>`` in the measurement's (camera) frame, origin at the sellion, x out of
   the face, z to the scalp, and ``<prefix>gaze_<id>`` in ``<prefix>face_<id>``, z along the gaze
   (the face's forward axis: no eye gaze is estimated);
 - ``head_pose`` / ``head_pose/transform`` with ``hri.rep155_pose``: the ``face_<id>`` pose, its
-  covariance J Σ Jᵀ with J = [[I, −[R s]×], [0, I]] (``core.rep155.face_pose_covariance``);
+  covariance J Σ Jᵀ with J = [[I, −[R s]×], [0, I]]
+  (``core.geometry.rep155.face_pose_covariance``);
 - ``<faces_namespace>/<id>/<hri.landmarks_topic>``: the filtered landmarks as
   hri_msgs/FacialLandmarks (:func:`facial_landmarks`), the model's 70 points R m + T projected
   through the camera, normalised by the image size and clamped to [0, 1] as hri_face_detect does,
@@ -33,7 +34,7 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 
-from face_filter.core import rep155
+from face_filter.core.geometry import rep155
 from face_filter.pipeline.parameters import Param, SettingsError
 
 N_HRI_LANDMARKS = 70

@@ -1,6 +1,7 @@
 """The ``coordinates`` parameter and the ``image_depth.*`` rows of the landmark filter nodes:
 landmarks filtered in image coordinates and one shared depth
-(:class:`face_filter.core.image_depth.ImageDepthFilter`), the real-face profile's filter."""
+(:class:`face_filter.core.filters.image_depth.ImageDepthFilter`), the real-face profile's
+filter."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
+from face_filter.core.filters.image_depth import ImageDepthConfig, ImageDepthFilter
 from face_filter.core.tracker import UPDATED
 from face_filter.pipeline.parameters import Param
 

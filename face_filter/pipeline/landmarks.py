@@ -7,13 +7,16 @@ the tests all build their tracker with :func:`make_landmark_tracker` from the se
 message through :meth:`LandmarkStep.process`, so a replayed bag gives the bytes the node publishes.
 
 - ``ekf`` / ``ukf``: :func:`~face_filter.core.filters.make_filter`;
-- ``hybrid``: :class:`~face_filter.core.hybrid.HybridFilter` (fast only);
-- ``one_euro``: :class:`~face_filter.core.one_euro.OneEuroLandmarks` (no covariance: no gating,
+- ``hybrid``: :class:`~face_filter.core.filters.hybrid.HybridFilter` (fast only);
+- ``one_euro``: :class:`~face_filter.core.filters.one_euro.OneEuroLandmarks` (no covariance: no
+gating,
   no robust or adaptive update, fast only);
 - any Kalman type with a gate, a Huber k or an adaptive forgetting factor ≠ 0 is wrapped in
-  :class:`~face_filter.core.robust.RobustFilter` (adaptive needs the fast implementation). The gate
+  :class:`~face_filter.core.robust.robust_filter.RobustFilter` (adaptive needs the fast
+  implementation). The gate
   is ``gating.probability`` p, a χ²₃ probability, or ``gating.sigmas`` n, robot_localization's
-  n-sigma test d² > n², converted as p = P(χ²₃ ≤ n²) (``core.robust.sigmas_to_probability``).
+  n-sigma test d² > n², converted as p = P(χ²₃ ≤ n²)
+  (``core.robust.robust_filter.sigmas_to_probability``).
 
 Estimate layout: x, y, z, then the position variances ``var_x``, ``var_y``, ``var_z`` (m²,
 FLOAT32); header (stamp and frame) copied from the measurement.
@@ -28,11 +31,15 @@ from typing import Any
 import numpy as np
 
 from face_filter.core.filters import FILTER_TYPES, LandmarkFilter, make_filter
-from face_filter.core.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS, HybridFilter
-from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
-from face_filter.core.models import MODEL_NAMES, FilterConfig
-from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
-from face_filter.core.robust import RobustFilter, RobustOptions, sigmas_to_probability
+from face_filter.core.filters.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS, HybridFilter
+from face_filter.core.filters.image_depth import ImageDepthConfig, ImageDepthFilter
+from face_filter.core.filters.models import MODEL_NAMES, FilterConfig
+from face_filter.core.filters.one_euro import OneEuroConfig, OneEuroLandmarks
+from face_filter.core.robust.robust_filter import (
+    RobustFilter,
+    RobustOptions,
+    sigmas_to_probability,
+)
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
 from face_filter.io.pointcloud import cloud_stamp_ns
 from face_filter.io.pointcloud_cdr import float32_cloud_cdr

@@ -66,7 +66,7 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             # the RTS over constant velocity at σ_a = 0.1 m/s²: J 0.007-0.016 x raw at |lag| <=
             # 0.5 ms on the long tracks of the three clips, against 0.020-0.076 at 1 m/s²
             # (docs/results/REAL_VIDEO.md › Annotating real video); the RTS runs on x, y, z
-            # (core.smoother's axis blocks), whatever coordinates the live filters use
+            # (core.filters.smoother's axis blocks), whatever coordinates the live filters use
             "coordinates": "cartesian",
             "model": "constant_velocity",
             "acceleration_noise_std": 0.1,

@@ -20,14 +20,14 @@ from face_filter.cli_args import (
     parse_range,
     positive,
 )
-from face_filter.core.models import MODEL_NAMES
+from face_filter.core.filters.models import MODEL_NAMES
 
 CASES = ("deterministic", "stochastic", "pose3d", "pose2d", "robustness")
 
 
 def add_parser(subparsers) -> None:
     """Add the ``experiment`` subcommand (``func=run``) to ``face-filter``'s subparsers."""
-    from face_filter.core.models import FilterConfig
+    from face_filter.core.filters.models import FilterConfig
 
     p = subparsers.add_parser("experiment", help="the paper's offline EKF vs UKF experiments")
     p.set_defaults(func=run)
@@ -207,7 +207,7 @@ def _add_pose_arguments(p) -> None:
         default=10,
         help="K frames for --face-model estimated, >= 2 (default 10)",
     )
-    from face_filter.core.pose_models import PoseFilterConfig
+    from face_filter.core.pose.models import PoseFilterConfig
 
     defaults = PoseFilterConfig()
     for name, meaning in (

@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from face_filter.core.filters import make_filter
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.metrics import mean_confidence_interval, mse_mm2, rmse_mm
-from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker, frame_stamps_ns
 from face_filter.data.noise import gaussian_measurements
 from face_filter.data.sequence import ground_truth_m

@@ -15,7 +15,7 @@ Sweep: every (frame rate, σ) pair. A frame rate f keeps every (30/f)-th frame (
 integer) and stamps them k/f; the filters' R matches the data's σ; their motion noise is fixed.
 The per-frame baseline does not depend on the frame rate: it is solved once at 30 fps per σ.
 
-Face model: ``dataset`` (the user's model) or ``estimated`` (``pose_baselines.estimate_face_model``
+Face model: ``dataset`` (the user's model) or ``estimated`` (``pose.baselines.estimate_face_model``
 over the first K frames of noisy 3D landmarks: the measurements themselves in pose3d, an enrollment
 with a 3D sensor at ``ENROLLMENT_NOISE_MM`` in pose2d, where a monocular model would need structure
 from motion). An estimated model lives in its own frame; errors are taken after mapping poses into
@@ -34,17 +34,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from face_filter.core.geometry import rotation_matrices
+from face_filter.core.geometry.rigid_head import rotation_matrices
+from face_filter.core.geometry.rotations import geodesic_distance_deg
 from face_filter.core.metrics import MM_PER_M, mse_mm2
-from face_filter.core.pose_baselines import (
+from face_filter.core.pose.baselines import (
     estimate_face_model,
     kabsch_pose,
     pnp_gauss_newton,
     umeyama,
 )
-from face_filter.core.pose_filters import POSE_FILTER_KINDS, make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig, camera_landmarks_m, project
-from face_filter.core.rotations import geodesic_distance_deg
+from face_filter.core.pose.filters import POSE_FILTER_KINDS, make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig, camera_landmarks_m, project
 from face_filter.core.tracker import LandmarkTracker, frame_stamps_ns
 from face_filter.data.noise import gaussian_measurements, pixel_measurements
 from face_filter.data.upna import UpnaDatabase

@@ -7,7 +7,7 @@ model that beats the raw data on every frame class, docs/results/REPRODUCTION.md
 the paper's random-walk EKF for reference; ``ransac_ekf`` is the paper's proposed RANSAC, as an
 outlier rule beside the χ² gate (``gated_*``) and the Huber update (``robust``): the EKF update
 skips the landmarks that rigid-head RANSAC against the predicted landmarks flags
-(``core.ransac.RansacGate``). Columns (all over frames × landmarks × realizations):
+(``core.robust.ransac.RansacGate``). Columns (all over frames × landmarks × realizations):
 
 - ``mse_mm2``: mean of the paper's per-frame MSE over the finite coordinates: a filter is scored on
   every landmark it has seen (hidden ones are predictions), the raw data only on the visible ones;
@@ -33,13 +33,13 @@ from pathlib import Path
 import numpy as np
 
 from face_filter.core.filters import make_filter
-from face_filter.core.hybrid import HybridFilter
+from face_filter.core.filters.hybrid import HybridFilter
+from face_filter.core.filters.models import FilterConfig
+from face_filter.core.filters.one_euro import OneEuroConfig, OneEuroLandmarks
+from face_filter.core.filters.smoother import rts_smooth
 from face_filter.core.metrics import MM_PER_M, mse_mm2, paired_difference_interval
-from face_filter.core.models import FilterConfig
-from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
-from face_filter.core.ransac import DEFAULT_GATE_THRESHOLD_M, RansacGate
-from face_filter.core.robust import RobustFilter, RobustOptions
-from face_filter.core.smoother import rts_smooth
+from face_filter.core.robust.ransac import DEFAULT_GATE_THRESHOLD_M, RansacGate
+from face_filter.core.robust.robust_filter import RobustFilter, RobustOptions
 from face_filter.core.tracker import NS_PER_S, LandmarkTracker, frame_stamps_ns
 from face_filter.data.corruption import CorruptionConfig, corrupt_measurements
 from face_filter.data.sequence import ground_truth_m

@@ -3,7 +3,8 @@
 The paper's title is automatic face annotation; offline, a smoother gives the best labels. For each
 (user, video): the measured 3D landmarks z (the dataset's landmarks R·model + T, corrupted by the
 ``--scenario`` of ``research.robustness``, or as they are with ``none``) are smoothed by the
-gated constant-velocity RTS smoother of the robustness experiment (``core.smoother.rts_smooth``
+gated constant-velocity RTS smoother of the robustness experiment
+(``core.filters.smoother.rts_smooth``
 over the whole sequence), and written in the UPNA layout under OUT:
 
 - ``User_XX/user_XX_video_YY_groundtruth2D.txt``: the smoothed landmarks projected with the
@@ -25,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-from face_filter.core.geometry import project_pinhole
+from face_filter.core.filters.smoother import rts_smooth
+from face_filter.core.geometry.rigid_head import project_pinhole
 from face_filter.core.metrics import MM_PER_M, mse_mm2
-from face_filter.core.smoother import rts_smooth
 from face_filter.core.tracker import NS_PER_S, frame_stamps_ns
 from face_filter.data.corruption import corrupt_measurements
 from face_filter.data.sequence import ground_truth_m

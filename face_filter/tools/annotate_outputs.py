@@ -9,7 +9,8 @@ detection), in frame order then face id::
     l0_x_m, l0_y_m, l0_z_m, l0_u_px, l0_v_px, l1_x_m, …
 
 (position and quaternion of the head frame in the camera optical frame, ROS order; the angles are
-UPNA's (``core.geometry.rotation_to_upna_angles``, R = Rz(roll)·Ry(yaw)·Rx(pitch)) with 1-σ from
+UPNA's (``core.geometry.rigid_head.rotation_to_upna_angles``, R = Rz(roll)·Ry(yaw)·Rx(pitch)) with
+1-σ from
 the pose covariance; every smoothed landmark in metres and its pinhole projection in pixels).
 The bag holds every message of the input bag unchanged, plus per face
 ``<ns>/<id>/landmarks/smoothed`` (PointCloud2 x, y, z, var_x, var_y, var_z: the estimate layout

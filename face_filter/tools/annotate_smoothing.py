@@ -7,15 +7,16 @@ pose: ``head_pose_settings`` of its ``head_pose`` values with ``face_model.sourc
 i.e. ``rigid_head_3d`` on the measured 3D landmarks), nothing else; summary.json records them.
 
 - **Landmarks**: the profile's landmark Kalman filter (fast, per coordinate), then ``smoother``:
-  ``rts`` (``core.smoother.rts_smooth``, the whole face track), ``fixed-lag``
-  (``core.smoother.fixed_lag_smooth``, the ``lag_frames`` frames after each frame) or ``none``
+  ``rts`` (``core.filters.smoother.rts_smooth``, the whole face track), ``fixed-lag``
+  (``core.filters.smoother.fixed_lag_smooth``, the ``lag_frames`` frames after each frame) or
+  ``none``
   (the filter). Variances m² of each coordinate come with them.
 - **Head pose**: the face model is estimated by generalized Procrustes from up to
   ``MODEL_FRAMES`` frames spread over the track (offline, the whole track is known); with 54
   landmarks (upna54) it is turned onto the mean face of ``data.face_model`` (head frame = camera
   optical frame for a frontal head: x right, y down, z forward; origin near the head's rotation
   centre), so the angles are the head's, not relative to its first frame. The profile's pose
-  filter runs over the track and ``core.pose_smoother`` smooths it on SO(3) the same way.
+  filter runs over the track and ``core.pose.smoother`` smooths it on SO(3) the same way.
 - **Span**: a face is estimated from its first to its last detection; the frames between that
   have no detection are predicted (and smoothed from both sides).
 
@@ -36,9 +37,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from face_filter.core.filters import make_filter
-from face_filter.core.pose_baselines import estimate_face_model, kabsch_pose
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_smoother import (
+from face_filter.core.filters.smoother import fixed_lag_smooth, forward_pass, rts_smooth
+from face_filter.core.pose.baselines import estimate_face_model, kabsch_pose
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.smoother import (
     PoseTrack,
     angles_with_sigma_deg,
     filtered_track,
@@ -46,8 +48,7 @@ from face_filter.core.pose_smoother import (
     pose_forward_pass,
     pose_rts_smooth,
 )
-from face_filter.core.robust import RobustFilter
-from face_filter.core.smoother import fixed_lag_smooth, forward_pass, rts_smooth
+from face_filter.core.robust.robust_filter import RobustFilter
 from face_filter.pipeline.head_pose import head_pose_settings
 from face_filter.pipeline.landmarks import landmark_settings
 from face_filter.pipeline.profiles import profile_values

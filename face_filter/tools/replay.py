@@ -27,7 +27,7 @@ from typing import Any
 
 from rclpy.serialization import serialize_message
 
-from face_filter.core.pose_models import POSE_MODEL_NAMES
+from face_filter.core.pose.models import POSE_MODEL_NAMES
 from face_filter.core.tracker import TrackerCounts
 from face_filter.io.bag import (
     BagError,

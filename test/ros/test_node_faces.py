@@ -19,8 +19,8 @@ from rclpy.parameter import Parameter
 from ros_env import spin_until
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.data.noise import gaussian_measurements
 from face_filter.data.sequence import ground_truth_m, open_database

@@ -20,7 +20,7 @@ from sensor_msgs.msg import PointCloud2, PointField
 from std_srvs.srv import Trigger
 
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
 from face_filter.nodes.common import StartupError, landmark_qos

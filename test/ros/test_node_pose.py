@@ -15,10 +15,10 @@ from rclpy.parameter import Parameter
 from ros_env import spin_until
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.geometry import rotation_matrices
+from face_filter.core.geometry.rigid_head import rotation_matrices
 from face_filter.core.metrics import MM_PER_M
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.data.face_model import mean_face_model
 from face_filter.data.sequence import open_database
@@ -111,7 +111,7 @@ def measured_frames(n: int, sigma_m: float = 0.001) -> list[tuple[int, np.ndarra
 
 
 def test_estimated_face_model_publishes_nothing_for_k_minus_1_frames_then_tracks(ros_context):
-    from face_filter.core.pose_baselines import estimate_face_model
+    from face_filter.core.pose.baselines import estimate_face_model
 
     k_frames = 5
     h = Sender(
@@ -145,7 +145,7 @@ def test_estimated_face_model_publishes_nothing_for_k_minus_1_frames_then_tracks
 
 
 def test_malformed_2d_messages_rejected_and_state_kept(ros_context, sequence):
-    from face_filter.core.pose_models import project
+    from face_filter.core.pose.models import project
     from face_filter.io.pointcloud import pixels_to_cloud
 
     h = Sender(ros_context, model="rigid_head_2d", filter_type="ukf")
@@ -328,7 +328,7 @@ def test_2d_camera_info_replaces_the_fallback_and_restarts_the_face(ros_context,
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import CameraInfo
 
-    from face_filter.core.pose_models import project
+    from face_filter.core.pose.models import project
     from face_filter.io.pointcloud import pixels_to_cloud
 
     h = Sender(ros_context, model="rigid_head_2d")

@@ -14,10 +14,14 @@ from rclpy.parameter_client import AsyncParameterClient
 from test_node_filter import Harness, N, assert_one_line_startup_error, stamp
 
 from face_filter.core.filters import make_filter
-from face_filter.core.hybrid import HybridFilter
-from face_filter.core.models import FilterConfig
-from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
-from face_filter.core.robust import RobustFilter, RobustOptions, sigmas_to_probability
+from face_filter.core.filters.hybrid import HybridFilter
+from face_filter.core.filters.models import FilterConfig
+from face_filter.core.filters.one_euro import OneEuroConfig, OneEuroLandmarks
+from face_filter.core.robust.robust_filter import (
+    RobustFilter,
+    RobustOptions,
+    sigmas_to_probability,
+)
 from face_filter.core.tracker import LandmarkTracker
 
 OUTLIER_FRAME, OUTLIER_LANDMARK, OUTLIER_M = 12, 5, 0.02

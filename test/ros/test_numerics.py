@@ -13,7 +13,7 @@ from test_node_filter import Harness, landmarks, stamp
 
 from bench.reliability.covariance_stress import RATIOS, axis_metrics, stress, stress_over_ratios
 from face_filter.core.filters import make_filter
-from face_filter.core.models import MODEL_NAMES, FilterConfig
+from face_filter.core.filters.models import MODEL_NAMES, FilterConfig
 
 STEPS = 250
 

@@ -16,7 +16,7 @@ from rclpy.parameter import Parameter
 from test_node_filter import Harness, Oracle, landmarks, stamp
 
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.tracker import (
     DROPPED_STALE,
     GAP_RESET,

@@ -20,12 +20,12 @@ from rclpy.parameter import Parameter
 from ros_env import DEEP_HISTORY, ros_args, spin_until
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.geometry import rotation_matrices
+from face_filter.core.geometry.rigid_head import rotation_matrices
+from face_filter.core.geometry.rotations import geodesic_distance_deg, matrix_from_quat
 from face_filter.core.metrics import MM_PER_M
-from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig
-from face_filter.core.rotations import geodesic_distance_deg, matrix_from_quat
+from face_filter.core.pose.baselines import kabsch_pose, pnp_gauss_newton
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.data.sequence import open_database
 from face_filter.io.pointcloud import (

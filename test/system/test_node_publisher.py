@@ -170,7 +170,7 @@ def test_publish_2d_projects_truth_with_the_dataset_camera_and_the_pose2d_noise(
 ):
     """landmarks/measured_2d = π(truth) + σ_px ε, ε of the pose2d experiment's pixel stream
     (realization 0)."""
-    from face_filter.core.pose_models import project
+    from face_filter.core.pose.models import project
     from face_filter.data.noise import pixel_measurements
     from face_filter.io.pointcloud import cloud_to_pixels
     from face_filter.research.pose import (

@@ -17,8 +17,8 @@ import yaml
 from ros_env import reserved_domain_id
 from rosbags.highlevel import AnyReader
 
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.metrics import mse_mm2
-from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import frame_stamps_ns
 from face_filter.data.noise import gaussian_measurements
 from face_filter.data.sequence import ground_truth_m, open_database

@@ -30,7 +30,7 @@ from ros_env import ros_args, spin_until
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
 from face_filter.nodes.common import ParamSpec, StartupError, landmark_qos

@@ -21,8 +21,8 @@ from std_msgs.msg import Float64MultiArray
 
 from face_filter.cli import main
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
-from face_filter.core.one_euro import OneEuroConfig
+from face_filter.core.filters.models import FilterConfig
+from face_filter.core.filters.one_euro import OneEuroConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.bag import (
     MessageSchema,
@@ -589,7 +589,7 @@ def _bag_2d(folder: Path, camera_info: bool) -> tuple[Path, tuple[float, ...]]:
     (fx, fy 1.4x, principal point moved), as 2D measurements, with that camera's CameraInfo."""
     from sensor_msgs.msg import CameraInfo
 
-    from face_filter.core.pose_models import project
+    from face_filter.core.pose.models import project
     from face_filter.data.sequence import ground_truth_m, open_database
     from face_filter.io.pointcloud import pixels_to_cloud
 

@@ -19,7 +19,7 @@ from ros_env import spin_until, wait_until_matched_by
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.cli import main
-from face_filter.core.pose_models import project
+from face_filter.core.pose.models import project
 from face_filter.data.noise import pixel_measurements
 from face_filter.data.sequence import ground_truth_m, open_database
 from face_filter.io.bag import Rosbag2Writer, iter_bag_messages

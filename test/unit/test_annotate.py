@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from face_filter.cli import main
-from face_filter.core.geometry import project_pinhole
+from face_filter.core.geometry.rigid_head import project_pinhole
 from face_filter.data.sequence import open_database
 from face_filter.data.synthetic import generate_database
 from face_filter.data.upna import read_table

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from face_filter.cli import main
-from face_filter.core.geometry import rotation_matrices
+from face_filter.core.geometry.rigid_head import rotation_matrices
 from face_filter.data.face_model import mean_face_model
 from face_filter.detector.geometry import Intrinsics
 

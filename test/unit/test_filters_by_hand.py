@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from face_filter.core.filters import make_filter, merwe_weights
-from face_filter.core.models import FilterConfig, make_model
+from face_filter.core.filters.models import FilterConfig, make_model
 
 CONFIG = FilterConfig(
     model="random_walk",

@@ -11,7 +11,7 @@ from face_filter.core.filters import (
     VelocityAxisUKF,
     make_filter,
 )
-from face_filter.core.models import MODEL_NAMES, FilterConfig
+from face_filter.core.filters.models import MODEL_NAMES, FilterConfig
 
 N_LANDMARKS = 8  # the reference UKF costs O(n³) a step; 8 landmarks keep n = 24 or 48
 N_STEPS = 40

@@ -1,12 +1,12 @@
-"""core.fixed_lag: the window RTS equals a whole-sequence RTS of the same constant-velocity
+"""core.filters.fixed_lag: the window RTS equals a whole-sequence RTS of the same constant-velocity
 filter at the lag's frame, and reduces the error of the causal estimate."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from face_filter.core.fixed_lag import FixedLagChannels, rts_window
-from face_filter.core.image_depth import ConstantVelocityChannels
+from face_filter.core.filters.fixed_lag import FixedLagChannels, rts_window
+from face_filter.core.filters.image_depth import ConstantVelocityChannels
 
 DT, Q, R = 1 / 30, 0.5, 1e-4
 

@@ -1,11 +1,12 @@
-"""Rotation matrices, pose -> landmarks and pinhole projection (face_filter.core.geometry)."""
+"""Rotation matrices, pose -> landmarks and pinhole projection
+(face_filter.core.geometry.rigid_head)."""
 
 import itertools
 
 import numpy as np
 import pytest
 
-from face_filter.core.geometry import (
+from face_filter.core.geometry.rigid_head import (
     landmarks_from_pose,
     project_pinhole,
     rotation_matrices,

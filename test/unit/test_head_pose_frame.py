@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from std_msgs.msg import Header
 
-from face_filter.core import pose_compiled
+from face_filter.core.pose import compiled as pose_compiled
 from face_filter.data.face_model import synthetic_face_model
 from face_filter.io.pointcloud import landmarks_to_cloud
 from face_filter.io.pointcloud_cdr import parse_pointcloud2

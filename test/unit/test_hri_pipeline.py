@@ -10,7 +10,7 @@ from hri_msgs.msg import FacialLandmarks, NormalizedPointOfInterest2D
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Header
 
-from face_filter.core.rotations import exp_rotvec, hat
+from face_filter.core.geometry.rotations import exp_rotvec, hat
 from face_filter.data.synthetic import CAMERA
 from face_filter.pipeline.head_pose import head_pose_settings
 from face_filter.pipeline.hri import (

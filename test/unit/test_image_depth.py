@@ -1,11 +1,12 @@
-"""core.image_depth: landmarks in image coordinates and one fused depth, noise from the stream."""
+"""core.filters.image_depth: landmarks in image coordinates and one fused depth, noise from the
+stream."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from face_filter.core.image_depth import (
+from face_filter.core.filters.image_depth import (
     ConstantVelocityChannels,
     ImageDepthConfig,
     ImageDepthFilter,

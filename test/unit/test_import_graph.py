@@ -97,15 +97,15 @@ def test_the_checker_reads_the_known_edges_and_finds_a_planted_cycle():
     graph = import_graph()
     assert "face_filter.core.filters.base" in graph["face_filter.core.filters.kalman"]
     assert "face_filter.core.filters.reference" in graph["face_filter.core.filters"]  # deferred
-    assert "face_filter.core.models" in graph["face_filter.core.filters.base"]
+    assert "face_filter.core.filters.models" in graph["face_filter.core.filters.base"]
     planted = {
         **graph,
-        "face_filter.core.models": graph["face_filter.core.models"]
+        "face_filter.core.filters.models": graph["face_filter.core.filters.models"]
         | {"face_filter.core.filters.base"},
     }
     cycle = find_cycle(subgraph(planted, "face_filter.core"))
     assert cycle is not None and cycle[0] == cycle[-1]
-    assert {"face_filter.core.models", "face_filter.core.filters.base"} <= set(cycle)
+    assert {"face_filter.core.filters.models", "face_filter.core.filters.base"} <= set(cycle)
 
 
 def test_face_filter_core_has_no_import_cycle():

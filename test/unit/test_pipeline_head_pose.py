@@ -7,9 +7,9 @@ from example_counts import PROPERTY_EXAMPLES
 from pipeline_helpers import pose_from_message
 from std_msgs.msg import Header
 
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig
-from face_filter.core.rotations import exp_quat, matrix_from_quat
+from face_filter.core.geometry.rotations import exp_quat, matrix_from_quat
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.data.face_model import synthetic_face_model
 from face_filter.io.pointcloud import landmarks_to_cloud
@@ -144,7 +144,7 @@ def test_mean_is_the_layouts_mean_face_and_the_line_names_it():
 
 
 def test_ransac_enabled_gates_the_pose_filter_and_counts_in_the_diagnostics():
-    from face_filter.core.ransac import RansacPoseGate
+    from face_filter.core.robust.ransac import RansacPoseGate
 
     model_m = synthetic_face_model(1) / 1000.0
     q = exp_quat(np.array([0.1, -0.2, 0.3]))
@@ -201,7 +201,7 @@ def test_hostile_values_never_raise_anything_but_malformed(model, kind):
     (landmarks of 1e39 m), which raised in the encoder before the divergence reset."""
     from rclpy.serialization import serialize_message
 
-    from face_filter.core.pose_models import project
+    from face_filter.core.pose.models import project
     from face_filter.data.sequence import ground_truth_m, open_database
     from face_filter.io.pointcloud import MalformedCloudError, pixels_to_cloud
     from face_filter.io.pointcloud_cdr import parse_pointcloud2

@@ -7,7 +7,7 @@ from pipeline_helpers import filter_measurement
 from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 from face_filter.core.tracker import DROPPED_STALE, INITIALIZED, UPDATED, LandmarkTracker
 from face_filter.io.pointcloud import MalformedCloudError, cloud_to_points, landmarks_to_cloud
 from face_filter.pipeline.landmarks import (
@@ -122,7 +122,7 @@ def test_padded_rows_are_malformed_on_the_filter_input():
     import pytest
 
     from face_filter.core.filters import make_filter
-    from face_filter.core.models import FilterConfig
+    from face_filter.core.filters.models import FilterConfig
     from face_filter.core.tracker import LandmarkTracker
     from face_filter.io.pointcloud import MalformedCloudError, landmarks_to_cloud
 

@@ -431,7 +431,7 @@ def test_filter_step_rejects_only_with_malformed_and_leaves_the_state(drawn):
     """The node's step (decoder + unpadded-rows rule + tracker) on the same hostile messages:
     either an estimate or MalformedCloudError, and a rejected message never touches the state."""
     from face_filter.core.filters import make_filter
-    from face_filter.core.models import FilterConfig
+    from face_filter.core.filters.models import FilterConfig
     from face_filter.core.tracker import LandmarkTracker
 
     msg, _ = drawn

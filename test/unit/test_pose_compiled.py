@@ -1,9 +1,9 @@
-"""The compiled pose filters (``core.pose_compiled``, numba kernels) against the numpy ones
-(``core.pose_filters``): the same states, covariances and NIS on fixed sequences, one head and
+"""The compiled pose filters (``core.pose.compiled``, numba kernels) against the numpy ones
+(``core.pose.filters``): the same states, covariances and NIS on fixed sequences, one head and
 batched, with occlusions, late starts and failures; the numpy path stays selectable.
 
 Tolerances: both paths compute the same equations and differ by rounding only (summation order,
-Gaussian elimination against LAPACK, per-head Karcher stopping; ``pose_kernel``). A step's
+Gaussian elimination against LAPACK, per-head Karcher stopping; ``pose.kernel``). A step's
 relative error is ≲ κ · eps with κ the condition of its solves (I + Λ P⁻ for the EKF, I + G C for
 the UKF, both ≲ 1e4 here as P⁻ Λ ≈ σ_prior²/σ_m² ≈ 1e4 at start), and the filter contracts errors
 between steps, so after 40 steps the paths agree to ≈ 1e-12 relative; 1e-9 relative to each
@@ -14,10 +14,11 @@ three decades for other BLAS kernels (OPENBLAS_CORETYPE) and machines.
 import numpy as np
 import pytest
 
-from face_filter.core import pose_compiled, pose_kernel_aot
-from face_filter.core.pose_filters import CompiledPoseEKF, PoseEKF, PoseUKF, make_pose_filter
-from face_filter.core.pose_models import HeadState, PoseFilterConfig, make_pose_model
-from face_filter.core.rotations import exp_quat
+from face_filter.core.geometry.rotations import exp_quat
+from face_filter.core.pose import compiled as pose_compiled
+from face_filter.core.pose import kernel_aot as pose_kernel_aot
+from face_filter.core.pose.filters import CompiledPoseEKF, PoseEKF, PoseUKF, make_pose_filter
+from face_filter.core.pose.models import HeadState, PoseFilterConfig, make_pose_model
 from face_filter.data.synthetic import CAMERA, synthetic_user_model
 
 pytestmark = pytest.mark.skipif(not pose_compiled.available(), reason="numba does not import")
@@ -174,7 +175,7 @@ def test_a_stale_build_is_ignored(tmp_path, monkeypatch):
 
 
 def test_failure_codes_are_the_kernels():
-    from face_filter.core import pose_kernel
+    from face_filter.core.pose import kernel as pose_kernel
 
     assert (pose_compiled._CHOLESKY_FAILED, pose_compiled._SINGULAR) == (
         pose_kernel.CHOLESKY_FAILED,

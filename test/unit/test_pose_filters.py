@@ -7,21 +7,21 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from face_filter.core import pose_baselines as pb
-from face_filter.core.geometry import rotation_matrices
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import (
+from face_filter.core.geometry.rigid_head import rotation_matrices
+from face_filter.core.geometry.rotations import (
+    KARCHER_TOL_RAD,
+    exp_quat,
+    exp_rotvec,
+    geodesic_distance_deg,
+)
+from face_filter.core.pose import baselines as pb
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import (
     POSITION,
     ROTATION,
     HeadState,
     PoseFilterConfig,
     make_pose_model,
-)
-from face_filter.core.rotations import (
-    KARCHER_TOL_RAD,
-    exp_quat,
-    exp_rotvec,
-    geodesic_distance_deg,
 )
 from face_filter.core.tracker import LandmarkTracker, frame_stamps_ns
 from face_filter.data.synthetic import CAMERA, synthetic_sequence, synthetic_user_model
@@ -179,7 +179,7 @@ def measurement(name, R, T, rng, std):
 def test_closed_form_3d_information_equals_the_stacked_jacobian_form():
     """RigidHead3DModel.information (moments of R m_i) = RigidHeadModel.information (Jᵀ W J from
     the stacked Jacobian) for a batch of heads with occluded landmarks, to rounding."""
-    from face_filter.core.pose_models import RigidHeadModel
+    from face_filter.core.pose.models import RigidHeadModel
 
     model = make_pose_model(CONFIG["rigid_head_3d"], CAMERA)
     states = [random_state() for _ in range(3)]
@@ -414,7 +414,7 @@ def test_quaternion_functions_equal_their_former_vector_forms():
     """exp/log/normalize/conjugate bit for bit (same operations, one branch skipped where no
     element needs it), the Hamilton product to rounding (its 4-term sums added in another order),
     at small angles (series branch) and large ones."""
-    from face_filter.core import rotations
+    from face_filter.core.geometry import rotations
 
     rng = np.random.default_rng(3)
     rotvecs = np.concatenate([rng.normal(size=(50, 3)), 1e-6 * rng.normal(size=(50, 3))])
@@ -438,7 +438,8 @@ def test_filters_equal_their_former_arithmetic_on_a_fixed_sequence(kind, model, 
     """The pose filters run 40 frames of a synthetic head (one landmark hidden every 7th frame)
     with today's quaternion functions and with the former ones patched in: same pose, velocities
     and P to 1e-9 relative."""
-    from face_filter.core import pose_models, rotations
+    from face_filter.core.geometry import rotations
+    from face_filter.core.pose import models as pose_models
 
     rng = np.random.default_rng(8)
     truth = random_state(rng)

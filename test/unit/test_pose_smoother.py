@@ -5,11 +5,13 @@ import numpy as np
 import pytest
 
 from face_filter.core.filters import make_filter
-from face_filter.core.geometry import rotation_matrices
-from face_filter.core.models import FilterConfig
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig
-from face_filter.core.pose_smoother import (
+from face_filter.core.filters.models import FilterConfig
+from face_filter.core.filters.smoother import fixed_lag_smooth, forward_pass, rts_smooth
+from face_filter.core.geometry.rigid_head import rotation_matrices
+from face_filter.core.geometry.rotations import exp_rotvec, geodesic_distance_deg, log_matrix
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig
+from face_filter.core.pose.smoother import (
     angles_with_sigma_deg,
     filtered_track,
     manifold_rts,
@@ -17,8 +19,6 @@ from face_filter.core.pose_smoother import (
     pose_forward_pass,
     pose_rts_smooth,
 )
-from face_filter.core.rotations import exp_rotvec, geodesic_distance_deg, log_matrix
-from face_filter.core.smoother import fixed_lag_smooth, forward_pass, rts_smooth
 from face_filter.data.face_model import mean_face_model
 
 EPS = np.finfo(float).eps

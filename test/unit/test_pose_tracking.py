@@ -1,12 +1,12 @@
-"""core.pose_tracking.EnrollingPoseTracker: K frames collected, a model estimated, then tracked."""
+"""core.pose.tracking.EnrollingPoseTracker: K frames collected, a model estimated, then tracked."""
 
 import numpy as np
 import pytest
 
-from face_filter.core.pose_baselines import estimate_face_model
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import PoseFilterConfig
-from face_filter.core.pose_tracking import EnrollingPoseTracker
+from face_filter.core.pose.baselines import estimate_face_model
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import PoseFilterConfig
+from face_filter.core.pose.tracking import EnrollingPoseTracker
 from face_filter.core.tracker import (
     DROPPED_STALE,
     ENROLLING,

@@ -1,11 +1,12 @@
-"""core.ransac: the landmarks that no rigid head motion explains are found, in 3D and in pixels."""
+"""core.robust.ransac: the landmarks that no rigid head motion explains are found, in 3D and in
+pixels."""
 
 import numpy as np
 import pytest
 
-from face_filter.core.pose_models import camera_landmarks_m, project
-from face_filter.core.ransac import RansacGate, rigid_ransac_2d, rigid_ransac_3d
-from face_filter.core.rotations import exp_rotvec, geodesic_distance_deg
+from face_filter.core.geometry.rotations import exp_rotvec, geodesic_distance_deg
+from face_filter.core.pose.models import camera_landmarks_m, project
+from face_filter.core.robust.ransac import RansacGate, rigid_ransac_2d, rigid_ransac_3d
 from face_filter.data.face_model import mean_face_model
 
 FOCAL_PX = np.array([800.0, 800.0])
@@ -114,7 +115,7 @@ def _track(filt, z, flags=None):
 
 def _ekf():
     from face_filter.core.filters import make_filter
-    from face_filter.core.models import FilterConfig
+    from face_filter.core.filters.models import FilterConfig
 
     return make_filter("ekf", FilterConfig(model="constant_velocity"), 54, "fast", (1,))
 
@@ -161,9 +162,9 @@ def _pose_run(model_name: str, gate_threshold: float | None, seed: int = 11):
     """A head at rest, 40 frames of clean-noise landmarks, a few landmarks displaced by a
     mislabel (30 mm / 40 px) from frame 10: per-frame rotation error (deg) of the pose EKF, and
     the filter."""
-    from face_filter.core.pose_filters import make_pose_filter
-    from face_filter.core.pose_models import PoseFilterConfig
-    from face_filter.core.ransac import RansacPoseGate
+    from face_filter.core.pose.filters import make_pose_filter
+    from face_filter.core.pose.models import PoseFilterConfig
+    from face_filter.core.robust.ransac import RansacPoseGate
     from face_filter.data.synthetic import CAMERA
 
     model = face_model_m()
@@ -217,7 +218,7 @@ def test_a_coplanar_minimal_set_does_not_stop_the_batch_of_hypotheses():
     """Four coplanar landmarks leave the weak-perspective start's normal equations singular
     (numpy raised LinAlgError for the whole batch of hypotheses); the batch now gets the
     least-norm start for it and the regular sets' starts unchanged."""
-    from face_filter.core.pose_baselines import weak_perspective_pose
+    from face_filter.core.pose.baselines import weak_perspective_pose
 
     model = face_model_m()
     model[:4, 2] = model[0, 2]  # points 0-3 at one depth: on a plane, exactly

@@ -4,8 +4,8 @@ import numerics
 import numpy as np
 import pytest
 
-from face_filter.core import rep155
-from face_filter.core.rotations import exp_rotvec, matrix_from_quat
+from face_filter.core.geometry import rep155
+from face_filter.core.geometry.rotations import exp_rotvec, matrix_from_quat
 
 SELLION_M = np.array([0.0, -0.015, -0.090])
 T_M = np.array([0.05, -0.02, 0.80])

@@ -8,11 +8,16 @@ from OneEuroFilter import OneEuroFilter
 from scipy.stats import chi2
 
 from face_filter.core.filters import CorrectableFilter, LandmarkFilterAPI, make_filter
-from face_filter.core.hybrid import EKF_MODE, UKF_MODE, HybridFilter
-from face_filter.core.models import FilterConfig
-from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
-from face_filter.core.robust import RobustFilter, RobustOptions, chi2_3_ppf, sigmas_to_probability
-from face_filter.core.smoother import rts_smooth
+from face_filter.core.filters.hybrid import EKF_MODE, UKF_MODE, HybridFilter
+from face_filter.core.filters.models import FilterConfig
+from face_filter.core.filters.one_euro import OneEuroConfig, OneEuroLandmarks
+from face_filter.core.filters.smoother import rts_smooth
+from face_filter.core.robust.robust_filter import (
+    RobustFilter,
+    RobustOptions,
+    chi2_3_ppf,
+    sigmas_to_probability,
+)
 
 DT_S = 1.0 / 30.0
 

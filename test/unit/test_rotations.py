@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from face_filter.core import rotations as rot
+from face_filter.core.geometry import rotations as rot
 
 RNG = np.random.default_rng(7)
 # Rotation vectors from 1e-9 rad to just below π, so every branch of the series is hit.

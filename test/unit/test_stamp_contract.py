@@ -12,8 +12,8 @@ from pipeline_helpers import filter_measurement
 from rclpy.serialization import serialize_message
 
 from face_filter.core.filters import make_filter
-from face_filter.core.models import FilterConfig
-from face_filter.core.rotations import exp_quat, matrix_from_quat
+from face_filter.core.filters.models import FilterConfig
+from face_filter.core.geometry.rotations import exp_quat, matrix_from_quat
 from face_filter.core.tracker import INITIALIZED, UPDATED, LandmarkTracker
 from face_filter.data.face_model import synthetic_face_model
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, landmarks_to_cloud

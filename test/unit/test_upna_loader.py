@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.io
 
-from face_filter.core.geometry import project_pinhole
+from face_filter.core.geometry.rigid_head import project_pinhole
 from face_filter.data.synthetic import (
     CAMERA,
     generate_database,

@@ -32,16 +32,17 @@ from face_filter.core.filters.base import (
     visible_landmarks,
 )
 from face_filter.core.filters.kalman import BatchedEKF, BatchedFilter, BatchedUKF
+from face_filter.core.filters.models import FilterConfig, make_model
 from face_filter.core.filters.scalar import (
     ScalarAxisEKF,
     ScalarAxisUKF,
     VelocityAxisEKF,
     VelocityAxisUKF,
 )
-from face_filter.core.models import FilterConfig, make_model
 
 FILTER_KINDS = ("ekf", "ukf")
-# Every filter_type of the filter node: these two, core.hybrid's and core.one_euro's.
+# Every filter_type of the filter node: these two, core.filters.hybrid's and
+# core.filters.one_euro's.
 FILTER_TYPES = FILTER_KINDS + ("hybrid", "one_euro")
 IMPLEMENTATIONS = ("fast", "reference")
 
@@ -91,8 +92,9 @@ def make_filter(
     Parameters
     ----------
     kind : {"ekf", "ukf"}
-        The Kalman step (``hybrid`` and ``one_euro`` have their own classes in ``core.hybrid``
-        and ``core.one_euro``).
+        The Kalman step (``hybrid`` and ``one_euro`` have their own classes in
+        ``core.filters.hybrid``
+        and ``core.filters.one_euro``).
     config : FilterConfig
         Model and noise parameters; ``config.model`` picks the per-coordinate path (one state
         per axis for static/random_walk, [p, v] for constant_velocity).
@@ -123,7 +125,7 @@ def make_filter(
     --------
     >>> import numpy as np
     >>> from face_filter.core.filters import make_filter
-    >>> from face_filter.core.models import FilterConfig
+    >>> from face_filter.core.filters.models import FilterConfig
     >>> filt = make_filter("ukf", FilterConfig(model="constant_velocity"), n_landmarks=2)
     >>> filt.initialize(np.array([[0.0, 0.0, 0.6], [0.05, 0.0, 0.6]]))
     >>> filt.predict(1 / 30)

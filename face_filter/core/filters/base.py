@@ -28,7 +28,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from face_filter.core.models import FilterConfig, LandmarkModel, make_model
+from face_filter.core.filters.models import FilterConfig, LandmarkModel, make_model
 
 
 def visible_landmarks(z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -218,7 +218,8 @@ class LandmarkFilter:
         """Correct with z (..., N, 3): visible tracked landmarks get the Kalman update, visible new
         ones are initialised, occluded ones keep their prediction. ``r_scale`` (..., N), finite and
         > 0, scales each landmark's R = σ_m² I for this update only (the robust and adaptive
-        updates of ``core.robust``; None = 1). Returns the per-landmark NIS yᵀS⁻¹y (NaN where no
+        updates of ``core.robust.robust_filter``; None = 1). Returns the per-landmark NIS yᵀS⁻¹y
+        (NaN where no
         update happened)."""
         z = self._checked(z)
         visible = visible_landmarks(z, mask)
@@ -243,7 +244,7 @@ class LandmarkFilter:
 
     def reinitialize_landmarks(self, z: np.ndarray, which: np.ndarray) -> None:
         """x = [z, 0], P = P0 for the visible landmarks in ``which`` (..., N): their tracks restart
-        (the gate's reacquisition, ``core.robust``)."""
+        (the gate's reacquisition, ``core.robust.robust_filter``)."""
         z = self._checked(z)
         self._initialize_landmarks(z, np.asarray(which, dtype=bool) & visible_landmarks(z))
 

@@ -15,7 +15,7 @@ from face_filter.core.filters.base import (
     small_cholesky,
     small_matmul,
 )
-from face_filter.core.models import MEASUREMENT_DIM, FilterConfig
+from face_filter.core.filters.models import MEASUREMENT_DIM, FilterConfig
 
 
 class BatchedFilter(LandmarkFilter):
@@ -36,7 +36,7 @@ class BatchedFilter(LandmarkFilter):
     initialisation or per-landmark ``scale_covariance`` expands Pa to its full shape for good
     (until ``reset``). The per-element arithmetic is the same, so the results are too
     (``test_filters_equivalence``). Off by default: the wrappers that edit Pa by index
-    (``core.hybrid``, ``core.smoother``) expect the full shape.
+    (``core.filters.hybrid``, ``core.filters.smoother``) expect the full shape.
     """
 
     def __init__(
@@ -124,7 +124,7 @@ class BatchedFilter(LandmarkFilter):
 
     def scale_covariance(self, factor: np.ndarray) -> None:
         """P⁻ ← φ P⁻ for each landmark, φ (..., N) ≥ 1: the fading-memory inflation that the
-        adaptive Q of ``core.robust`` applies between predict and update."""
+        adaptive Q of ``core.robust.robust_filter`` applies between predict and update."""
         self._covariances_diverge()
         self.Pa = self.Pa * np.asarray(factor, dtype=float)[..., None, None, None]
         self._on_state_overwritten()

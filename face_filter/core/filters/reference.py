@@ -19,7 +19,7 @@ from face_filter.core.filters.base import (
     merwe_weights,
     psd_sqrt_lower,
 )
-from face_filter.core.models import MEASUREMENT_DIM, FilterConfig
+from face_filter.core.filters.models import MEASUREMENT_DIM, FilterConfig
 
 
 def block_diag_repeat(block: np.ndarray, count: int) -> np.ndarray:

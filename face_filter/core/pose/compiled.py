@@ -1,5 +1,5 @@
-"""The pose EKF and UKF with their predict and update compiled (``pose_kernel``, numba): the same
-filters as ``pose_filters.PoseEKF`` / ``PoseUKF`` (same API, batch shapes, initialisation and
+"""The pose EKF and UKF with their predict and update compiled (``pose.kernel``, numba): the same
+filters as ``pose.filters.PoseEKF`` / ``PoseUKF`` (same API, batch shapes, initialisation and
 outputs, results equal to rounding), 10-100x cheaper per step.
 
 The state lives in two arrays the kernels change in place: x (B, 13) = [T, q, v, ω] and P (B, 12,
@@ -18,14 +18,14 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from face_filter.core import pose_kernel_aot
 from face_filter.core.filters.base import merwe_weights
-from face_filter.core.pose_models import ERROR_STATE_DIM, HeadState
+from face_filter.core.pose import kernel_aot as pose_kernel_aot
+from face_filter.core.pose.models import ERROR_STATE_DIM, HeadState
 
 KERNEL_ENV = "FACE_FILTER_POSE_KERNEL"
 KERNEL_CHOICES = ("auto", "numba", "jit", "numpy")
 STATE_WIDTH = 13
-#: ``pose_kernel``'s failure codes (that module imports numba, which this one must not need).
+#: ``pose.kernel``'s failure codes (that module imports numba, which this one must not need).
 _CHOLESKY_FAILED, _SINGULAR = 1_000_000, 2_000_000
 _KERNELS: list = []
 
@@ -45,7 +45,7 @@ def kernel_choice() -> str:
 
 def available() -> bool:
     """True when the compiled kernels can run: a current ahead-of-time build
-    (``pose_kernel_aot``) or numba to JIT-compile them."""
+    (``pose.kernel_aot``) or numba to JIT-compile them."""
     if kernel_choice() != "jit" and pose_kernel_aot.load() is not None:
         return True
     return numba_imports()
@@ -61,7 +61,7 @@ def numba_imports() -> bool:
 
 def _kernels():
     """The kernel module, chosen once per process: the ahead-of-time build when it is current
-    (and ``FACE_FILTER_POSE_KERNEL`` is not jit), else ``pose_kernel`` (numba JIT, cached)."""
+    (and ``FACE_FILTER_POSE_KERNEL`` is not jit), else ``pose.kernel`` (numba JIT, cached)."""
     if not _KERNELS:
         built = pose_kernel_aot.load() if kernel_choice() != "jit" else None
         _KERNELS.append(built if built is not None else _jit_kernels())
@@ -69,16 +69,14 @@ def _kernels():
 
 
 def _jit_kernels() -> SimpleNamespace:
-    """``pose_kernel``'s and ``pose_kernel_ukf``'s kernels (numba JIT, cached) in one namespace,
+    """``pose.kernel``'s and ``pose.kernel_ukf``'s kernels (numba JIT, cached) in one namespace,
     as the ahead-of-time module has them."""
-    from face_filter.core import pose_kernel, pose_kernel_ukf
+    from face_filter.core.pose import kernel as pose_kernel
+    from face_filter.core.pose import kernel_ukf as pose_kernel_ukf
 
     return SimpleNamespace(
-        **{name: getattr(pose_kernel, name) for name in pose_kernel_aot.KERNELS["pose_kernel"]},
-        **{
-            name: getattr(pose_kernel_ukf, name)
-            for name in pose_kernel_aot.KERNELS["pose_kernel_ukf"]
-        },
+        **{name: getattr(pose_kernel, name) for name in pose_kernel_aot.KERNELS["kernel"]},
+        **{name: getattr(pose_kernel_ukf, name) for name in pose_kernel_aot.KERNELS["kernel_ukf"]},
     )
 
 
@@ -88,15 +86,15 @@ def kernel_kind() -> str:
 
 
 def _raise_for(status: int) -> None:
-    """The numpy path's LinAlgError for a kernel's failure code (``pose_kernel``)."""
+    """The numpy path's LinAlgError for a kernel's failure code (``pose.kernel``)."""
     if status >= _SINGULAR:
         raise np.linalg.LinAlgError("Singular matrix")
     raise np.linalg.LinAlgError("Matrix is not positive definite")
 
 
 class _Compiled:
-    """State as kernel arrays (module docstring), mixed in before ``pose_filters.PoseFilter``'s
-    subclasses (``pose_filters.CompiledPoseEKF``, ``CompiledPoseUKF``; this module does not import
+    """State as kernel arrays (module docstring), mixed in before ``pose.filters.PoseFilter``'s
+    subclasses (``pose.filters.CompiledPoseEKF``, ``CompiledPoseUKF``; this module does not import
     that one, which builds the filters from both)."""
 
     _x: np.ndarray

@@ -1,15 +1,15 @@
-"""Compiled (numba) steps of the pose EKF and UKF: the arithmetic of ``pose_filters.PoseEKF`` and
+"""Compiled (numba) steps of the pose EKF and UKF: the arithmetic of ``pose.filters.PoseEKF`` and
 ``PoseUKF`` on one head at a time, looped over a batch of heads, in place.
 
 Layout: x (B, 13) = [T, q (w first), v, ω] per head, P (B, 12, 12) on [δT, δθ, δv, δω] (left
-rotation error, ``pose_models``), z (B, N, d) with NaN rows occluded, ``active`` (B,) the heads
+rotation error, ``pose.models``), z (B, N, d) with NaN rows occluded, ``active`` (B,) the heads
 that take the step (initialised ones; the others are left as they are). Every function returns
 0, or the index + 1 of the first head whose step failed: 1 000 000 + b for a P whose Cholesky
 factor does not exist (UKF), 2 000 000 + b for a singular solve (the callers raise
 ``numpy.linalg.LinAlgError``, as the numpy path does).
 
-The equations are those of ``pose_filters`` (EKF in information form with one 6 × 6 solve; UKF
-with the Woodbury identity, its kernels in ``pose_kernel_ukf``, which shares this module's
+The equations are those of ``pose.filters`` (EKF in information form with one 6 × 6 solve; UKF
+with the Woodbury identity, its kernels in ``pose.kernel_ukf``, which shares this module's
 helpers); the UKF's innovation terms go through the sigma points' Gram matrix
 G = Zc W Zcᵀ ((2n+1) square) and g = Zc W y only:
 
@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-from face_filter.core.rotations import C_SERIES_RAD, SMALL_ANGLE_RAD
+from face_filter.core.geometry.rotations import C_SERIES_RAD, SMALL_ANGLE_RAD
 
 CHOLESKY_FAILED = 1_000_000
 SINGULAR = 2_000_000
@@ -43,7 +43,8 @@ KARCHER_TOL_RAD = 1e-13
 _jit = njit(cache=True, nogil=True)
 
 
-# -- rotations (``rotations``'s formulas, one at a time) ------------------------------------------
+# -- rotations (``geometry.rotations``'s formulas, one at a time)
+# ------------------------------------------
 @_jit
 def _sinc_terms(theta):
     t2 = theta * theta
@@ -87,7 +88,7 @@ def _normalize4(q):
 
 @_jit
 def _log_quat(q, out):
-    """φ = Log(q) with the sign of q making w ≥ 0 (``rotations.log_quat``)."""
+    """φ = Log(q) with the sign of q making w ≥ 0 (``geometry.rotations.log_quat``)."""
     s = -1.0 if q[0] < 0.0 else 1.0
     w, v0, v1, v2 = s * q[0], s * q[1], s * q[2], s * q[3]
     nv = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
@@ -150,7 +151,7 @@ def _propagate(x, dt, out):
 
 @_jit
 def _add_process_noise(P, dt, var_a, var_alpha):
-    """P += Q: σ² G Gᵀ on (δT, δv) and (δθ, δω), G = [Δt²/2; Δt] (``pose_models``)."""
+    """P += Q: σ² G Gᵀ on (δT, δv) and (δθ, δω), G = [Δt²/2; Δt] (``pose.models``)."""
     d4, d3, d2 = dt**4 / 4.0, dt**3 / 2.0, dt**2
     for block, var in ((0, var_a), (3, var_alpha)):
         for i in range(3):

@@ -42,7 +42,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from face_filter.core.filters.base import visible_landmarks
-from face_filter.core.fixed_lag import FixedLagChannels
+from face_filter.core.filters.fixed_lag import FixedLagChannels
 
 MAD_TO_STD = 0.6745  # median |N(0, 1)|
 _GROUPS = ("image", "depth", "relief")  # the ConstantVelocityChannels attributes
@@ -329,7 +329,8 @@ class ImageDepthFilter:
 
     def lagged(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The fixed-lag answer x_{t−L}|t for the measurement ``lag_frames`` steps back
-        (:mod:`face_filter.core.fixed_lag`): (positions, variances), None until L steps exist;
+        (:mod:`face_filter.core.filters.fixed_lag`): (positions, variances), None until L steps
+        exist;
         with L = 0 the causal estimate."""
         states = [self.windows[name].smoothed() for name in _GROUPS]
         if any(state is None for state in states):

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from face_filter.core.filters.base import CorrectableFilter, LandmarkFilterAPI
-from face_filter.core.models import FilterConfig
+from face_filter.core.filters.models import FilterConfig
 
 
 def chi2_3_cdf(x: float) -> float:

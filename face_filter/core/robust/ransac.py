@@ -23,12 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from face_filter.core.pose_baselines import (
+from face_filter.core.pose.baselines import (
     pnp_gauss_newton,
     umeyama,
     weak_perspective_pose,
 )
-from face_filter.core.pose_models import camera_landmarks_m, project
+from face_filter.core.pose.models import camera_landmarks_m, project
 
 MINIMAL_SET_3D = 3
 MINIMAL_SET_2D = 4
@@ -249,9 +249,10 @@ class RansacGate:
     prediction drifted through the occlusion; masking it keeps the drift for three more frames), as
     the χ² gate does. The rigid fit absorbs the head's common
     motion, so a manoeuvre the motion model lags (which a per-landmark χ² gate mistakes for
-    outliers, ``core.robust``'s manoeuvre rule) moves every residual alike and flags nothing.
+    outliers, ``core.robust.robust_filter``'s manoeuvre rule) moves every residual alike and flags
+    nothing.
     Landmarks without a prior (new or never seen) are not voted on. The API is delegated as in
-    ``core.robust.RobustFilter``; ``gated_total`` counts the masked landmark-updates.
+    ``core.robust.robust_filter.RobustFilter``; ``gated_total`` counts the masked landmark-updates.
 
     Parameters
     ----------
@@ -270,7 +271,7 @@ class RansacGate:
     --------
     >>> import numpy as np
     >>> from face_filter.core.filters import make_filter
-    >>> from face_filter.core.models import FilterConfig
+    >>> from face_filter.core.filters.models import FilterConfig
     >>> rng = np.random.default_rng(0)
     >>> z = rng.normal(scale=0.05, size=(20, 3)) + [0.0, 0.0, 0.6]
     >>> gate = RansacGate(make_filter("ekf", FilterConfig(), 20))

@@ -1,7 +1,8 @@
 """Rigid-head pose models: state, error state, f, F, Q, h, H (SI units: m, s, rad; pixels for 2D).
 
 State (nominal) of one head, ``HeadState``: position T (m) of the face model's origin in the camera
-optical frame, orientation q (unit quaternion, w first; ``rotations``), linear velocity v (m/s) and
+optical frame, orientation q (unit quaternion, w first; ``geometry.rotations``), linear velocity v
+(m/s) and
 angular velocity ω (rad/s, camera frame). Landmark i of the face model m_i (m, head frame) sits at
 
     p_i = R(q) m_i + T                                            (UPNA: R =
@@ -33,7 +34,7 @@ from functools import cached_property
 import numpy as np
 
 from face_filter.core.config_checks import require_choice, require_finite, require_sigma_alpha
-from face_filter.core.rotations import (
+from face_filter.core.geometry.rotations import (
     cross,
     exp_and_left_jacobian,
     exp_quat,
@@ -167,7 +168,7 @@ class HeadState:
 
     def to_vector(self) -> np.ndarray:
         """[T, φ, v, ω] with φ = Log(q): the 12-vector filterpy's UKF carries
-        (``pose_filters``)."""
+        (``pose.filters``)."""
         return np.concatenate(
             [self.position_m, log_quat(self.quat), self.velocity_m_s, self.angular_velocity_rad_s],
             axis=-1,

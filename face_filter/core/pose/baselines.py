@@ -1,14 +1,14 @@
 """Per-frame head pose with no filtering: Umeyama/Kabsch (3D), Gauss–Newton PnP (2D), and the face
 model estimated from a few frames by generalized Procrustes. Vectorised over leading (frame) axes;
-NaN landmarks are left out (weight 0). Poses follow ``pose_models``: p_i = R m_i + T.
+NaN landmarks are left out (weight 0). Poses follow ``pose.models``: p_i = R m_i + T.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from face_filter.core.pose_models import camera_landmarks_m, project, projected_pose_jacobian
-from face_filter.core.rotations import exp_rotvec
+from face_filter.core.geometry.rotations import exp_rotvec
+from face_filter.core.pose.models import camera_landmarks_m, project, projected_pose_jacobian
 
 PNP_ITERATIONS = 20
 #: PnP stops once no pose moves by more than this (m or rad) in an iteration.
@@ -140,7 +140,7 @@ def pnp_gauss_newton(
     landmarks.
 
     Levenberg–Marquardt on the pose error (δT, δθ), R ← Exp(δθ) R, with the analytic Jacobian of
-    ``pose_models.RigidHead2DModel``: (JᵀJ + μ diag(JᵀJ)) δ = Jᵀ r; a step is kept where it lowers
+    ``pose.models.RigidHead2DModel``: (JᵀJ + μ diag(JᵀJ)) δ = Jᵀ r; a step is kept where it lowers
     the cost (μ ← μ/3), else μ ← 4μ. Starts from ``initial`` or ``weak_perspective_pose``; stops
     after ``iterations`` or once no step exceeds ``PNP_STEP_TOL``.
     pixels (..., N, 2), NaN = occluded; returns R (..., 3, 3), T (..., 3).

@@ -1,6 +1,6 @@
 """Rauch–Tung–Striebel smoothing of the error-state pose filters, composing on SO(3).
 
-The pose filters (``pose_filters.PoseEKF``/``PoseUKF``) carry a nominal state x = (T, q, v, ω)
+The pose filters (``pose.filters.PoseEKF``/``PoseUKF``) carry a nominal state x = (T, q, v, ω)
 and a covariance P of the 12-dimensional error δx = (δT, δθ, δv, δω), x_true = x ⊞ δx with
 q_true = Exp(δθ) ⊗ q. :func:`pose_forward_pass` runs one over a sequence and keeps, per frame k,
 the filtered (x_k, P_k), the prediction (x⁻_{k+1}, P⁻_{k+1}) and the error-state transition F_k
@@ -30,9 +30,9 @@ from functools import cached_property
 
 import numpy as np
 
-from face_filter.core.geometry import rotation_to_upna_angles
-from face_filter.core.pose_models import HeadState
-from face_filter.core.rotations import exp_rotvec
+from face_filter.core.geometry.rigid_head import rotation_to_upna_angles
+from face_filter.core.geometry.rotations import exp_rotvec
+from face_filter.core.pose.models import HeadState
 
 
 @dataclass

@@ -1,12 +1,12 @@
-"""The UKF's compiled steps (numba): ``pose_filters.PoseUKF``'s predict and update one head at a
-time, in place; layout, failure codes and equations in ``pose_kernel``, whose helpers these use.
+"""The UKF's compiled steps (numba): ``pose.filters.PoseUKF``'s predict and update one head at a
+time, in place; layout, failure codes and equations in ``pose.kernel``, whose helpers these use.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from face_filter.core.pose_kernel import (
+from face_filter.core.pose.kernel import (
     CHOLESKY_FAILED,
     KARCHER_ITERATIONS,
     KARCHER_TOL_RAD,
@@ -43,7 +43,8 @@ def _sigma_deviations(Pb, spread, D):
 
 @_jit
 def _karcher(quats, Wm, mean, residuals):
-    """``rotations.weighted_quat_mean_and_residuals`` of one head from q_0 (same stopping rule)."""
+    """``geometry.rotations.weighted_quat_mean_and_residuals`` of one head from q_0 (same stopping
+    rule)."""
     K = quats.shape[0]
     mean[:] = quats[0]
     conj = np.empty(4)

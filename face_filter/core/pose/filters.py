@@ -15,7 +15,7 @@ experiment and the node drive them alike::
 
 The leading ``...`` is a batch of independent heads (videos × realizations in the experiment).
 
-Initialisation from one frame: the per-frame baseline (``pose_baselines``: Kabsch in 3D, PnP in 2D)
+Initialisation from one frame: the per-frame baseline (``pose.baselines``: Kabsch in 3D, PnP in 2D)
 gives the pose, its covariance is the Laplace approximation (Hᵀ R⁻¹ H)⁻¹ at that pose, and the
 velocities start at 0 with variances σ_v², σ_ω². A head with too few visible landmarks
 (``min_landmarks``) stays uninitialised (NaN outputs) until a frame shows enough.
@@ -29,18 +29,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from face_filter.core import pose_compiled
 from face_filter.core.filters.base import centered_weighted_mean, merwe_weights
-from face_filter.core.geometry import rotation_to_upna_angles
-from face_filter.core.pose_baselines import kabsch_pose, pnp_gauss_newton
-from face_filter.core.pose_models import (
+from face_filter.core.geometry.rigid_head import rotation_to_upna_angles
+from face_filter.core.geometry.rotations import quat_from_matrix, weighted_quat_mean_and_residuals
+from face_filter.core.pose import compiled as pose_compiled
+from face_filter.core.pose.baselines import kabsch_pose, pnp_gauss_newton
+from face_filter.core.pose.models import (
     ERROR_STATE_DIM,
     HeadState,
     PoseFilterConfig,
     RigidHeadModel,
     make_pose_model,
 )
-from face_filter.core.rotations import quat_from_matrix, weighted_quat_mean_and_residuals
 
 POSE_FILTER_KINDS = ("ekf", "ukf")
 POSE_IMPLEMENTATIONS = ("fast", "numpy", "compiled", "reference")
@@ -244,7 +244,7 @@ class PoseFilter:
 class PoseEKF(PoseFilter):
     """Error-state EKF (paper, EKF steps 1–5, with ⊞ in place of +).
 
-    predict  x⁻ = f(x),  P⁻ = F P Fᵀ + Q                       (F, Q of ``pose_models``)
+    predict  x⁻ = f(x),  P⁻ = F P Fᵀ + Q                       (F, Q of ``pose.models``)
     update   y = z − h(x⁻), H = [J, 0] with J = ∂h/∂(δT, δθ); the model's information terms
              Λ = Jᵀ W J, b = Jᵀ W y (``RigidHeadModel.information``) give, with U = [I₆; 0],
              P = (P⁻⁻¹ + U Λ Uᵀ)⁻¹ = P⁻ − P⁻U (I + Λ P⁻₆₆)⁻¹ Λ Uᵀ P⁻   (push-through identity),
@@ -276,7 +276,8 @@ class PoseUKF(PoseFilter):
 
     sigma points  χ_0 = x,  χ_i = x ⊞ ±(√((n+λ)P))_i,  n = 12, Merwe weights W^(m), W^(c)
     predict       χ_f = f(χ);  x⁻ = mean(χ_f): Σ W^(m) χ for T, v, ω, the weighted Karcher mean
-                  (``rotations.weighted_quat_mean``) for q;  P⁻ = Σ W^(c)(χ_f ⊟ x⁻)(χ_f ⊟ x⁻)ᵀ + Q
+                  (``geometry.rotations.weighted_quat_mean``) for q;  P⁻ = Σ W^(c)(χ_f ⊟ x⁻)(χ_f ⊟
+                  x⁻)ᵀ + Q
     update        sigma points redrawn from (x⁻, P⁻) (as filterpy 2.0 does), deviations D_i;
                   Z = h(χ);  ẑ = Σ W^(m) Z;  S = Σ W^(c)(Z − ẑ)(Z − ẑ)ᵀ + R;  P_xz = Σ W^(c) D (Z −
                   ẑ)ᵀ; K = P_xz S⁻¹;  x = x⁻ ⊞ K(z − ẑ);  P = P⁻ − K S Kᵀ
@@ -455,11 +456,11 @@ class ReferencePoseUKF(PoseFilter):
 
 
 class CompiledPoseEKF(pose_compiled.EKFKernels, PoseEKF):
-    """``PoseEKF`` with its predict and update compiled (``pose_compiled``, ``pose_kernel``)."""
+    """``PoseEKF`` with its predict and update compiled (``pose.compiled``, ``pose.kernel``)."""
 
 
 class CompiledPoseUKF(pose_compiled.UKFKernels, PoseUKF):
-    """``PoseUKF`` with its predict and update compiled (``pose_compiled``, ``pose_kernel``)."""
+    """``PoseUKF`` with its predict and update compiled (``pose.compiled``, ``pose.kernel``)."""
 
 
 _FAST = {"ekf": PoseEKF, "ukf": PoseUKF}
@@ -476,7 +477,7 @@ def make_pose_filter(
 ) -> PoseFilter:
     """A pose filter: ``kind`` ekf|ukf, ``implementation`` fast (``compiled`` when numba imports
     and ``FACE_FILTER_POSE_KERNEL`` is not ``numpy``, else ``numpy``) | numpy (batched numpy,
-    this module) | compiled (``pose_compiled``, the numba kernels) | reference (filterpy UKF;
+    this module) | compiled (``pose.compiled``, the numba kernels) | reference (filterpy UKF;
     filterpy's EKF adds K y to the state with no ``state_add`` hook, so it has no manifold form).
     ``camera`` (focal_length, principal_point in px) is required by ``rigid_head_2d``. The
     kernels take one face model for all heads: a model per head, (..., N, 3) beyond (N, 3), runs
@@ -497,7 +498,7 @@ def make_pose_filter(
             if not pose_compiled.available():
                 raise ValueError(
                     "the compiled pose filters need numba (or a current ahead-of-time build, "
-                    "python -m face_filter.core.pose_kernel_aot), and neither is there"
+                    "python -m face_filter.core.pose.kernel_aot), and neither is there"
                 )
             implementation = "compiled"
         elif choice == "auto" and pose_compiled.available():

@@ -1,15 +1,15 @@
-"""Ahead-of-time build of ``pose_kernel`` (numba.pycc): one C extension with every kernel, so a
+"""Ahead-of-time build of ``pose.kernel`` (numba.pycc): one C extension with every kernel, so a
 process runs the compiled pose filters without importing numba or loading its cache (the JIT
 path costs ≈ 1-3 s at a node's first message: numba's import and its code generator's set-up).
 
-    python -m face_filter.core.pose_kernel_aot      (``make venv`` runs it)
+    python -m face_filter.core.pose.kernel_aot      (``make venv`` runs it)
 
 writes ``_pose_kernel_aot*.so`` beside this module and ``_pose_kernel_aot.sha256``, the hash of
-``pose_kernel.py`` and ``pose_kernel_ukf.py`` it was built from. :func:`load` returns the
+``pose.kernel.py`` and ``pose.kernel_ukf.py`` it was built from. :func:`load` returns the
 extension only when that hash is the sources' (a stale build is ignored: the JIT kernels run),
 else None. The signatures below
 are the only argument types the extension accepts (C-contiguous float64 arrays, a bool mask);
-``pose_compiled`` passes exactly these.
+``pose.compiled`` passes exactly these.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ _X, _P, _Z, _M, _V = "f8[:,::1]", "f8[:,:,::1]", "f8[:,:,::1]", "f8[:,::1]", "f8
 _B = "b1[::1]"
 #: The kernels of each source module (their names are the extension's).
 KERNELS = {
-    "pose_kernel": ("ekf_predict", "ekf_update_3d", "ekf_update_2d", "landmark_estimates"),
-    "pose_kernel_ukf": ("ukf_predict", "ukf_update_3d", "ukf_update_2d"),
+    "kernel": ("ekf_predict", "ekf_update_3d", "ekf_update_2d", "landmark_estimates"),
+    "kernel_ukf": ("ukf_predict", "ukf_update_3d", "ukf_update_2d"),
 }
 SIGNATURES = {
     "ekf_predict": f"i8({_X}, {_P}, f8, f8, f8, {_B})",
@@ -42,7 +42,7 @@ SIGNATURES = {
 
 
 def source_hash() -> str:
-    """sha256 of the kernels' sources, ``pose_kernel.py`` then ``pose_kernel_ukf.py`` (the
+    """sha256 of the kernels' sources, ``pose.kernel.py`` then ``pose.kernel_ukf.py`` (the
     build's key)."""
     digest = hashlib.sha256()
     for module in KERNELS:
@@ -55,7 +55,7 @@ def load():
     try:
         if HASH_FILE.read_text().strip() != source_hash():
             return None
-        return importlib.import_module(f"face_filter.core.{MODULE}")
+        return importlib.import_module(f"face_filter.core.pose.{MODULE}")
     except (OSError, ImportError):
         return None
 
@@ -68,7 +68,7 @@ def build(output_dir: Path = HERE) -> Path:
     cc.output_dir = str(output_dir)
     cc.verbose = False
     for module, names in KERNELS.items():
-        source = importlib.import_module(f"face_filter.core.{module}")
+        source = importlib.import_module(f"face_filter.core.pose.{module}")
         for name in names:
             cc.export(name, SIGNATURES[name])(getattr(source, name).py_func)
     cc.compile()

@@ -9,7 +9,7 @@ Conventions
   active rotations p ↦ q ⊗ p ⊗ q⁻¹, so q₁ ⊗ q₂ ↔ R₁ R₂. q and −q are the same rotation;
   ``log_quat`` picks the representative with w ≥ 0, so its angle lies in [0, π].
 - Perturbations are *left* (camera-frame): R = Exp(δθ) R̂. That is the error state of the pose
-  filters (``pose_models``), and ⊞ / ⊟ on SO(3) are R ⊞ δθ = Exp(δθ) R, R_a ⊟ R_b = Log(R_a R_bᵀ)
+  filters (``pose.models``), and ⊞ / ⊟ on SO(3) are R ⊞ δθ = Exp(δθ) R, R_a ⊟ R_b = Log(R_a R_bᵀ)
   (Hertzberg et al., "Integrating generic sensor fusion algorithms with sound state representations
   through encapsulation of manifolds", Information Fusion 2013).
 """

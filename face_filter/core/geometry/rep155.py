@@ -1,6 +1,6 @@
 """REP-155 (ROS4HRI) face and gaze frames from a head pose, and the pose covariance in them.
 
-The pose filters (``pose_filters``, ``pose_models``) estimate R, T with p = R m + T: R rotates
+The pose filters (``pose.filters``, ``pose.models``) estimate R, T with p = R m + T: R rotates
 the face model's coordinates into the camera optical frame (REP-103 optical: x right, y down,
 z forward out of the lens) and T is the model origin there. The face model frame
 (``face_filter.data.face_model``) is the optical frame of a frontal face: x to the subject's
@@ -47,7 +47,7 @@ from functools import cached_property
 
 import numpy as np
 
-from face_filter.core.rotations import hat, quat_from_matrix
+from face_filter.core.geometry.rotations import hat, quat_from_matrix
 
 #: Columns: the face_<id> axes (forward, left, up) in the face model's coordinates.
 MODEL_TO_FACE = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])

@@ -13,7 +13,8 @@ prior innovation (available before the update), so it is causal. With the linear
 two steps agree to ~1e-9 relative (docs/results/REPRODUCTION.md), so the hybrid cannot beat either;
 it is built so that a nonlinear model could use it.
 
-It takes the two hooks of the fast filters, so ``core.robust.RobustFilter`` can wrap it (the
+It takes the two hooks of the fast filters, so ``core.robust.robust_filter.RobustFilter`` can wrap
+it (the
 node's gating, Huber and adaptive parameters with ``filter_type: hybrid``): ``update(z, mask,
 r_scale)`` scales each landmark's R in both steps and in ν̄ (S_j = P⁻_j + r·s_j), and
 ``scale_covariance`` / ``reinitialize_landmarks`` act on both filters. ``ukf_steps`` / ``steps``
@@ -27,7 +28,7 @@ import numpy as np
 
 from face_filter.core.filters import make_filter
 from face_filter.core.filters.base import CorrectableFilter, visible_landmarks
-from face_filter.core.models import FilterConfig, LandmarkModel
+from face_filter.core.filters.models import FilterConfig, LandmarkModel
 
 EKF_MODE, UKF_MODE = 0, 1
 SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS = 2.0, 1.3  # the default hysteresis band of ν̄
@@ -162,7 +163,8 @@ class HybridFilter(CorrectableFilter):
         self.ukf.reinitialize_landmarks(z, which)
 
     def scale_covariance(self, factor: np.ndarray) -> None:
-        """P⁻ ← φ P⁻ per landmark in both filters (the adaptive Q of ``core.robust``)."""
+        """P⁻ ← φ P⁻ per landmark in both filters (the adaptive Q of
+        ``core.robust.robust_filter``)."""
         self.ekf.scale_covariance(factor)
         self.ukf.scale_covariance(factor)
 

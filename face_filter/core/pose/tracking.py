@@ -3,7 +3,7 @@
 
 ``EnrollingPoseTracker.process(z, stamp_ns)`` has ``LandmarkTracker.process``'s signature. Until it
 holds K frames it only collects them (status ``enrolling``: no estimate); at the K-th it builds the
-face model by generalized Procrustes (``pose_baselines.estimate_face_model`` over those K frames of
+face model by generalized Procrustes (``pose.baselines.estimate_face_model`` over those K frames of
 3D landmarks, m; the model's frame is frame 0's orientation about the landmarks' centroid), builds
 the tracker with it and lets that K-th frame initialise it. Every later frame goes to that tracker.
 A landmark not seen in any of the K frames has no model point: the oldest frame is then dropped and
@@ -20,7 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from face_filter.core.pose_baselines import estimate_face_model
+from face_filter.core.pose.baselines import estimate_face_model
 from face_filter.core.tracker import (
     DROPPED_STALE,
     ENROLLING,
