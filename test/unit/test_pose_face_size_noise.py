@@ -1,4 +1,4 @@
-"""Measurement noise relative to the face's size (``pose_models``, ``noise_scale`` face_size):
+"""Measurement noise relative to the face's size (``pose.models``, ``noise_scale`` face_size):
 R follows its formula for a head at two distances, the 3D common-scale term equals the dense
 R = r I + σ_ε² u uᵀ, and a stream simulated from the model has NIS per dof ≈ 1 at both sizes,
 where a fixed R fits only one of them."""
@@ -6,9 +6,9 @@ where a fixed R fits only one of them."""
 import numpy as np
 import pytest
 
-from face_filter.core.pose_filters import make_pose_filter
-from face_filter.core.pose_models import HeadState, PoseFilterConfig, make_pose_model
-from face_filter.core.rotations import exp_quat
+from face_filter.core.geometry.rotations import exp_quat
+from face_filter.core.pose.filters import make_pose_filter
+from face_filter.core.pose.models import HeadState, PoseFilterConfig, make_pose_model
 from face_filter.data.synthetic import CAMERA, synthetic_user_model
 
 MODEL_M = synthetic_user_model(1) / 1000.0
