@@ -420,10 +420,16 @@ head_pose_node:
     camera.cx: 0.0
     # rigid_head_2d: principal point c_y, px ([0.0, 1000000.0]; read-only)
     camera.cy: 0.0
-    # rigid_head_3d: sigma_m of the 3D landmarks, m (R = sigma_m^2 I) ([1e-06, 1.0])
+    # rigid_head_3d: sigma_m of the 3D landmarks (R = sigma_m^2 I; with noise_scale face_size the per-point part), m ([1e-06, 1.0])
     pose.measurement_noise_std: 0.001
-    # rigid_head_2d: sigma_px of the 2D landmarks, px (R = sigma_px^2 I) ([0.001, 100.0])
+    # rigid_head_2d: sigma_px of the 2D landmarks (R = sigma_px^2 I; with noise_scale face_size the size-independent floor), px ([0.001, 100.0])
     pose.pixel_noise_std: 1.0
+    # Measurement noise: 'fixed' (R from sigma_px / sigma_m, the paper's) or 'face_size' (per frame from the measured face: 2D R = (sigma_px^2 + (k s)^2) I, s the landmarks' RMS radius in px, k = pose.relative_noise_std; 3D R = sigma_m^2 I + a common depth error of relative std pose.depth_noise_per_m x mean depth) (fixed | face_size)
+    pose.noise_scale: fixed
+    # rigid_head_2d, noise_scale face_size: k, the landmarks' misfit per px of the face's RMS radius, dimensionless ([0.0, 10.0])
+    pose.relative_noise_std: 0.08
+    # rigid_head_3d, noise_scale face_size: k_z, the relative depth error of the whole face per metre of depth (depth std k_z Z^2, Z in m; 1/m) ([0.0, 10.0])
+    pose.depth_noise_per_m: 0.04
     # sigma_a, white linear acceleration std, m/s^2 ([1e-06, 1000.0])
     pose.acceleration_noise_std: 0.3
     # sigma_alpha, white angular acceleration std, rad/s^2 ([1e-06, 1000.0])

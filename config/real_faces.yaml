@@ -20,13 +20,18 @@ filter_node:
     coordinates: image_depth
 # head_pose_node: PROFILES['real_faces']['head_pose'] (face_filter/pipeline/profiles.py, the one
 # place these values live; this section repeats them for a params file): the layout's mean face;
-# R carries the rigid mean face's misfit on real faces (6-8.5 px RMS; the landmarks' white noise is
-# 0.3-1.2 px); the process noise is the least rotation jitter at <= 1 frame of lag with NIS/dof in
-# [0.7, 1.4] (docs/results/REAL_VIDEO.md, "Head pose on real faces").
+# R follows the face's size (noise_scale face_size): 2D sigma^2 = 0.5^2 + (0.08 s)^2 px^2, s the
+# landmarks' RMS radius (the rigid mean face misses a real face by ~8 % of its size), 3D sigma_m
+# 5 mm per point plus a common depth error of 0.04 x depth (m) relative; the process noise is the
+# least lag at rotation jitter <= 0.25 x the per-frame fit's with NIS/dof in [0.7, 1.4]
+# (docs/results/REAL_VIDEO.md, "Head pose on real faces").
 head_pose_node:
   ros__parameters:
     face_model.source: mean
-    pose.pixel_noise_std: 8.0
-    pose.measurement_noise_std: 0.007
-    pose.acceleration_noise_std: 0.1
-    pose.angular_acceleration_noise_std: 1.2
+    pose.noise_scale: face_size
+    pose.relative_noise_std: 0.08
+    pose.pixel_noise_std: 0.5
+    pose.depth_noise_per_m: 0.04
+    pose.measurement_noise_std: 0.005
+    pose.acceleration_noise_std: 1.0
+    pose.angular_acceleration_noise_std: 4.0

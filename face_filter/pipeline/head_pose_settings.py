@@ -174,7 +174,8 @@ def head_pose_params() -> tuple[Param, ...]:
         Param(
             "pose.measurement_noise_std",
             d.measurement_noise_std,
-            "rigid_head_3d: sigma_m of the 3D landmarks, m (R = sigma_m^2 I)",
+            "rigid_head_3d: sigma_m of the 3D landmarks (R = sigma_m^2 I; with noise_scale "
+            "face_size the per-point part), m",
             low=1.0e-6,
             high=1.0,
             field="config.measurement_noise_std",
@@ -182,7 +183,8 @@ def head_pose_params() -> tuple[Param, ...]:
         Param(
             "pose.pixel_noise_std",
             d.pixel_noise_std,
-            "rigid_head_2d: sigma_px of the 2D landmarks, px (R = sigma_px^2 I)",
+            "rigid_head_2d: sigma_px of the 2D landmarks (R = sigma_px^2 I; with noise_scale "
+            "face_size the size-independent floor), px",
             low=1.0e-3,
             high=100.0,
             field="config.pixel_noise_std",
@@ -201,7 +203,7 @@ def head_pose_params() -> tuple[Param, ...]:
             "pose.relative_noise_std",
             d.relative_noise_std,
             "rigid_head_2d, noise_scale face_size: k, the landmarks' misfit per px of the "
-            "face's RMS radius (dimensionless)",
+            "face's RMS radius, dimensionless",
             low=0.0,
             high=10.0,
             field="config.relative_noise_std",
@@ -210,7 +212,7 @@ def head_pose_params() -> tuple[Param, ...]:
             "pose.depth_noise_per_m",
             d.depth_noise_per_m,
             "rigid_head_3d, noise_scale face_size: k_z, the relative depth error of the whole "
-            "face per metre of depth, 1/m (depth std k_z Z^2)",
+            "face per metre of depth (depth std k_z Z^2, Z in m; 1/m)",
             low=0.0,
             high=10.0,
             field="config.depth_noise_per_m",

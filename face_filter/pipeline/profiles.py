@@ -48,19 +48,27 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
         },
         "head_pose": {
             # Measured on the three shared clips (docs/results/REAL_VIDEO.md, "Head pose on
-            # real faces"; bench/real_video/real_face_pose_noise.py, pose_jitter.py): the face
-            # model is the anthropometric mean face of the layout (54 points for detect's upna54,
-            # 70 for ros4hri70), not a synthetic user's. MediaPipe's 2D landmarks are white to
-            # 0.3-1.2 px, but the rigid mean face misses a real face by 6-8.5 px RMS (shape,
-            # expression), which R must carry (sigma_px 8 px; 7 mm in 3D). The process noise
-            # (sigma_a 0.1 m/s^2, sigma_alpha 1.2 rad/s^2) is the least-jitter setting at <= 1
-            # frame of lag with NIS/dof in [0.7, 1.4] on liveportrait_d3 and d14; the paper's
-            # 1 px gave NIS/dof 55-70, the earlier sigma_alpha 0.3 a lag of 2.4-5.5 frames.
+            # real faces"; bench/real_video/real_face_pose_noise.py, pose_jitter.py,
+            # pose_noise_tuning.py): the face model is the anthropometric mean face of the layout
+            # (54 points for detect's upna54, 70 for ros4hri70), not a synthetic user's. R
+            # follows the face's size (noise_scale face_size, core/pose/models.py): the rigid
+            # mean face misses a real face by 6-9 % of its image radius (2.0 px on Hamilton's
+            # 32 px faces, 7.8-8.6 px on 100 px ones; k 0.08) above a 0.5 px floor (MediaPipe's
+            # landmarks are white to 0.3-1.2 px); in 3D the per-point misfit is metric (5.4-6.1
+            # mm on every clip; sigma_m 5 mm) and the depth from the face's image size carries a
+            # common relative error k_z Z (k_z 0.04 /m). Process noise sigma_a 1 m/s^2, sigma_alpha
+            # 4 rad/s^2: the least worst-case lag with jitter <= 0.25 x the per-frame fit's and
+            # NIS/dof in [0.7, 1.4] on every clip, 2D and 3D; each held-out clip's own choice
+            # (made on the other two) in REAL_VIDEO.md. The fixed 8 px / 7 mm R it replaces
+            # missed Hamilton's lag (2.9 frames in 2D) and its 3D jitter (0.53 x, NIS 3.3).
             "face_model.source": "mean",
-            "pose.pixel_noise_std": 8.0,
-            "pose.measurement_noise_std": 0.007,
-            "pose.acceleration_noise_std": 0.1,
-            "pose.angular_acceleration_noise_std": 1.2,
+            "pose.noise_scale": "face_size",
+            "pose.relative_noise_std": 0.08,
+            "pose.pixel_noise_std": 0.5,
+            "pose.depth_noise_per_m": 0.04,
+            "pose.measurement_noise_std": 0.005,
+            "pose.acceleration_noise_std": 1.0,
+            "pose.angular_acceleration_noise_std": 4.0,
         },
         "annotate": {
             # the RTS over constant velocity at σ_a = 0.1 m/s²: J 0.007-0.016 x raw at |lag| <=

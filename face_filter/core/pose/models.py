@@ -95,7 +95,7 @@ class PoseFilterConfig:
     pixel_noise_std: float = 1.0
     noise_scale: str = "fixed"
     relative_noise_std: float = 0.08
-    depth_noise_per_m: float = 0.02
+    depth_noise_per_m: float = 0.04
     acceleration_noise_std: float = 0.3
     angular_acceleration_noise_std: float = 1.0
     velocity_noise_std: float = 0.1
