@@ -191,16 +191,30 @@ class _Compiled:
 
     def _update_kernel(self, x, P, z, active, nis) -> int:
         """One update over the flattened heads; 1/r and (3D) σ_ε² per head from z itself
-        (``pose.models.RigidHeadModel.measurement_variances``, ``common_scale_variance``)."""
+        (``kernel.noise_terms``: ``pose.models.RigidHeadModel.measurement_variances`` and
+        ``common_scale_variance`` compiled)."""
         k, m = _kernels(), self.model
-        r_inv = np.ascontiguousarray(1.0 / m.measurement_variances(z), dtype=float)
+        r_inv, scale_var = self._noise_terms(k, z)
         face = self._face_model()
         if m.measurement_dim == 3:
-            scale_var = np.ascontiguousarray(m.common_scale_variance(z), dtype=float)
             return self._kernel_3d(k, x, P, z, face, r_inv, scale_var, active, nis)
         return self._kernel_2d(
             k, x, P, z, face, m.focal_length_px, m.principal_point_px, r_inv, active, nis
         )
+
+    def _noise_terms(self, k, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(1/r, σ_ε²) per head (B,): ``kernel.noise_terms`` under ``noise_scale`` face_size;
+        under fixed the constant arrays, kept per (B, r) (read-only to the kernels)."""
+        c, heads, r0 = self.config, z.shape[0], float(self.model.measurement_variance())
+        if c.noise_scale == "face_size":
+            r_inv, scale_var = np.empty(heads), np.empty(heads)
+            k2, kz2 = c.relative_noise_std**2, c.depth_noise_per_m**2
+            k.noise_terms(z, r0, k2, kz2, r_inv, scale_var)
+            return r_inv, scale_var
+        cached = getattr(self, "_fixed_noise", None)
+        if cached is None or cached[0] != (heads, r0):
+            cached = self._fixed_noise = ((heads, r0), np.full(heads, 1.0 / r0), np.zeros(heads))
+        return cached[1], cached[2]
 
     def _face_model(self) -> np.ndarray:
         return self._face_c

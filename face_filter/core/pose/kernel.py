@@ -403,6 +403,43 @@ def _ekf_correct(xb, Pb, Lam, bvec, yWy):
 
 
 @_jit
+def noise_terms(z, r0, k2, kz2, r_inv, scale_var):
+    """1/r and σ_ε² per head b of z (B, N, d), ``pose.models``' face-size R: 2D (d = 2) r = r0 +
+    k2 s², s² the mean |z_i − z̄|² of the visible rows; 3D r = r0 and σ_ε² = kz2 Z̄², Z̄ their mean
+    depth; k2 = kz2 = 0 is the fixed R. (The same as ``RigidHeadModel.measurement_variances`` and
+    ``common_scale_variance``, in one pass: numpy's version costs ≈ 30 µs a message.)"""
+    d = z.shape[2]
+    mean = np.empty(d)
+    for b in range(z.shape[0]):
+        count = 0
+        mean[:] = 0.0
+        for i in range(z.shape[1]):
+            finite = True
+            for c in range(d):
+                finite = finite and np.isfinite(z[b, i, c])
+            if finite:
+                count += 1
+                for c in range(d):
+                    mean[c] += z[b, i, c]
+        r_inv[b] = 1.0 / r0
+        scale_var[b] = 0.0
+        if count == 0:
+            continue
+        for c in range(d):
+            mean[c] /= count
+        if d == 3:
+            scale_var[b] = kz2 * mean[2] * mean[2]
+            continue
+        s2 = 0.0
+        for i in range(z.shape[1]):
+            if np.isfinite(z[b, i, 0]) and np.isfinite(z[b, i, 1]):
+                for c in range(d):
+                    s2 += (z[b, i, c] - mean[c]) ** 2
+        r_inv[b] = 1.0 / (r0 + k2 * s2 / count)
+    return 0
+
+
+@_jit
 def _common_scale_3d(xb, z, model, r_inv, var, Lam, bvec, yWy):
     """The common scale error of ``RigidHead3DModel.information`` (R = r I + σ_ε² u uᵀ, u = z):
     Λ −= γ g gᵀ, b −= γ (uᵀWy) g, returns yᵀWy − γ (uᵀWy)², g = (Σ w z_i, Σ w a_i × z_i),

@@ -27,7 +27,13 @@ _X, _P, _Z, _M, _V = "f8[:,::1]", "f8[:,:,::1]", "f8[:,:,::1]", "f8[:,::1]", "f8
 _B = "b1[::1]"
 #: The kernels of each source module (their names are the extension's).
 KERNELS = {
-    "kernel": ("ekf_predict", "ekf_update_3d", "ekf_update_2d", "landmark_estimates"),
+    "kernel": (
+        "ekf_predict",
+        "ekf_update_3d",
+        "ekf_update_2d",
+        "landmark_estimates",
+        "noise_terms",
+    ),
     "kernel_ukf": ("ukf_predict", "ukf_update_3d", "ukf_update_2d"),
 }
 SIGNATURES = {
@@ -38,6 +44,7 @@ SIGNATURES = {
     "ukf_update_3d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, {_V}, {_V}, f8, {_B}, {_V})",
     "ukf_update_2d": f"i8({_X}, {_P}, {_Z}, {_M}, {_V}, {_V}, {_V}, {_V}, {_V}, f8, {_B}, {_V})",
     "landmark_estimates": f"i8({_X}, {_P}, {_M}, {_P}, {_P})",
+    "noise_terms": f"i8({_Z}, f8, f8, f8, {_V}, {_V})",
 }
 
 
