@@ -22,6 +22,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-faces", type=int, default=4)
     p.add_argument("--static", action="store_true", help="detect afresh in every frame")
     p.add_argument("--max-frames", type=int, help="stop each video after this many frames")
+    p.add_argument(
+        "--no-small-faces",
+        action="store_true",
+        help="no small-face pass (face_filter.detector.small_faces): the face mesh alone",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -48,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         total = min(count, args.max_frames) if args.max_frames and count else count or None
         with (
-            FaceMeshDetector(max_faces=args.max_faces, static=args.static) as detector,
+            FaceMeshDetector(
+                max_faces=args.max_faces, static=args.static, small_faces=not args.no_small_faces
+            ) as detector,
             tqdm(
                 total=total,
                 desc=Path(video).name,

@@ -93,6 +93,12 @@ def add_parser(subparsers) -> None:
     p.add_argument("--static", action="store_true", help="detect afresh in every frame")
     p.add_argument("--max-frames", type=int, help="stop each video after this many frames")
     p.add_argument(
+        "--no-small-faces",
+        action="store_true",
+        help="no small-face pass (faces the face mesh's own detector misses, meshed on regions "
+        "of the full-range detector): the face mesh alone",
+    )
+    p.add_argument(
         "--gate",
         type=float,
         default=DEFAULT_GATE,
@@ -136,7 +142,14 @@ def run(args) -> int:
             f"or pass --detector-python"
         )
     try:
-        videos = run_detector(python, args.videos, args.max_faces, args.static, args.max_frames)
+        videos = run_detector(
+            python,
+            args.videos,
+            args.max_faces,
+            args.static,
+            args.max_frames,
+            small_faces=not args.no_small_faces,
+        )
     except DetectorFailed as err:
         print(f"face-filter detect: {err}; no bag written", file=sys.stderr)
         return 2
@@ -172,11 +185,17 @@ class DetectorFailed(RuntimeError):
 
 
 def run_detector(
-    python: Path, videos: list[str], max_faces: int, static: bool, max_frames: int | None
+    python: Path,
+    videos: list[str],
+    max_faces: int,
+    static: bool,
+    max_frames: int | None,
+    small_faces: bool = True,
 ) -> list:
     """Run the face mesh child ``python -m face_filter.detector`` on ``videos`` (its progress bar
-    and errors on this process's stderr) and return their ``Detections`` in order;
-    DetectorFailed if it exits with an error."""
+    and errors on this process's stderr; with the small-face pass unless ``small_faces`` is
+    false) and return their ``Detections`` in order; DetectorFailed if it exits with an
+    error."""
     from face_filter.detector.mesh import load_detections
 
     with tempfile.TemporaryDirectory(prefix="face_filter_detect_") as tmp:
@@ -184,6 +203,7 @@ def run_detector(
         command += ["--max-faces", str(max_faces)]
         command += ["--static"] if static else []
         command += ["--max-frames", str(max_frames)] if max_frames else []
+        command += [] if small_faces else ["--no-small-faces"]
         child = subprocess.run(
             command,
             stdout=sys.stdout,
@@ -249,18 +269,21 @@ class BagSettings:
 
 @dataclass
 class VideoSummary:
-    """What one video gave: frames, frames with a face, face ids, face-mesh time."""
+    """What one video gave: frames, frames with a face, face ids, detector time, and the
+    detections of the small-face pass."""
 
     source: str
     frames: int
     frames_with_face: int
     face_ids: list[str]
     mean_ms: float
+    small_detections: int = 0
 
     def line(self) -> str:
         return (
             f"{self.source}: {self.frames} frames, a face in {self.frames_with_face}, "
             f"face ids {', '.join(self.face_ids) or 'none'}, face mesh {self.mean_ms:.1f} ms/frame"
+            f" ({self.small_detections} faces by the small-face pass)"
         )
 
 
@@ -374,6 +397,9 @@ def write_detection_bag(
                         int(np.unique(detections.det_frame).size),
                         list(tracks),
                         float(np.mean(detections.process_ms)),
+                        int(np.sum(detections.det_small))
+                        if detections.det_small is not None
+                        else 0,
                     )
                 )
         (staging / out.name).rename(out)

@@ -47,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--source", required=True, help="video file, camera:N, or stdin")
     p.add_argument("--max-faces", type=int, default=4)
     p.add_argument("--static", action="store_true", help="detect afresh in every frame")
+    p.add_argument(
+        "--no-small-faces", action="store_true", help="no small-face pass: the face mesh alone"
+    )
     p.add_argument("--rate-scale", type=float, default=1.0, help="file pacing; 0 = no pacing")
     return p
 
@@ -104,7 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"face_filter.detector.live: {err}", file=sys.stderr)
         return 2
-    with FaceMeshDetector(max_faces=args.max_faces, static=args.static) as detector:
+    with FaceMeshDetector(
+        max_faces=args.max_faces, static=args.static, small_faces=not args.no_small_faces
+    ) as detector:
         try:
             for index, (stamp_ns, frame) in enumerate(frames):
                 height, width = frame.shape[:2]

@@ -6,7 +6,10 @@ in ``.venv-detector`` (``make detector``); :class:`Detections`, :func:`save_dete
 is the legacy ``mediapipe.solutions.face_mesh.FaceMesh``, whose models ship in the mediapipe
 0.10.21 wheel (no download), with ``refine_landmarks=True`` (478 points: the iris centres feed
 the depth prior) and ``static_image_mode=False`` (tracking between frames) unless asked
-otherwise.
+otherwise. :class:`FaceMeshDetector` adds the faces of the small-face pass
+(:mod:`face_filter.detector.small_faces`: faces too small for the mesh's own detector, meshed on
+a region found by the full-range detector or tracked from the previous frame) unless
+``small_faces=False``; ``Detections.det_small`` says which detections it found.
 
 Each frame's stamp is the container's presentation time (OpenCV ``CAP_PROP_POS_MSEC`` after the
 frame is read), in integer nanoseconds from the file's start; a camera, whose backend gives no
@@ -39,6 +42,7 @@ class Detections:
     cpu_ms: np.ndarray  # (F,) float64, face-mesh CPU time per frame (all the process's threads)
     det_frame: np.ndarray  # (D,) int64, frame index of each detection
     det_points: np.ndarray  # (D, 478, 3) float32
+    det_small: np.ndarray | None = None  # (D,) bool, found by the small-face pass; None: unknown
 
 
 def save_detections(path: str | Path, detections: Detections, **extra: np.ndarray) -> None:
@@ -56,6 +60,11 @@ def save_detections(path: str | Path, detections: Detections, **extra: np.ndarra
         cpu_ms=detections.cpu_ms.astype(np.float64),
         det_frame=detections.det_frame.astype(np.int64),
         det_points=detections.det_points.astype(np.float32),
+        **(
+            {}
+            if detections.det_small is None
+            else {"det_small": detections.det_small.astype(bool)}
+        ),
     )
 
 
@@ -72,6 +81,7 @@ def load_detections(path: str | Path) -> Detections:
             data["cpu_ms"],
             data["det_frame"],
             data["det_points"].reshape(-1, MESH_POINTS, 3),
+            data["det_small"].astype(bool) if "det_small" in data.files else None,
         )
 
 
@@ -140,7 +150,11 @@ class FaceMeshDetector:
     static
         ``static_image_mode``: detect afresh in every frame instead of tracking.
     min_detection_confidence, min_tracking_confidence
-        MediaPipe's thresholds.
+        MediaPipe's thresholds (the small-face pass uses the same: detection score, face
+        presence).
+    small_faces
+        Add the faces of :class:`~face_filter.detector.small_faces.SmallFacePass`; after each
+        :meth:`detect`, ``last_small`` is how many of its faces (the last ones) it found.
     """
 
     def __init__(
@@ -149,8 +163,11 @@ class FaceMeshDetector:
         static: bool = False,
         min_detection_confidence: float = 0.5,
         min_tracking_confidence: float = 0.5,
+        small_faces: bool = True,
     ) -> None:
         import mediapipe as mp
+
+        from face_filter.detector.small_faces import SmallFacePass
 
         self._mesh = mp.solutions.face_mesh.FaceMesh(
             static_image_mode=static,
@@ -159,6 +176,14 @@ class FaceMeshDetector:
             min_detection_confidence=min_detection_confidence,
             min_tracking_confidence=min_tracking_confidence,
         )
+        self.small_faces = None
+        if small_faces:
+            self.small_faces = SmallFacePass(
+                max_faces,
+                min_presence=min_tracking_confidence,
+                min_detection_confidence=min_detection_confidence,
+            )
+        self.last_small = 0
 
     def __enter__(self) -> FaceMeshDetector:
         return self
@@ -168,6 +193,8 @@ class FaceMeshDetector:
 
     def close(self) -> None:
         self._mesh.close()
+        if self.small_faces is not None:
+            self.small_faces.close()
 
     def detect(self, frame_rgb: np.ndarray) -> list[np.ndarray]:
         """The (478, 3) points (u px, v px, z_px) of each face in ``frame_rgb`` (H, W, 3 uint8)."""
@@ -177,7 +204,11 @@ class FaceMeshDetector:
         for face in result.multi_face_landmarks or ():
             normalised = np.array([(p.x, p.y, p.z) for p in face.landmark], dtype=np.float64)
             faces.append(normalised * np.array([width, height, width]))
-        return faces
+        small = []
+        if self.small_faces is not None:
+            faces, small = self.small_faces.run(frame_rgb, faces)
+        self.last_small = len(small)
+        return faces + small
 
 
 def detect_frames(
@@ -188,7 +219,7 @@ def detect_frames(
     progress=None,
 ) -> Detections:
     """Run ``detector`` on every (stamp ns, RGB frame); ``progress()`` is called once a frame."""
-    stamps, times, cpu, det_frame, det_points = [], [], [], [], []
+    stamps, times, cpu, det_frame, det_points, det_small = [], [], [], [], [], []
     width = height = 0
     for index, (stamp_ns, frame) in enumerate(frames):
         height, width = frame.shape[:2]
@@ -199,6 +230,8 @@ def detect_frames(
         stamps.append(stamp_ns)
         det_frame.extend([index] * len(faces))
         det_points.extend(faces)
+        small = getattr(detector, "last_small", 0)
+        det_small.extend([False] * (len(faces) - small) + [True] * small)
         if progress is not None:
             progress()
     return Detections(
@@ -211,4 +244,5 @@ def detect_frames(
         np.array(cpu, dtype=np.float64),
         np.array(det_frame, dtype=np.int64),
         np.array(det_points, dtype=np.float32).reshape(-1, MESH_POINTS, 3),
+        np.array(det_small, dtype=bool),
     )
