@@ -1,26 +1,31 @@
 """Face ids across frames: nearest predicted centroid with a gate.
 
 Each detection is summarised by the centroid c of its image points (u, v) and its size a, the
-diagonal of their bounding box. Each open track keeps its last detection's centroid and size and
-a velocity v (px per frame: the centroid's displacement between its detections over the frames
-between them, averaged with the previous v at weight 1/2), and predicts its centroid k frames
-after its last detection as ĉ = c_track + min(k, K)·v (constant velocity: a hidden face moves on
-while unseen, for at most K = 3 frames). In every frame, (track, detection) pairs are taken
-greedily in order of increasing distance ‖c_det − ĉ_track‖; a pair is accepted if both are still
-free and the distance is below ``gate`` · a_track (default 0.5, the rule of ROS4HRI's
-``hri_face_detect``: half the face's diagonal). The tracks and detections left are then paired
-the same way on the tracks' last centroids (a face that left the image comes back where it left,
-not where it was going). So two faces crossing keep their ids: the hidden one's track is looked
-for first where it has gone, not where it was last seen (docs/results/REAL_VIDEO.md). Detections
-left over open new tracks with fresh ids (``f00000``, ``f00001``, … as ``hri_face_detect``'s
-deterministic ids; an id is never reused). A track that has gone ``max_missed`` consecutive
-frames without a detection is closed, so a face that comes back later gets a new id. With one
-face in view the rule reduces to "the same face while it moves less than half its size between
-frames".
+diagonal of their bounding box. Each open track keeps its last detection's centroid and size and a
+velocity v (px per frame: the centroid's displacement between its detections over the frames
+between them, averaged with the previous v at weight 1/2), and predicts its centroid k frames after
+its last detection as ĉ = c_track + min(k, K)·v (constant velocity: a hidden face moves on while
+unseen, for at most K = 3 frames). In every frame, (track, detection) pairs are taken greedily in
+order of increasing distance ‖c_det − ĉ_track‖; a pair is accepted if both are still free, the
+distance is below ``gate`` · a_track (default 0.5, the rule of ROS4HRI's ``hri_face_detect``: half
+the face's diagonal) and the sizes agree, |ln(a_det / a_track)| ≤ ln ``SIZE_GATE`` (1.5): a face's
+image size goes as 1 / depth, so a 1.5 × change between two detections of one face is the head
+moving a third of its distance between them; measured, the largest frame-to-frame change along a
+face is 1.04 × on the close-ups and 1.25 × on the Hamilton clip's blurred 50 px faces, while
+another person's face taking a track's place was 1.6–2.5 × (the clip's cut at frame 211; a face in
+profile at 0.4 m followed by one at 1.1 m). The tracks and detections left are then paired the same
+way on the tracks' last centroids (a face that left the image comes back where it left, not where
+it was going). So two faces crossing keep their ids: the hidden one's track is looked for first
+where it has gone, not where it was last seen (docs/results/REAL_VIDEO.md). Detections left over
+open new tracks with fresh ids (``f00000``, ``f00001``, … as ``hri_face_detect``'s deterministic
+ids; an id is never reused). A track that has gone ``max_missed`` consecutive frames without a
+detection is closed, so a face that comes back later gets a new id. With one face in view the rule
+reduces to "the same face while it moves less than half its size between frames".
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +36,7 @@ DEFAULT_MAX_MISSED = 15
 # the place where another face now is, short enough that a face which left the image comes back
 # where it left (the astronaut sequence's exit and return, 50 frames later)
 PREDICTED_FRAMES = 3
+SIZE_GATE = 1.5
 
 
 @dataclass
@@ -59,6 +65,13 @@ def centroid_and_size(points_uv: np.ndarray) -> tuple[np.ndarray, float]:
     uv = np.asarray(points_uv, dtype=float)[:, :2]
     low, high = uv.min(axis=0), uv.max(axis=0)
     return uv.mean(axis=0), float(np.linalg.norm(high - low))
+
+
+def _sizes_agree(a: float, b: float) -> bool:
+    """|ln(a / b)| ≤ ln SIZE_GATE (module docstring); degenerate (zero) sizes always agree."""
+    if a <= 0 or b <= 0:
+        return True
+    return abs(math.log(a / b)) <= math.log(SIZE_GATE)
 
 
 class FaceAssociator:
@@ -101,6 +114,8 @@ class FaceAssociator:
         for distance, t, d in pairs:
             track = self._tracks[t]
             if t in taken or ids[d] is not None or distance >= self.gate * track.size:
+                continue
+            if not _sizes_agree(summaries[d][1], track.size):
                 continue
             taken.add(t)
             ids[d] = track.face_id

@@ -205,7 +205,7 @@ class SmallFacePass:
         self.max_faces = int(max_faces)
         self.search_every = int(search_every)
         self.expect_frames = int(expect_frames)
-        self._mesh = RegionMesh(min_presence)
+        self.mesh = RegionMesh(min_presence)
         self._detector = FullRangeDetector(min_detection_confidence)
         self._previous: list[np.ndarray] = []  # the faces of the previous frame
         self._previous_mesh: list[np.ndarray] = []  # of them, the mesh's
@@ -215,7 +215,7 @@ class SmallFacePass:
         self.regions_meshed = 0
 
     def close(self) -> None:
-        self._mesh.close()
+        self.mesh.close()
         self._detector.close()
 
     def _try(self, frame, region: Region, found: list) -> np.ndarray | None:
@@ -223,7 +223,7 @@ class SmallFacePass:
         if any(covers(face, region.cx, region.cy) for face in found):
             return None
         self.regions_meshed += 1
-        points = self._mesh.landmarks(frame, region)
+        points = self.mesh.landmarks(frame, region)
         if points is None or any(same_face(points, face) for face in found):
             return None
         return points
@@ -236,7 +236,7 @@ class SmallFacePass:
         region = region_of_landmarks(points)
         for _ in range(REFINE_STEPS):
             self.regions_meshed += 1
-            refined = self._mesh.landmarks(frame_rgb, region)
+            refined = self.mesh.landmarks(frame_rgb, region)
             if refined is None:
                 break
             points, previous = refined, region

@@ -164,3 +164,15 @@ def test_a_face_that_left_comes_back_where_it_left_under_its_id():
     # back at the edge it left from (x 475): far from where it was going (x 520), near its
     # last centroid
     assert a.step([_face(470, 100)]) == ["f00000"]
+
+
+def test_another_persons_face_in_a_tracks_place_gets_a_new_id():
+    # the Hamilton clip's cut at frame 211: a 144 px face replaced by an 87 px one 32 px away
+    # (inside the 72 px position gate) is another face: sizes 1.66 x apart, beyond SIZE_GATE
+    a = FaceAssociator(gate=0.5, max_missed=15)
+    assert a.step([_face(200, 100, size=144 / math.sqrt(2))]) == ["f00000"]
+    assert a.step([_face(232, 100, size=87 / math.sqrt(2))]) == ["f00001"]
+    # a face growing 1.25 x between frames (the largest change measured along one face) keeps it
+    b = FaceAssociator(gate=0.5, max_missed=15)
+    assert b.step([_face(200, 100, size=80)]) == ["f00000"]
+    assert b.step([_face(205, 100, size=100)]) == ["f00000"]
