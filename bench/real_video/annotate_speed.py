@@ -14,6 +14,10 @@ duration (target: ≤ 2 × on 2 cores), and the overlay's two candidate librarie
    - OpenCV in the detector environment (``cv2.VideoCapture``, ``cv2.circle``/``line``/
      ``putText``, ``cv2.VideoWriter`` with ``mp4v``: the pip wheel has no H.264 encoder).
 
+3. With ``--pass-rounds K``: the detector child alone (``python -m face_filter.detector CLIP``)
+   with and without the small-face pass (``--no-small-faces``), interleaved K times: its wall
+   and CPU seconds (what the pass costs on the clip).
+
 The machine is shared with other work: ``os.getloadavg()`` is recorded before and after; compare
 figures within one run only.
 
@@ -153,11 +157,26 @@ def opencv_overlay(clip: Path, target: Path) -> tuple[int, float, float]:
     return int(frames), float(seconds), _children_cpu_s() - cpu  # CPU includes the start-up
 
 
+def time_detector(clip: Path, work: Path, small_faces: bool) -> dict:
+    """Wall and CPU seconds of the detector child on ``clip`` (with or without the pass)."""
+    from face_filter.detector.command import child_environment, default_detector_python
+
+    command = [str(default_detector_python()), "-m", "face_filter.detector", str(clip)]
+    command += ["--out-dir", str(work), "--no-progress"]
+    command += [] if small_faces else ["--no-small-faces"]
+    cpu_before, start = _children_cpu_s(), time.perf_counter()
+    subprocess.run(command, check=True, env=child_environment(), stderr=subprocess.DEVNULL)
+    return {"wall_s": time.perf_counter() - start, "cpu_s": _children_cpu_s() - cpu_before}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("clip", type=Path)
     p.add_argument("--repeats", type=int, default=1, help="annotate runs (default 1)")
     p.add_argument("--rounds", type=int, default=2, help="overlay library rounds (default 2)")
+    p.add_argument(
+        "--pass-rounds", type=int, default=0, help="detector with/without the small-face pass"
+    )
     p.add_argument("--json", type=Path, help="write the results here")
     args = p.parse_args(argv)
     frames, duration = clip_duration(args.clip)
@@ -183,6 +202,11 @@ def main(argv=None) -> int:
         result["overlay_cpu_ms_per_frame"] = {
             name: [1000 * c / n for n, _, c in values] for name, values in libraries.items()
         }
+        passes = {"with_pass": [], "without_pass": []}
+        for k in range(args.pass_rounds):
+            for name, small in (("with_pass", True), ("without_pass", False)):
+                passes[name].append(time_detector(args.clip, work / f"d{k}{name}", small))
+        result["detector"] = passes
         result["overlay_bytes"] = {
             "pyav_pillow_libx264": (work / "a0.mp4").stat().st_size,
             "opencv_mp4v": (work / "b0.mp4").stat().st_size,
@@ -202,6 +226,10 @@ def main(argv=None) -> int:
             f"overlay work with {name}: wall {', '.join(f'{v:.1f}' for v in values)} ms/frame, "
             f"CPU {', '.join(f'{v:.1f}' for v in cpu)} ms/frame"
         )
+    for name, values in result["detector"].items():
+        wall = ", ".join(f"{v['wall_s']:.1f}" for v in values)
+        cpu = ", ".join(f"{v['cpu_s']:.1f}" for v in values)
+        print(f"detector {name}: wall {wall} s, CPU {cpu} s")
     print(f"load average before {result['load_before']}, after {result['load_after']}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
