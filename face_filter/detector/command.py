@@ -292,11 +292,16 @@ def face_topic(face_id: str, name: str) -> str:
 
 
 def associate(detections, gate: float, max_missed: int, associator=None) -> list[str]:
-    """The face id of each detection of one video (frames in order)."""
+    """The face id of each detection of one video (frames in order); every id is closed at a
+    shot cut (``detections.cuts``, :mod:`face_filter.detector.cuts`), so no face continues
+    across one."""
     associator = associator or FaceAssociator(gate, max_missed)
     ids: list[str] = []
     frames = detections.det_frame
+    cuts = getattr(detections, "cuts", None)
     for frame in range(detections.stamps_ns.size):
+        if cuts is not None and cuts[frame]:
+            associator.reset()
         rows = np.flatnonzero(frames == frame)
         ids.extend(associator.step([detections.det_points[r] for r in rows]))
     return ids

@@ -43,6 +43,7 @@ class Detections:
     det_frame: np.ndarray  # (D,) int64, frame index of each detection
     det_points: np.ndarray  # (D, 478, 3) float32
     det_small: np.ndarray | None = None  # (D,) bool, found by the small-face pass; None: unknown
+    cuts: np.ndarray | None = None  # (F,) bool, the frame starts a new shot; None: unknown
 
 
 def save_detections(path: str | Path, detections: Detections, **extra: np.ndarray) -> None:
@@ -60,11 +61,11 @@ def save_detections(path: str | Path, detections: Detections, **extra: np.ndarra
         cpu_ms=detections.cpu_ms.astype(np.float64),
         det_frame=detections.det_frame.astype(np.int64),
         det_points=detections.det_points.astype(np.float32),
-        **(
-            {}
-            if detections.det_small is None
-            else {"det_small": detections.det_small.astype(bool)}
-        ),
+        **{
+            name: getattr(detections, name).astype(bool)
+            for name in ("det_small", "cuts")
+            if getattr(detections, name) is not None
+        },
     )
 
 
@@ -82,6 +83,7 @@ def load_detections(path: str | Path) -> Detections:
             data["det_frame"],
             data["det_points"].reshape(-1, MESH_POINTS, 3),
             data["det_small"].astype(bool) if "det_small" in data.files else None,
+            data["cuts"].astype(bool) if "cuts" in data.files else None,
         )
 
 
@@ -155,6 +157,9 @@ class FaceMeshDetector:
     small_faces
         Add the faces of :class:`~face_filter.detector.small_faces.SmallFacePass`; after each
         :meth:`detect`, ``last_small`` is how many of its faces (the last ones) it found.
+
+    After each :meth:`detect`, ``last_cut`` says whether the frame starts a new shot
+    (:mod:`face_filter.detector.cuts`); the small-face pass then forgets the previous faces.
     """
 
     def __init__(
@@ -167,6 +172,7 @@ class FaceMeshDetector:
     ) -> None:
         import mediapipe as mp
 
+        from face_filter.detector.cuts import ShotCuts
         from face_filter.detector.small_faces import SmallFacePass
 
         self._mesh = mp.solutions.face_mesh.FaceMesh(
@@ -184,6 +190,8 @@ class FaceMeshDetector:
                 min_detection_confidence=min_detection_confidence,
             )
         self.last_small = 0
+        self._cuts = ShotCuts()
+        self.last_cut = False
 
     def __enter__(self) -> FaceMeshDetector:
         return self
@@ -199,6 +207,7 @@ class FaceMeshDetector:
     def detect(self, frame_rgb: np.ndarray) -> list[np.ndarray]:
         """The (478, 3) points (u px, v px, z_px) of each face in ``frame_rgb`` (H, W, 3 uint8)."""
         height, width = frame_rgb.shape[:2]
+        self.last_cut = self._cuts(frame_rgb)
         result = self._mesh.process(np.ascontiguousarray(frame_rgb))
         faces = []
         for face in result.multi_face_landmarks or ():
@@ -206,6 +215,8 @@ class FaceMeshDetector:
             faces.append(normalised * np.array([width, height, width]))
         small = []
         if self.small_faces is not None:
+            if self.last_cut:
+                self.small_faces.new_shot()
             faces, small = self.small_faces.run(frame_rgb, faces)
         self.last_small = len(small)
         return faces + small
@@ -219,7 +230,7 @@ def detect_frames(
     progress=None,
 ) -> Detections:
     """Run ``detector`` on every (stamp ns, RGB frame); ``progress()`` is called once a frame."""
-    stamps, times, cpu, det_frame, det_points, det_small = [], [], [], [], [], []
+    stamps, times, cpu, det_frame, det_points, det_small, cuts = [], [], [], [], [], [], []
     width = height = 0
     for index, (stamp_ns, frame) in enumerate(frames):
         height, width = frame.shape[:2]
@@ -232,6 +243,7 @@ def detect_frames(
         det_points.extend(faces)
         small = getattr(detector, "last_small", 0)
         det_small.extend([False] * (len(faces) - small) + [True] * small)
+        cuts.append(bool(getattr(detector, "last_cut", False)))
         if progress is not None:
             progress()
     return Detections(
@@ -245,4 +257,5 @@ def detect_frames(
         np.array(det_frame, dtype=np.int64),
         np.array(det_points, dtype=np.float32).reshape(-1, MESH_POINTS, 3),
         np.array(det_small, dtype=bool),
+        np.array(cuts, dtype=bool),
     )

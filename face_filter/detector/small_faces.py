@@ -218,6 +218,13 @@ class SmallFacePass:
         self.mesh.close()
         self._detector.close()
 
+    def new_shot(self) -> None:
+        """A shot cut (:mod:`face_filter.detector.cuts`): no face of the previous frame is
+        expected, and the whole frame is searched now."""
+        self._previous, self._previous_mesh = [], []
+        self._unseen = self.expect_frames + 1
+        self._since_search = self.search_every
+
     def _try(self, frame, region: Region, found: list) -> np.ndarray | None:
         """The landmarks of ``region`` if they are a face not already in ``found``."""
         if any(covers(face, region.cx, region.cy) for face in found):
