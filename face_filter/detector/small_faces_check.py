@@ -16,6 +16,9 @@ the full photograph (static mode, 478 points) is the reference R (u, v, z_px):
   large, as on the Hamilton clip's first frame of a new face: 154 px against the 109 px its
   tracking reached) and those landmarks refined: ``refine_fixed``, ``refine_once``,
   ``refine_refined`` (478, 3).
+- **A cut.** :class:`~face_filter.detector.cuts.ShotCuts` over the photograph, the photograph
+  shifted by 5 px (one shot), then scikit-image's ``coffee`` resized to it (another shot):
+  ``cut_flags`` (3,) bool and ``cut_distances`` (2,).
 """
 
 from __future__ import annotations
@@ -85,7 +88,25 @@ def build() -> dict:
         out.update(refine_fixed=fixed, refine_once=once, refine_refined=refine.refine(frame, once))
     finally:
         refine.close()
+    out.update(shot_cuts(image))
     return out
+
+
+def shot_cuts(image: np.ndarray) -> dict:
+    """``cut_flags`` and ``cut_distances`` of the module docstring."""
+    import cv2
+    import skimage.data
+
+    from face_filter.detector.cuts import ShotCuts
+
+    cuts = ShotCuts()
+    shifted = np.roll(image, 5, axis=1)
+    other = cv2.resize(skimage.data.coffee(), image.shape[1::-1])
+    flags, distances = [cuts(image)], []
+    for frame in (shifted, other):
+        flags.append(cuts(frame))
+        distances.append(cuts.last_distance)
+    return {"cut_flags": np.array(flags), "cut_distances": np.array(distances)}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -67,3 +67,11 @@ def test_a_new_face_in_a_too_large_box_is_refined_to_the_tracking_fixed_point(ch
     assert _rms(once[:, :2], fixed[:, :2]) > 2 * UV_BOUND_PX
     assert _rms(refined[:, :2], fixed[:, :2]) <= UV_BOUND_PX
     assert abs(eye_distance_px(refined) - eye_distance_px(fixed)) <= UV_BOUND_PX
+
+
+def test_a_shot_cut_is_another_picture_not_a_moved_one(check):
+    from face_filter.detector.cuts import CUT_DISTANCE
+
+    assert check["cut_flags"].tolist() == [False, False, True]
+    moved, other = check["cut_distances"]
+    assert moved < CUT_DISTANCE / 2 and other > CUT_DISTANCE

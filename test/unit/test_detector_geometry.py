@@ -176,3 +176,23 @@ def test_another_persons_face_in_a_tracks_place_gets_a_new_id():
     b = FaceAssociator(gate=0.5, max_missed=15)
     assert b.step([_face(200, 100, size=80)]) == ["f00000"]
     assert b.step([_face(205, 100, size=100)]) == ["f00000"]
+
+
+def test_a_shot_cut_closes_every_face_id():
+    from face_filter.detector.command import associate
+    from face_filter.detector.mesh import Detections
+
+    # one face standing still over 4 frames, a cut before frame 2: the same place is a new face
+    mesh = np.zeros((478, 3))
+    mesh[:12, :2] = _face(100, 100)
+    mesh[12:, :2] = mesh[0, :2]
+    stamps = np.arange(4, dtype=np.int64) * 33_000_000
+    frames = np.arange(4, dtype=np.int64)
+    points = np.repeat(mesh[None], 4, axis=0).astype(np.float32)
+    without = Detections("t", 640, 480, 30.0, stamps, np.zeros(4), np.zeros(4), frames, points)
+    assert associate(without, 0.5, 15) == ["f00000"] * 4
+    cut = np.array([False, False, True, False])
+    with_cut = Detections(
+        "t", 640, 480, 30.0, stamps, np.zeros(4), np.zeros(4), frames, points, None, cut
+    )
+    assert associate(with_cut, 0.5, 15) == ["f00000", "f00000", "f00001", "f00001"]
