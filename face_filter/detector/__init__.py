@@ -6,7 +6,9 @@ runs in an environment of its own, ``.venv-detector`` (``make detector``), as a 
 - :mod:`face_filter.detector.mesh` (detector environment; imports cv2 and mediapipe) reads the
   frames and their container timestamps and runs the face mesh on each; ``python -m
   face_filter.detector VIDEO... --out-dir DIR`` writes one ``.npz`` of raw detections per video
-  (:func:`face_filter.detector.mesh.save_detections` documents its arrays).
+  (:func:`face_filter.detector.mesh.save_detections` documents its arrays). With it run the
+  small-face pass (:mod:`face_filter.detector.small_faces`: faces too small for the mesh's own
+  detector, and new faces refined) and the shot-cut test (:mod:`face_filter.detector.cuts`).
 - :mod:`face_filter.detector.command` (main environment) is ``face-filter detect``: it runs that
   child, associates the faces across frames (:mod:`face_filter.detector.association`), picks
   the layout's points (:mod:`face_filter.core.layouts`), back-projects them to metres with a

@@ -10,7 +10,9 @@ reads its raw detections and writes a rosbag2 MCAP folder ``BAG`` with, for each
   :mod:`face_filter.detector.geometry`;
 - ``/humans/faces/<id>/landmarks/measured_2d``: PointCloud2, FLOAT32 u, v, pixels;
 
-and ``/camera/camera_info`` (sensor_msgs/CameraInfo: the intrinsics used, one per frame). Every
+and ``/camera/camera_info`` (sensor_msgs/CameraInfo: the intrinsics used, one per frame). The
+detections are the face mesh's and its small-face pass's (:mod:`face_filter.detector.small_faces`;
+``--no-small-faces``: the mesh's alone); every face id is closed at a shot cut. Every
 face topic has one message per frame of its video, all-NaN (occluded) in the frames where that
 face was not detected, so no frame is dropped. Stamps (header and log time) are the container's
 presentation times; a second video continues one frame period after the first one's last frame.

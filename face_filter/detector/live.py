@@ -12,6 +12,10 @@ frame order, and nothing else to stdout:
 - ``--source stdin``: ``IMAGE`` records read from stdin, each answered with the ``FACES`` record
   of the same stamp; exit status 0 when stdin closes.
 
+The face mesh runs with its small-face pass (:mod:`face_filter.detector.small_faces`) unless
+``--no-small-faces``. Shot cuts are not sent (a ``FACES`` record has no field for them), so
+the node's association does not close ids at a cut as ``face-filter detect``'s does.
+
 SIGINT is ignored (the node, which gets the same Ctrl-C, ends the child). A frame on which the
 face mesh raises is answered with status ``STATUS_FAILED`` and no face (the
 stream goes on). A source that cannot be opened is exit status 2 with one line on stderr.
