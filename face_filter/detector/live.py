@@ -12,6 +12,10 @@ frame order, and nothing else to stdout:
 - ``--source stdin``: ``IMAGE`` records read from stdin, each answered with the ``FACES`` record
   of the same stamp; exit status 0 when stdin closes.
 
+The face mesh runs with its small-face pass (:mod:`face_filter.detector.small_faces`) unless
+``--no-small-faces``. Shot cuts are not sent (a ``FACES`` record has no field for them), so
+the node's association does not close ids at a cut as ``face-filter detect``'s does.
+
 SIGINT is ignored (the node, which gets the same Ctrl-C, ends the child). A frame on which the
 face mesh raises is answered with status ``STATUS_FAILED`` and no face (the
 stream goes on). A source that cannot be opened is exit status 2 with one line on stderr.
@@ -47,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--source", required=True, help="video file, camera:N, or stdin")
     p.add_argument("--max-faces", type=int, default=4)
     p.add_argument("--static", action="store_true", help="detect afresh in every frame")
+    p.add_argument(
+        "--no-small-faces", action="store_true", help="no small-face pass: the face mesh alone"
+    )
     p.add_argument("--rate-scale", type=float, default=1.0, help="file pacing; 0 = no pacing")
     return p
 
@@ -104,7 +111,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"face_filter.detector.live: {err}", file=sys.stderr)
         return 2
-    with FaceMeshDetector(max_faces=args.max_faces, static=args.static) as detector:
+    with FaceMeshDetector(
+        max_faces=args.max_faces, static=args.static, small_faces=not args.no_small_faces
+    ) as detector:
         try:
             for index, (stamp_ns, frame) in enumerate(frames):
                 height, width = frame.shape[:2]
