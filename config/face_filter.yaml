@@ -147,6 +147,12 @@ ekf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    image_depth.moving_acceleration_std: 0.0
+    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    image_depth.mode_dwell_s: 1.0
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -252,6 +258,12 @@ ukf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    image_depth.moving_acceleration_std: 0.0
+    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    image_depth.mode_dwell_s: 1.0
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -357,6 +369,12 @@ filter_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    image_depth.moving_acceleration_std: 0.0
+    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    image_depth.mode_dwell_s: 1.0
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)

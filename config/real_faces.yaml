@@ -1,7 +1,8 @@
 # Parameters for real faces from MediaPipe (face-filter detect, landmark_detector_node), measured in
 # docs/results/REAL_VIDEO.md (the jitter-latency frontier, bench/real_video/frontier.py): the
 # landmarks filtered in image coordinates with one depth for the face fused from the measured depths
-# and the face's image size, noise estimated from the stream (coordinates: image_depth). This is
+# and the face's image size, noise estimated from the stream (coordinates: image_depth), the image
+# coordinates by a still/moving IMM (a face's mode pooled over its landmarks). This is
 # what profile real_faces sets, which 'auto' picks on topics under /humans/faces: the file is for a
 # filter whose input is elsewhere (-p profile:=real_faces does the same). The paper's reproduction
 # keeps the tables' defaults (profile paper). Use: --ros-args --params-file config/real_faces.yaml,
@@ -10,14 +11,26 @@ ekf_node:
   ros__parameters:
     model: constant_velocity
     coordinates: image_depth
+    image_depth.image_acceleration_std: 0.1
+    image_depth.moving_acceleration_std: 1.0
+    image_depth.mode_dwell_s: 1.0
+    image_depth.mode_pooling: 20.0
 ukf_node:
   ros__parameters:
     model: constant_velocity
     coordinates: image_depth
+    image_depth.image_acceleration_std: 0.1
+    image_depth.moving_acceleration_std: 1.0
+    image_depth.mode_dwell_s: 1.0
+    image_depth.mode_pooling: 20.0
 filter_node:
   ros__parameters:
     model: constant_velocity
     coordinates: image_depth
+    image_depth.image_acceleration_std: 0.1
+    image_depth.moving_acceleration_std: 1.0
+    image_depth.mode_dwell_s: 1.0
+    image_depth.mode_pooling: 20.0
 # head_pose_node: PROFILES['real_faces']['head_pose'] (face_filter/pipeline/profiles.py, the one
 # place these values live; this section repeats them for a params file): the layout's mean face;
 # R carries the rigid mean face's misfit on real faces (6-8.5 px RMS; the landmarks' white noise is

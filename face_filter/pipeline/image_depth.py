@@ -92,6 +92,33 @@ IMAGE_DEPTH_PARAMS = (
         high=1.0,
         field="image_depth.lead_s",
     ),
+    Param(
+        "image_depth.moving_acceleration_std",
+        _D.moving_acceleration_std,
+        "image_depth: white acceleration std of x/z and y/z while the face moves: with it, a "
+        "still/moving IMM (image_acceleration_std the still mode's, one mode probability per "
+        "face); 0 = one constant-velocity model, 1/s^2",
+        low=0.0,
+        high=1.0e4,
+        field="image_depth.moving_acceleration_std",
+    ),
+    Param(
+        "image_depth.mode_dwell_s",
+        _D.mode_dwell_s,
+        "image_depth: mean time the face stays still or moving (the IMM's switching), s",
+        low=1.0e-3,
+        high=1.0e4,
+        field="image_depth.mode_dwell_s",
+    ),
+    Param(
+        "image_depth.mode_pooling",
+        _D.mode_pooling,
+        "image_depth: divisor of the face's pooled mode likelihood (its channels' noise is "
+        "correlated, so they are fewer independent looks; 1 = independent)",
+        low=1.0,
+        high=1.0e4,
+        field="image_depth.mode_pooling",
+    ),
 )
 
 

@@ -45,6 +45,16 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             # of the frontier in docs/results/REAL_VIDEO.md (bench/real_video/frontier.py)
             "coordinates": "image_depth",
             "model": "constant_velocity",
+            # the still/moving IMM of the image coordinates (core.filters.still_moving): still
+            # σ_ab 0.1 s⁻², moving 1.0, 1 s dwell; the likelihood pooled over a face's 108
+            # channels counts ≈ 5 independent looks (C / (1 + (C − 1) ρ), ρ ≈ 0.17-0.38 the
+            # common share of the detector's error): pooling 20. One model at σ_ab 0.5 lagged a
+            # fast clip (Hamilton at 2x speed) by 15.5 ms against the tuned One Euro's 8.7; the
+            # IMM 9.9 ms, the still clips' pixel jitter lower (docs/results/REAL_VIDEO.md)
+            "image_depth.image_acceleration_std": 0.1,
+            "image_depth.moving_acceleration_std": 1.0,
+            "image_depth.mode_dwell_s": 1.0,
+            "image_depth.mode_pooling": 20.0,
         },
         "head_pose": {
             # Measured on the three shared clips (docs/results/REAL_VIDEO.md, "Head pose on

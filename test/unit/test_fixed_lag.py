@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from face_filter.core.filters.constant_velocity import ConstantVelocityChannels
 from face_filter.core.filters.fixed_lag import FixedLagChannels, rts_window
-from face_filter.core.filters.image_depth import ConstantVelocityChannels
 
 DT, Q, R = 1 / 30, 0.5, 1e-4
 

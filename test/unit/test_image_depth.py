@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from face_filter.core.filters.constant_velocity import ConstantVelocityChannels
 from face_filter.core.filters.image_depth import (
-    ConstantVelocityChannels,
     ImageDepthConfig,
     ImageDepthFilter,
     StreamNoise,

@@ -9,10 +9,9 @@ filtered (x_k, P_k) and predicted (x⁻_{k+1}, P⁻_{k+1}) states:
 
 The answer is published L frames after the measurement it answers (a delay of L frame periods,
 which a latency budget must count); L = 0 is the filter. Here for
-:class:`face_filter.core.filters.image_depth.ConstantVelocityChannels` (2 × 2 blocks in closed
-form), so
-that the node, the bench and ``annotate`` share one recursion: :class:`FixedLagChannels` keeps
-the window and :func:`rts_window` runs it.
+:class:`face_filter.core.filters.constant_velocity.ConstantVelocityChannels` (2 × 2 blocks in
+closed form), so that the node, the bench and ``annotate`` share one recursion:
+:class:`FixedLagChannels` keeps the window and :func:`rts_window` runs it.
 """
 
 from __future__ import annotations

@@ -42,7 +42,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from face_filter.core.filters.base import visible_landmarks
+from face_filter.core.filters.constant_velocity import ConstantVelocityChannels
 from face_filter.core.filters.fixed_lag import FixedLagChannels
+from face_filter.core.filters.still_moving import StillMovingChannels
 
 MAD_TO_STD = 0.6745  # median |N(0, 1)|
 _GROUPS = ("image", "depth", "relief")  # the ConstantVelocityChannels attributes
@@ -59,6 +61,9 @@ class ImageDepthConfig:
     scale_time_constant_s: float = 3.0  # τ_k
     noise_time_constant_s: float = 3.0  # τ_n
     lead_s: float = 0.0  # ℓ
+    moving_acceleration_std: float = 0.0  # σ_ab of the moving mode (core.filters.still_moving)
+    mode_dwell_s: float = 1.0  # τ, the modes' mean dwell time
+    mode_pooling: float = 1.0  # the pooled likelihood's divisor
     initial_image_noise_std: float = 1.0e-3  # σ before the stream gave one, 1 (≈ 1 px at f 1000)
     initial_depth_noise_std: float = 2.0e-3  # m
 
@@ -77,53 +82,20 @@ class ImageDepthConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.lead_s >= 0:
             raise ValueError(f"lead_s must be >= 0, got {self.lead_s}")
+        moving = self.moving_acceleration_std
+        if moving and not moving > self.image_acceleration_std:
+            raise ValueError(
+                f"moving_acceleration_std must be 0 (one model) or > image_acceleration_std "
+                f"({self.image_acceleration_std}), got {moving}"
+            )
+        if not self.mode_dwell_s > 0 or not self.mode_pooling >= 1:
+            raise ValueError(
+                f"mode_dwell_s must be > 0 and mode_pooling >= 1, got {self.mode_dwell_s}, "
+                f"{self.mode_pooling}"
+            )
 
     def with_changes(self, **changes) -> ImageDepthConfig:
         return replace(self, **changes)
-
-
-class ConstantVelocityChannels:
-    """C independent constant-velocity Kalman filters of scalars, [p, v] each, in closed form:
-    F = [[1, Δt], [0, 1]], Q = σ² [[Δt³/3, Δt²/2], [Δt²/2, Δt]] (white acceleration of spectral
-    density σ²), H = [1, 0]. Arrays: p, v, P00, P01, P11 of shape (C,)."""
-
-    def __init__(self, channels: int) -> None:
-        self.p = np.zeros(channels)
-        self.v = np.zeros(channels)
-        self.P00 = np.zeros(channels)
-        self.P01 = np.zeros(channels)
-        self.P11 = np.zeros(channels)
-        self.started = np.zeros(channels, dtype=bool)
-
-    def start(self, which: np.ndarray, m: np.ndarray, r: float, velocity_var: float) -> None:
-        """p = m, v = 0, P = diag(r, velocity_var) for the channels ``which``."""
-        self.p = np.where(which, m, self.p)
-        self.v = np.where(which, 0.0, self.v)
-        self.P00 = np.where(which, r, self.P00)
-        self.P01 = np.where(which, 0.0, self.P01)
-        self.P11 = np.where(which, velocity_var, self.P11)
-        self.started |= which
-
-    def predict(self, dt: float, q: float) -> None:
-        self.p = self.p + dt * self.v
-        P00 = self.P00 + 2 * dt * self.P01 + dt * dt * self.P11 + q * dt**3 / 3
-        P01 = self.P01 + dt * self.P11 + q * dt * dt / 2
-        self.P00, self.P01, self.P11 = P00, P01, self.P11 + q * dt
-
-    def update(self, m: np.ndarray, r: float, which: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Correct the channels ``which`` with m (variance r); (innovation, its variance S)."""
-        which = which & self.started
-        S = self.P00 + r
-        y = np.where(which, np.where(which, m, 0.0) - self.p, 0.0)
-        k0 = np.where(which, self.P00 / S, 0.0)
-        k1 = np.where(which, self.P01 / S, 0.0)
-        self.p = self.p + k0 * y
-        self.v = self.v + k1 * y
-        P00, P01, P11 = self.P00, self.P01, self.P11
-        self.P00 = P00 - k0 * P00
-        self.P01 = P01 - k0 * P01
-        self.P11 = P11 - k1 * P01
-        return np.where(which, y, np.nan), S
 
 
 class StreamNoise:
@@ -179,7 +151,7 @@ class ImageDepthFilter:
 
     def reset(self) -> None:
         c, n = self.config, self.n_landmarks
-        self.image = ConstantVelocityChannels(2 * n)
+        self.image = self._image_channels(2 * n)
         self.depth = ConstantVelocityChannels(1)
         self.relief = ConstantVelocityChannels(n)
         image_var, depth_var = c.initial_image_noise_std**2, c.initial_depth_noise_std**2
@@ -193,6 +165,20 @@ class ImageDepthFilter:
         self.windows = {name: FixedLagChannels(self.lag_frames) for name in _GROUPS}
         self.scale_ab = self.scale_z = 1.0  # variance calibration factors (_calibrated_nis)
         self.calibration_frames = 0
+
+    def _image_channels(self, channels: int):
+        """One constant-velocity model of the image coordinates, or the still/moving IMM when
+        ``moving_acceleration_std`` is set (σ_ab the still mode's)."""
+        c = self.config
+        if not c.moving_acceleration_std:
+            return ConstantVelocityChannels(channels)
+        return StillMovingChannels(
+            channels,
+            c.image_acceleration_std**2,
+            c.moving_acceleration_std**2,
+            c.mode_dwell_s,
+            c.mode_pooling,
+        )
 
     def initialize(self, z: np.ndarray, mask: np.ndarray | None = None) -> None:
         self.reset()

@@ -1,0 +1,98 @@
+"""core.filters.still_moving: the still/moving IMM of a face's image coordinates follows the mode
+the face is in, smooths like the still model while still and follows like the moving one while
+moving."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from face_filter.core.filters.constant_velocity import ConstantVelocityChannels
+from face_filter.core.filters.still_moving import StillMovingChannels, _mixture
+
+pytestmark = pytest.mark.unit
+
+C, DT, R = 108, 1 / 30, 1.0e-6  # channels (54 points x 2), frame period, noise variance (1e-3)²
+STILL_Q, MOVING_Q = 0.1**2, 2.0**2
+
+
+def still_then_moving(seed: int = 5):
+    """3 s still, then 3 s of a sideways sweep of the whole face (0.3 /s peak, 1 Hz): the truth
+    (T, C) and its measurement with white noise of variance R."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(180) * DT
+    offsets = rng.normal(0.0, 0.05, C)
+    sweep = np.where(t >= 3.0, 0.3 / (2 * np.pi) * (1 - np.cos(2 * np.pi * (t - 3.0))), 0.0)
+    truth = offsets[None, :] + sweep[:, None]
+    return truth, truth + rng.normal(0.0, np.sqrt(R), truth.shape)
+
+
+def run(channels, measured):
+    estimates, moving = np.empty_like(measured), np.full(len(measured), np.nan)
+    channels.start(np.ones(C, dtype=bool), measured[0], R, 4 * R / DT**2)
+    estimates[0] = channels.p
+    for k in range(1, len(measured)):
+        channels.predict(DT, STILL_Q)
+        channels.update(measured[k], R, np.ones(C, dtype=bool))
+        estimates[k] = channels.p
+        moving[k] = getattr(channels, "moving_probability", np.nan)
+    return estimates, moving
+
+
+def rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(a**2)))
+
+
+def test_the_mode_follows_the_face_and_each_part_is_as_good_as_its_own_model():
+    truth, measured = still_then_moving()
+    imm, moving = run(StillMovingChannels(C, STILL_Q, MOVING_Q, 1.0, 20.0), measured)
+    still_only, _ = run(ConstantVelocityChannels(C), measured)
+
+    class Moving(ConstantVelocityChannels):
+        def predict(self, dt, q):
+            super().predict(dt, MOVING_Q)
+
+    moving_only, _ = run(Moving(C), measured)
+    still, sweep = slice(30, 90), slice(105, 180)  # settled, and past the first swing's onset
+    assert np.median(moving[still]) < 0.1
+    assert np.max(moving[sweep]) > 0.9  # the moving mode is the accelerating one
+    # still: jitter (second differences) near the still model's, far below the moving model's
+    d2 = {
+        name: rms(np.diff(est[still], 2, axis=0))
+        for name, est in (("imm", imm), ("still", still_only), ("moving", moving_only))
+    }
+    assert d2["imm"] < 1.5 * d2["still"] < d2["moving"]
+    # moving: error near the moving model's, far below the lagging still model's
+    err = {
+        name: rms(est[sweep] - truth[sweep])
+        for name, est in (("imm", imm), ("still", still_only), ("moving", moving_only))
+    }
+    assert err["imm"] < 1.5 * err["moving"] < err["still"]
+
+
+def test_a_mixture_of_one_state_is_that_state_and_the_spread_adds_to_the_variance():
+    rng = np.random.default_rng(1)
+    state = tuple(rng.normal(size=4)) + (abs(rng.normal(size=4)),)
+    state = (state[0], state[1], abs(state[2]) + 1, state[3] * 0.1, state[4])
+    same = _mixture([state, state], np.array([0.3, 0.7]))
+    for got, want in zip(same, state):
+        np.testing.assert_allclose(got, want, rtol=4 * np.finfo(float).eps)
+    # two states 2d apart with weights ½: the mean between them, the variance + d²
+    other = (state[0] + 2.0, *state[1:])
+    mixed = _mixture([state, other], np.array([0.5, 0.5]))
+    np.testing.assert_allclose(mixed[0], state[0] + 1.0, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(mixed[2], state[2] + 1.0, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        (C, 0.0, 1.0, 1.0, 1.0),
+        (C, 1.0, 1.0, 1.0, 1.0),
+        (C, 0.1, 1.0, 0.0, 1.0),
+        (C, 0.1, 1.0, 1.0, 0.5),
+    ],
+)
+def test_bad_settings_are_refused(args):
+    with pytest.raises(ValueError):
+        StillMovingChannels(*args)
