@@ -149,6 +149,8 @@ ekf_node:
     image_depth.lead_s: 0.0
     # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
     image_depth.moving_acceleration_std: 0.0
+    # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
+    image_depth.moving_depth_acceleration_std: 0.0
     # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
     image_depth.mode_dwell_s: 1.0
     # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
@@ -260,6 +262,8 @@ ukf_node:
     image_depth.lead_s: 0.0
     # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
     image_depth.moving_acceleration_std: 0.0
+    # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
+    image_depth.moving_depth_acceleration_std: 0.0
     # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
     image_depth.mode_dwell_s: 1.0
     # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
@@ -371,6 +375,8 @@ filter_node:
     image_depth.lead_s: 0.0
     # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
     image_depth.moving_acceleration_std: 0.0
+    # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
+    image_depth.moving_depth_acceleration_std: 0.0
     # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
     image_depth.mode_dwell_s: 1.0
     # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])

@@ -13,6 +13,7 @@ ekf_node:
     coordinates: image_depth
     image_depth.image_acceleration_std: 0.1
     image_depth.moving_acceleration_std: 1.0
+    image_depth.moving_depth_acceleration_std: 0.7
     image_depth.mode_dwell_s: 1.0
     image_depth.mode_pooling: 20.0
 ukf_node:
@@ -21,6 +22,7 @@ ukf_node:
     coordinates: image_depth
     image_depth.image_acceleration_std: 0.1
     image_depth.moving_acceleration_std: 1.0
+    image_depth.moving_depth_acceleration_std: 0.7
     image_depth.mode_dwell_s: 1.0
     image_depth.mode_pooling: 20.0
 filter_node:
@@ -29,6 +31,7 @@ filter_node:
     coordinates: image_depth
     image_depth.image_acceleration_std: 0.1
     image_depth.moving_acceleration_std: 1.0
+    image_depth.moving_depth_acceleration_std: 0.7
     image_depth.mode_dwell_s: 1.0
     image_depth.mode_pooling: 20.0
 # head_pose_node: PROFILES['real_faces']['head_pose'] (face_filter/pipeline/profiles.py, the one

@@ -24,11 +24,11 @@ node publishes with those parameters. The figures are those of issue #23 (and of
 Methods and their sweeps (``SWEEPS``): the paper's default (EKF random walk), the
 constant-velocity EKF over σ_a, One Euro over min_cutoff × β, ``coordinates: image_depth``
 (``core.filters.image_depth``) over σ_ab, and the same with the fixed-lag smoother
-(``core.filters.fixed_lag``) at L = 1 and 2 frames. **Tuning rotates**: for each clip, every
-method's
-setting is chosen on the *other* clips only (least mean J among the settings whose lag is at most
-one frame, plus the fixed lag's L frames, on every tuning clip; the least-lag setting if none is)
-and reported on the clip.
+(``core.filters.fixed_lag``) at L = 1 and 2 frames, and the still/moving IMM of the image
+coordinates (``core.filters.still_moving``) over its moving mode's σ_ab. **Tuning rotates**: for
+each clip, every method's setting is chosen on the *other* clips only (least mean J among the
+settings whose lag is at most one frame, plus the fixed lag's L frames, on every tuning clip; the
+least-lag setting if none is) and reported on the clip.
 
 The filters' mean NIS per degree of freedom (innovations over the variances they state; NaN for
 One Euro, which states none) comes with every point.
@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from face_filter.pipeline.profiles import profile_values
 from face_filter.tools.annotate_smoothing import pearson_lag_frames
 
 FACE_PREFIX, FACE_SUFFIX = "/humans/faces/", "/landmarks/measured"
@@ -56,7 +57,7 @@ ONE_FRAME = 1.0
 SWEEPS: dict[str, list[tuple[str, dict, int]]] = {
     "paper default (ekf random_walk)": [("ekf", {}, 0)],
     # what `replay --filter ukf` runs on a detect bag without a params file (profile real_faces)
-    "real_faces profile default (ukf)": [("ukf", {"coordinates": "image_depth"}, 0)],
+    "real_faces profile default (ukf)": [("ukf", profile_values("real_faces", "landmarks"), 0)],
     "ekf constant_velocity": [
         ("ekf", {"model": "constant_velocity", "acceleration_noise_std": s}, 0)
         for s in (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
@@ -81,6 +82,22 @@ SWEEPS: dict[str, list[tuple[str, dict, int]]] = {
             ("image_depth + fixed lag L=2", 2),
         )
     },
+    # the still/moving IMM of the image coordinates (core.filters.still_moving) over the moving
+    # mode's σ_ab, the still mode's at 0.1
+    "image_depth still/moving": [
+        (
+            "ukf",
+            {
+                "coordinates": "image_depth",
+                "image_depth.image_acceleration_std": 0.1,
+                "image_depth.moving_acceleration_std": m,
+                "image_depth.mode_dwell_s": 1.0,
+                "image_depth.mode_pooling": 20.0,
+            },
+            0,
+        )
+        for m in (0.5, 1.0, 1.5, 2.0, 3.0)
+    ],
 }
 
 

@@ -103,6 +103,16 @@ IMAGE_DEPTH_PARAMS = (
         field="image_depth.moving_acceleration_std",
     ),
     Param(
+        "image_depth.moving_depth_acceleration_std",
+        _D.moving_depth_acceleration_std,
+        "image_depth: white acceleration std of the face's depth while the face moves (the "
+        "still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = "
+        "depth_acceleration_std always, m/s^2",
+        low=0.0,
+        high=1.0e4,
+        field="image_depth.moving_depth_acceleration_std",
+    ),
+    Param(
         "image_depth.mode_dwell_s",
         _D.mode_dwell_s,
         "image_depth: mean time the face stays still or moving (the IMM's switching), s",

@@ -96,3 +96,25 @@ def test_a_mixture_of_one_state_is_that_state_and_the_spread_adds_to_the_varianc
 def test_bad_settings_are_refused(args):
     with pytest.raises(ValueError):
         StillMovingChannels(*args)
+
+
+def test_the_face_depth_takes_the_process_noise_of_the_image_s_mode():
+    from face_filter.core.filters.image_depth import ImageDepthConfig, ImageDepthFilter
+
+    config = ImageDepthConfig(
+        image_acceleration_std=0.1,
+        moving_acceleration_std=1.0,
+        depth_acceleration_std=0.2,
+        moving_depth_acceleration_std=0.7,
+    )
+    face = ImageDepthFilter(config, 54)
+    for mu_moving, want in (
+        (0.0, 0.2**2),
+        (1.0, 0.7**2),
+        (0.25, 0.2**2 + 0.25 * (0.7**2 - 0.2**2)),
+    ):
+        face.image.mu = np.array([1.0 - mu_moving, mu_moving])
+        assert face._depth_q() == pytest.approx(want, rel=4 * np.finfo(float).eps)
+    # without the IMM (one image model) the depth keeps σ_Z whatever the moving value
+    single = ImageDepthFilter(ImageDepthConfig(moving_depth_acceleration_std=0.7), 54)
+    assert single._depth_q() == 0.2**2

@@ -64,6 +64,7 @@ class ImageDepthConfig:
     moving_acceleration_std: float = 0.0  # σ_ab of the moving mode (core.filters.still_moving)
     mode_dwell_s: float = 1.0  # τ, the modes' mean dwell time
     mode_pooling: float = 1.0  # the pooled likelihood's divisor
+    moving_depth_acceleration_std: float = 0.0  # σ_Z while moving (the IMM's mode); 0: σ_Z
     initial_image_noise_std: float = 1.0e-3  # σ before the stream gave one, 1 (≈ 1 px at f 1000)
     initial_depth_noise_std: float = 2.0e-3  # m
 
@@ -166,6 +167,18 @@ class ImageDepthFilter:
         self.scale_ab = self.scale_z = 1.0  # variance calibration factors (_calibrated_nis)
         self.calibration_frames = 0
 
+    def _depth_q(self) -> float:
+        """σ_Z² of the face's depth: with the still/moving IMM and
+        ``moving_depth_acceleration_std``, the mean over the image's modes,
+        σ_Z² + μ_moving (σ_Z,moving² − σ_Z²) (the mode is the head's, and its image coordinates
+        tell it better than its one noisy depth), else σ_Z²."""
+        c = self.config
+        still = c.depth_acceleration_std**2
+        if not (c.moving_depth_acceleration_std and c.moving_acceleration_std):
+            return still
+        moving = c.moving_depth_acceleration_std**2
+        return still + self.image.moving_probability * (moving - still)
+
     def _image_channels(self, channels: int):
         """One constant-velocity model of the image coordinates, or the still/moving IMM when
         ``moving_acceleration_std`` is set (σ_ab the still mode's)."""
@@ -188,7 +201,7 @@ class ImageDepthFilter:
         c, dt = self.config, float(dt_s)
         self.dt_s = dt
         self.image.predict(dt, c.image_acceleration_std**2)
-        self.depth.predict(dt, c.depth_acceleration_std**2)
+        self.depth.predict(dt, self._depth_q())
         self.relief.predict(dt, c.relief_acceleration_std**2)
         for name, window in self.windows.items():
             window.predicted(getattr(self, name), dt)
