@@ -57,7 +57,7 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "image_depth.mode_pooling": 20.0,
             # the face's depth follows the same mode (σ_Z 0.2 still, 0.7 m/s² moving): its lag
             # was 38-67 ms on Hamilton-like small faces (1.1-4 frames) against 7-10 ms for the
-            # image coordinates; 0.7 is the most even margin on the 23-clip stress set of
+            # image coordinates; 0.7 is the most even margin on the 18-clip stress set of
             # docs/results/REAL_VIDEO.md (J against 0.5 x One Euro's on d14 at 2x speed, lag
             # against One Euro's + 5 ms on Hamilton at half size)
             "image_depth.moving_depth_acceleration_std": 0.7,
