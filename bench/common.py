@@ -551,13 +551,11 @@ def filter_measurement(tracker: Any, msg: Any, n_landmarks: int) -> tuple[Any, A
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import PointCloud2
 
-    from face_filter.pipeline.landmarks import track_cloud
+    from face_filter.pipeline.landmarks import OUTPUT_TOPIC, track_cloud
 
-    output = track_cloud(tracker, msg, n_landmarks)
-    estimate = (
-        None if output.estimate is None else deserialize_message(output.estimate, PointCloud2)
-    )
-    return output.outcome, estimate
+    result = track_cloud(tracker, msg, n_landmarks)
+    cdr = result.payload(OUTPUT_TOPIC)
+    return result.outcome, None if cdr is None else deserialize_message(cdr, PointCloud2)
 
 
 def ros_args(**params: object) -> list[str]:

@@ -28,14 +28,14 @@ from bench.common import set_stamp  # noqa: E402
 from bench.nodes.many_faces import RATE_HZ, ellipsoid_model_mm, face_frames  # noqa: E402
 from face_filter.io.pointcloud_cdr import parse_pointcloud2  # noqa: E402
 from face_filter.pipeline.head_pose import (  # noqa: E402
+    LANDMARKS_TOPIC,
     HeadPoseStep,
-    Wanted,
     head_pose_settings,
     load_face_model,
     process_frame,
 )
 
-WANTED = Wanted(landmarks=True, pose=False, transform=False, frames=False, hri_landmarks=False)
+WANTED = frozenset({LANDMARKS_TOPIC})
 
 
 def frame_runner(faces: int, n: int, implementation: str, work: str):

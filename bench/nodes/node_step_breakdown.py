@@ -2,9 +2,9 @@
 
 In one process, no ROS graph: the steps of ``FilterNode._handle_measurement`` on real serialized
 54-point clouds, each timed with ``perf_counter``: parse the CDR (``parse_pointcloud2``), decode
-(``cloud_to_points`` + the unpadded check + stamp), ``tracker.process`` (predict + update),
-write the estimate's CDR (``estimate_cdr``), the diagnostics window; and what the relay does
-instead with the same bytes: rclpy's deserialize and serialize of the message.
+(``pipeline.common.decode_points``: the input contract, + stamp), ``tracker.process``
+(predict + update), write the estimate's CDR (``estimate_cdr``), the diagnostics window; and what
+the relay does instead with the same bytes: rclpy's deserialize and serialize of the message.
 "hot" runs the messages back to back; "cold" leaves a 1/30 s gap before each (busy-waiting, so
 the CPU stays awake: what is lost is the caches' and predictors' state, as in a node at 30 Hz).
 Also the rclpy executor's cost of one empty ``spin_once`` for the relay and for the filter node
@@ -50,10 +50,11 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     from face_filter.core.filters import make_filter
     from face_filter.core.models import FilterConfig
     from face_filter.core.tracker import LandmarkTracker
-    from face_filter.io import filter_messages as fm
-    from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points
+    from face_filter.io.pointcloud import cloud_stamp_ns
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
-    from face_filter.nodes.filter_node import DiagnosticWindow
+    from face_filter.nodes.base import DiagnosticWindow
+    from face_filter.pipeline.common import DEFAULT_MAX_ABS_COORDINATE_M, decode_points
+    from face_filter.pipeline.landmarks import estimate_cdr
 
     frames = landmark_frames()
     tracker = LandmarkTracker(
@@ -81,13 +82,12 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
         t = [time.perf_counter()]
         msg = parse_pointcloud2(raw)
         t.append(time.perf_counter())
-        z_m = cloud_to_points(msg, expected_count=54)
-        fm.require_unpadded(msg)
+        z_m = decode_points(msg, 54, DEFAULT_MAX_ABS_COORDINATE_M)
         stamp_ns = cloud_stamp_ns(msg)
         t.append(time.perf_counter())
         outcome = tracker.process(z_m, stamp_ns)
         t.append(time.perf_counter())
-        fm.estimate_cdr(tracker.filter, msg.header)
+        estimate_cdr(tracker.filter, msg.header)
         t.append(time.perf_counter())
         window.add_processed(1e-4, outcome)
         t.append(time.perf_counter())

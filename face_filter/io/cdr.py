@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import struct
 
+import numpy as np
+
 from face_filter.io.pointcloud import MalformedCloudError
 
 ENCAPSULATION_LE = b"\x00\x01\x00\x00"
@@ -89,6 +91,15 @@ class CdrWriter:
 
     def int32(self, value: int) -> None:
         self._put(struct.pack("<i", value), 4)
+
+    def float64s(self, values) -> None:
+        """Consecutive float64 values (a fixed array, or several float64 fields), 8-aligned."""
+        values = tuple(float(v) for v in values)
+        self._put(struct.pack(f"<{len(values)}d", *values), 8)
+
+    def float32s(self, values) -> None:
+        """Consecutive float32 values (a fixed array), 4-aligned."""
+        self._put(np.ascontiguousarray(values, dtype="<f4").tobytes(), 4)
 
     def string(self, text: str) -> None:
         encoded = text.encode("utf-8") + b"\x00"

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -57,10 +56,11 @@ from face_filter.nodes.common import (
     create_draining_subscription,
     landmark_qos,
 )
-from face_filter.nodes.faces import FaceOutputs
+from face_filter.nodes.faces import FaceOutputs, create_outputs
 from face_filter.nodes.lifecycle import ManagedNode
 from face_filter.pipeline.parameters import SettingsError
 from face_filter.pipeline.profiles import ProfileChoice, choose_profile, with_profile_defaults
+from face_filter.pipeline.step import Step, StepResult
 
 WARNING_THROTTLE_S = 5.0
 
@@ -109,10 +109,10 @@ def _ms(seconds: float) -> str:
 
 @dataclass
 class FaceTrack:
-    """One face: its step (tracker inside) and its publishers."""
+    """One face: its step (tracker inside) and its publishers (by the step's output topic)."""
 
     face_id: str
-    step: Any
+    step: Step
     outputs: FaceOutputs
 
     @property
@@ -126,8 +126,10 @@ class TrackingNode(ManagedNode):
     first face's step; activate the publishers, the input subscription (or the topic discovery),
     the timers and ``~/reset``; deactivate forgets the faces of the multi-face modes (their counts
     stay in the totals; the one face of ``none`` keeps its step). Subclasses set ``STATUS_NAME``
-    and implement :meth:`_settings`, :meth:`_new_step`, :meth:`_create_outputs`,
-    :meth:`_publish`."""
+    and implement :meth:`_settings` and :meth:`_new_step`; the node drives the step through
+    :class:`~face_filter.pipeline.step.Step` only: each output of a
+    :class:`~face_filter.pipeline.step.StepResult` goes, as bytes, to the face's publisher of its
+    topic (made from the step's ``outputs()``) or to the node's (:attr:`node_outputs`)."""
 
     STATUS_NAME = "filter"
     PRODUCT = "landmarks"  # pipeline.profiles product whose profile values apply
@@ -136,6 +138,8 @@ class TrackingNode(ManagedNode):
         self.settings = None
         self.single: FaceTrack | None = None
         self.faces = None
+        self.node_outputs: dict[str, object] = {}  # absolute output topics (/tf) -> publisher
+        self.numerical_resets = 0
         super().__init__(node_name, table, **node_kwargs)
         self.add_on_set_parameters_callback(self._validate_changes)
         self.add_post_set_parameters_callback(self._apply_changes)
@@ -169,9 +173,8 @@ class TrackingNode(ManagedNode):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.face_subscriptions: dict[str, object] = {}
         if self.source == "none":
-            self.single = FaceTrack(
-                faces.face_id, self.first_step, self._create_outputs(faces.face_id)
-            )
+            outputs = self._create_outputs(faces.face_id, self.first_step)
+            self.single = FaceTrack(faces.face_id, self.first_step, outputs)
         self._subscribe_inputs()
         if self.source != "none":
             self.create_timer(min(faces.timeout_s / 4, 0.25), self._expire_faces)
@@ -183,6 +186,7 @@ class TrackingNode(ManagedNode):
             self._add_dropped_counts(self.faces.remove(face_id))
         self.single = None
         self.face_subscriptions = {}
+        self.node_outputs = {}
 
     def _cleanup(self) -> None:
         self.settings = self.first_step = self.faces = None
@@ -240,14 +244,27 @@ class TrackingNode(ManagedNode):
     def _prepare(self) -> None:
         """Start-up work after the settings (the pose node reads its files here)."""
 
-    def _new_step(self, face_id: str):
+    def _new_step(self, face_id: str) -> Step:
         raise NotImplementedError
 
-    def _create_outputs(self, face_id: str) -> FaceOutputs:
-        raise NotImplementedError
+    def _hri_topic(self) -> str:
+        """The step's FacialLandmarks output topic this node publishes ('' = none)."""
+        return ""
 
-    def _publish(self, face: FaceTrack, output) -> TrackOutcome | None:
-        raise NotImplementedError
+    def _create_outputs(self, face_id: str, step: Step) -> FaceOutputs:
+        """The face's publishers for the step's relative output topics."""
+        return create_outputs(
+            self,
+            step.outputs(),
+            self.source,
+            self.settings.faces.namespace,
+            face_id,
+            self.qos,
+            self._hri_topic(),
+        )
+
+    def _published(self, face: FaceTrack, result: StepResult) -> None:
+        """After a result's outputs went out (the pose node's tracked list)."""
 
     def _product_values(self) -> dict[str, str]:
         return {}
@@ -273,7 +290,7 @@ class TrackingNode(ManagedNode):
     @property
     def estimate_pub(self):
         """``landmarks/filtered`` of the one face (``face_id_source`` none), else None."""
-        return None if self.single is None else self.single.outputs.landmarks
+        return None if self.single is None else self.single.outputs.get("landmarks/filtered")
 
     def _validate_changes(self, params: list[Parameter]) -> SetParametersResult:
         """on_set callback: accept a change only if the resulting settings are valid (while
@@ -307,7 +324,8 @@ class TrackingNode(ManagedNode):
                 f"{self.settings.faces.namespace}/{face_id}/... can carry it"
             )
         self.get_logger().info(f"face {face_id!r} appeared")
-        return FaceTrack(face_id, self._new_step(face_id), self._create_outputs(face_id))
+        step = self._new_step(face_id)
+        return FaceTrack(face_id, step, self._create_outputs(face_id, step))
 
     def _face_tracks(self) -> list[FaceTrack]:
         if self.single is not None:
@@ -394,24 +412,36 @@ class TrackingNode(ManagedNode):
         self._accept(face, result, start_s)
 
     def _run_step(self, face: FaceTrack, msg):
-        """The face's step on one parsed measurement: its whole output (a node may only decode)."""
+        """The face's step on one parsed measurement: its whole result (a node may only decode)."""
         return face.step.process(msg)
 
-    def _accept(self, face: FaceTrack, output, start_s: float) -> None:
-        self._publish_output(face, output, start_s)
+    def _accept(self, face: FaceTrack, result, start_s: float) -> None:
+        self._publish_output(face, result, start_s)
 
-    def _publish_output(self, face: FaceTrack, output, start_s: float) -> None:
-        """Publish one step output (header copied from the measurement's) and count it: a frame
-        mismatch warned (throttled), the latency since ``start_s`` into the window."""
-        if output.frame_mismatch:
+    def _publish_output(self, face: FaceTrack, result: StepResult, start_s: float) -> None:
+        """Publish one step result's outputs, each on its topic's publisher, and count it: a
+        frame mismatch and a numerical failure warned (throttled), the latency since ``start_s``
+        into the window."""
+        if result.frame_mismatch:
             self.frame_mismatches += 1
             self.get_logger().warning(
-                f"{output.frame_mismatch} ({self.frame_mismatches} so far)",
+                f"{result.frame_mismatch} ({self.frame_mismatches} so far)",
                 throttle_duration_sec=WARNING_THROTTLE_S,
             )
-        outcome = self._publish(face, output)
-        if outcome is not None:
-            self.window.add_processed(time.perf_counter() - start_s, outcome)
+        if result.numerical_failure:
+            self.numerical_resets += 1
+            self.get_logger().warning(
+                f"face {face.face_id!r}: {self.STATUS_NAME} failed numerically "
+                f"({result.numerical_failure}); reset",
+                throttle_duration_sec=WARNING_THROTTLE_S,
+            )
+        for output in result.outputs:
+            publisher = face.outputs.get(output.topic) or self.node_outputs.get(output.topic)
+            if publisher is not None:
+                publisher.publish(output.payload)
+        self._published(face, result)
+        if result.outcome is not None:
+            self.window.add_processed(time.perf_counter() - start_s, result.outcome)
 
     def _reject(self, reason: str) -> None:
         """Count a malformed message (or one of a face beyond max_faces) and warn (throttled)."""
@@ -463,7 +493,7 @@ class TrackingNode(ManagedNode):
     def _landmark_trackers(self):
         """Every built ``LandmarkTracker`` (an enrolling face has none yet)."""
         for face in self._face_tracks():
-            tracker = getattr(face.step, "landmark_tracker", lambda: face.step.tracker)()
+            tracker = face.step.landmark_tracker()
             if tracker is not None:
                 yield tracker
 

@@ -1,32 +1,31 @@
 """The filter nodes' per-face publishers and /tf (the face modes: :mod:`face_filter.nodes.base`).
 
-With ``broadcast_tf`` the pose node sends each face's REP-155 frames (``face_<id>``,
-``gaze_<id>``) on /tf: through ``tf2_ros.TransformBroadcaster`` when it imports (native installs;
-tf2 is not on PyPI), else as tf2_msgs/TFMessage on /tf itself with the broadcaster's QoS
-(reliable, keep last 100, volatile) when tf2_msgs imports (``make venv`` builds it), else not at
-all (logged).
+Every publisher takes a step's output bytes (``pipeline.step.Output``) as they are (rclpy's
+serialized publish). A face's publishers are made from its step's ``outputs()``: a relative
+topic is the face's (``landmarks/filtered`` for ``face_id_source`` none,
+``<faces_namespace>/<id>/landmarks/filtered`` for the others; the FacialLandmarks topic always
+under the namespace), an absolute one (``/tf``) the node's own.
+
+With ``broadcast_tf`` the pose node sends each frame's REP-155 frames (``face_<id>``,
+``gaze_<id>``) on /tf as one tf2_msgs/TFMessage with tf2_ros.TransformBroadcaster's QoS
+(reliable, keep last 100, volatile) when tf2_msgs imports (a native install, or ``make venv``
+which builds it), else not at all (logged).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+import importlib
 
-from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import PointCloud2
 
 from face_filter.core.faces import face_topic
-
-try:  # tf2_ros comes with a native ROS install, not from PyPI
-    from tf2_ros import TransformBroadcaster
-except ImportError:
-    TransformBroadcaster = None
 
 try:  # tf2_msgs: a native install, or built into the venv from interfaces/
     from tf2_msgs.msg import TFMessage
 except ImportError:
     TFMessage = None
+
+FACIAL_LANDMARKS = "hri_msgs/msg/FacialLandmarks"
 
 #: tf2_ros.TransformBroadcaster's publisher QoS on /tf.
 TF_QOS = QoSProfile(
@@ -37,77 +36,62 @@ TF_QOS = QoSProfile(
 )
 
 
-@dataclass
-class FaceOutputs:
-    """One face's publishers (the pose publishers are None for the landmark models)."""
+def message_class(type_name: str):
+    """The rclpy message class of ``pkg/msg/Type``."""
+    package, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
 
-    landmarks: Any
-    pose: Any = None
-    transform: Any = None
-    hri_landmarks: Any = None
+
+class FaceOutputs(dict):
+    """One face's publishers by the step's output topic (module docstring)."""
 
     def destroy(self, node) -> None:
-        for publisher in (self.landmarks, self.pose, self.transform, self.hri_landmarks):
-            if publisher is not None:
-                node.destroy_publisher(publisher)
+        for publisher in self.values():
+            node.destroy_publisher(publisher)
+        self.clear()
+
+    def wanted(self) -> set[str]:
+        """The output topics with a subscriber."""
+        return {topic for topic, pub in self.items() if pub.get_subscription_count() > 0}
 
 
 def output_names(source: str, prefix: str, face_id: str) -> tuple[str, str, str]:
     """Topic names of landmarks/filtered, head_pose and head_pose/transform for one face (module
     docstring)."""
-    names = ("landmarks/filtered", "head_pose", "head_pose/transform")
-    if source == "none":
-        return names
-    return tuple(face_topic(prefix, face_id, name) for name in names)
-
-
-def create_outputs(
-    node, source: str, prefix: str, face_id: str, with_pose: bool, qos, hri_landmarks: str = ""
-) -> FaceOutputs:
-    """The publishers of one face; ``hri_landmarks`` (a topic name under
-    ``<prefix>/<id>/``, '' = none) the hri_msgs/FacialLandmarks one."""
-    landmarks, pose, transform = output_names(source, prefix, face_id)
-    if not with_pose:
-        return FaceOutputs(node.create_publisher(PointCloud2, landmarks, qos))
-    hri = None
-    if hri_landmarks:
-        from hri_msgs.msg import FacialLandmarks
-
-        hri = node.create_publisher(
-            FacialLandmarks, face_topic(prefix, face_id, hri_landmarks), qos
-        )
-    return FaceOutputs(
-        node.create_publisher(PointCloud2, landmarks, qos),
-        node.create_publisher(PoseWithCovarianceStamped, pose, qos),
-        node.create_publisher(TransformStamped, transform, qos),
-        hri,
+    return tuple(
+        face_output_topic(source, prefix, face_id, name)
+        for name in ("landmarks/filtered", "head_pose", "head_pose/transform")
     )
 
 
-class TfPublisher:
-    """tf2_ros.TransformBroadcaster's ``sendTransform`` without tf2_ros: a TFMessage on /tf with
-    :data:`TF_QOS`."""
-
-    def __init__(self, node) -> None:
-        self.publisher = node.create_publisher(TFMessage, "/tf", TF_QOS)
-
-    def sendTransform(self, transforms) -> None:  # noqa: N802 (tf2_ros's name)
-        if isinstance(transforms, TransformStamped):
-            transforms = [transforms]
-        self.publisher.publish(TFMessage(transforms=list(transforms)))
+def face_output_topic(source: str, prefix: str, face_id: str, name: str, hri: bool = False) -> str:
+    """The topic a face publishes its output ``name`` on (module docstring); ``hri`` for the
+    FacialLandmarks one, under the namespace in every mode."""
+    return name if source == "none" and not hri else face_topic(prefix, face_id, name)
 
 
-def tf_broadcaster(node, wanted: bool):
-    """If ``wanted``: a ``tf2_ros.TransformBroadcaster``, else a :class:`TfPublisher` when
-    tf2_msgs imports, else None (logged)."""
+def create_outputs(
+    node, outputs: dict[str, str], source: str, prefix: str, face_id: str, qos, hri_topic: str = ""
+) -> FaceOutputs:
+    """The publishers of one face for the relative topics of ``outputs`` (``{topic: type}``, a
+    step's ``outputs()``); ``hri_topic`` names the FacialLandmarks output ('' = none)."""
+    publishers = FaceOutputs()
+    for name, type_name in outputs.items():
+        if name.startswith("/") or (type_name == FACIAL_LANDMARKS and name != hri_topic):
+            continue
+        topic = face_output_topic(source, prefix, face_id, name, hri=name == hri_topic)
+        publishers[name] = node.create_publisher(message_class(type_name), topic, qos)
+    return publishers
+
+
+def tf_publisher(node, wanted: bool):
+    """If ``wanted``: a /tf publisher of TFMessage with :data:`TF_QOS` when tf2_msgs imports,
+    else None (logged)."""
     if not wanted:
         return None
-    if TransformBroadcaster is not None:
-        return TransformBroadcaster(node)
     if TFMessage is not None:
-        return TfPublisher(node)
+        return node.create_publisher(TFMessage, "/tf", TF_QOS)
     node.get_logger().info(
-        "neither tf2_ros nor tf2_msgs is importable: head_pose/transform is published as a "
-        "topic only, not on /tf"
+        "tf2_msgs is not importable: head_pose/transform is published as a topic only, not on /tf"
     )
     return None

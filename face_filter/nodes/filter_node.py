@@ -37,16 +37,12 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from sensor_msgs.msg import PointCloud2
-
 from face_filter.core.pose_models import POSE_MODEL_NAMES
 from face_filter.core.robust import RobustFilter
-from face_filter.nodes.base import FaceTrack, TrackingNode
+from face_filter.nodes.base import TrackingNode
 from face_filter.nodes.common import StartupError, run_node
-from face_filter.nodes.faces import FaceOutputs, output_names
 from face_filter.pipeline.landmarks import (
     INPUT_TOPIC,
-    LandmarkOutput,
     LandmarkStep,
     landmark_params,
     landmark_settings,
@@ -105,15 +101,6 @@ class FilterNode(TrackingNode):
 
     def _new_step(self, face_id: str) -> LandmarkStep:
         return LandmarkStep.build(self.settings)
-
-    def _create_outputs(self, face_id: str) -> FaceOutputs:
-        landmarks, _, _ = output_names(self.source, self.settings.faces.namespace, face_id)
-        return FaceOutputs(self.create_publisher(PointCloud2, landmarks, self.qos))
-
-    def _publish(self, face: FaceTrack, output: LandmarkOutput):
-        if output.estimate is not None:
-            face.outputs.landmarks.publish(output.estimate)
-        return output.outcome
 
 
 def main(args: Sequence[str] | None = None) -> None:

@@ -52,13 +52,12 @@ from face_filter.core.faces import TooManyFacesError, face_topic
 from face_filter.io.pointcloud import MalformedCloudError
 from face_filter.nodes.base import WARNING_THROTTLE_S, FaceTrack, TrackingNode
 from face_filter.nodes.common import StartupError, drain_queued, executor_name, run_node
-from face_filter.nodes.faces import FaceOutputs, create_outputs, tf_broadcaster
+from face_filter.nodes.faces import tf_publisher
 from face_filter.pipeline.head_pose import (
     INPUT_TOPICS,
+    TF_TOPIC,
     HeadPoseStep,
     Measurement,
-    PoseOutput,
-    Wanted,
     face_model_line,
     head_pose_params,
     head_pose_settings,
@@ -89,7 +88,6 @@ class HeadPoseNode(TrackingNode):
     PRODUCT = "head_pose"
 
     def __init__(self, node_name: str = "head_pose_node", **node_kwargs) -> None:
-        self.numerical_resets = 0
         self.image_size: tuple[int, int] | None = None
         self.landmark_subscriptions: dict[str, object] = {}
         self.tracked_pub = None
@@ -103,7 +101,9 @@ class HeadPoseNode(TrackingNode):
     def _activate(self) -> None:
         """The base's entities, then /tf, ``camera_info``, ``<faces_namespace>/tracked``."""
         super()._activate()
-        self.tf = tf_broadcaster(self, self.settings.faces.broadcast_tf)
+        self.tf = tf_publisher(self, self.settings.faces.broadcast_tf)
+        if self.tf is not None:
+            self.node_outputs[TF_TOPIC] = self.tf
         s = self.settings
         self.intrinsics_source = "camera.* fallback"
         if s.model == "rigid_head_2d":
@@ -218,41 +218,19 @@ class HeadPoseNode(TrackingNode):
             self._process_frame(items)
 
     def _process_frame(self, items: list[tuple[FaceTrack, Measurement, float]]) -> None:
-        """One camera frame's faces: one batched step, the outputs that have a subscriber, one
-        TFMessage for all faces' REP-155 frames."""
+        """One camera frame's faces: one batched step, the outputs that have a subscriber (the
+        frame's REP-155 frames, one TFMessage, come with the last face's result)."""
         live = [item for item in items if self._is_live(item[0])]
-        tf_wanted = self._tf_wanted()
-        wanted = [self._wanted(face, tf_wanted) for face, _, _ in live]
-        outputs = process_frame([(face.step, m) for face, m, _ in live], wanted)
-        transforms = []
-        for (face, _, start_s), output in zip(live, outputs):
-            self._publish_output(face, output, start_s)
-            if output.frames is not None:
-                transforms.extend(output.frames)
-        if transforms and self.tf is not None:
-            self.tf.sendTransform(transforms)
+        tf_wanted = self.tf is not None and self.tf.get_subscription_count() > 0
+        frames = {TF_TOPIC} if tf_wanted else set()
+        wanted = [face.outputs.wanted() | frames for face, _, _ in live]
+        results = process_frame([(face.step, m) for face, m, _ in live], wanted)
+        for (face, _, start_s), result in zip(live, results):
+            self._publish_output(face, result, start_s)
 
     def _is_live(self, face: FaceTrack) -> bool:
         """The face is still held (hri.input may have retired it while its message waited)."""
         return face is self.single or self.faces.entries.get(face.face_id) is face
-
-    def _tf_wanted(self) -> bool:
-        if self.tf is None:
-            return False
-        publisher = getattr(self.tf, "pub_tf", None) or getattr(self.tf, "publisher", None)
-        return publisher is None or publisher.get_subscription_count() > 0
-
-    @staticmethod
-    def _wanted(face: FaceTrack, tf_wanted: bool) -> Wanted:
-        """The outputs of ``face`` with a subscriber (and /tf's frames when /tf has one)."""
-        o = face.outputs
-        return Wanted(
-            landmarks=_has_subscriber(o.landmarks),
-            pose=_has_subscriber(o.pose),
-            transform=_has_subscriber(o.transform),
-            frames=tf_wanted,
-            hri_landmarks=_has_subscriber(o.hri_landmarks),
-        )
 
     # -- ROS4HRI input -----------------------------------------------------------------------
 
@@ -384,7 +362,8 @@ class HeadPoseNode(TrackingNode):
             step.image_size = self.image_size
         return step
 
-    def _create_outputs(self, face_id: str) -> FaceOutputs:
+    def _hri_topic(self) -> str:
+        """The FacialLandmarks output: a 70-point face model, rigid_head_2d, hri_msgs."""
         s = self.settings
         with_hri = (
             FacialLandmarks is not None
@@ -392,39 +371,16 @@ class HeadPoseNode(TrackingNode):
             and self.face_model_m is not None
             and self.face_model_m.shape[0] == N_HRI_LANDMARKS
         )
-        return create_outputs(
-            self,
-            self.source,
-            s.faces.namespace,
-            face_id,
-            True,
-            self.qos,
-            s.hri.landmarks_topic if with_hri else "",
-        )
+        return s.hri.landmarks_topic if with_hri else ""
 
-    def _publish(self, face: FaceTrack, output: PoseOutput):
-        if output.numerical_failure:
-            self.numerical_resets += 1
-            self.get_logger().warning(
-                f"face {face.face_id!r}: pose filter failed numerically "
-                f"({output.numerical_failure}); reset",
-                throttle_duration_sec=WARNING_THROTTLE_S,
-            )
-        if output.landmarks is not None:
-            face.outputs.landmarks.publish(output.landmarks)
-        if output.pose is not None:
-            face.outputs.pose.publish(output.pose)
-        if output.transform is not None:
-            face.outputs.transform.publish(output.transform)
+    def _published(self, face: FaceTrack, result) -> None:
+        """A face with its first pose joins ``<faces_namespace>/tracked`` at once."""
         if (
-            output.has_pose
+            result.has_pose
             and self.tracked_pub is not None
             and face.face_id not in (self._tracked_sent or ())
         ):
             self._publish_tracked()
-        if output.hri_landmarks is not None and face.outputs.hri_landmarks is not None:
-            face.outputs.hri_landmarks.publish(output.hri_landmarks)
-        return output.outcome
 
     def _product_values(self) -> dict[str, str]:
         """``enrolling``, ``numerical_resets``, and each face's roll/yaw/pitch (deg, UPNA
@@ -449,10 +405,6 @@ def _describe(camera) -> str:
     """``fx 1010.0 fy 1010.0 c (640.0, 360.0) px`` of a CameraParameters."""
     (fx, fy), (cx, cy) = camera.focal_length, camera.principal_point
     return f"fx {fx:.1f} fy {fy:.1f} c ({cx:.1f}, {cy:.1f}) px"
-
-
-def _has_subscriber(publisher) -> bool:
-    return publisher is not None and publisher.get_subscription_count() > 0
 
 
 def main(args: Sequence[str] | None = None) -> None:

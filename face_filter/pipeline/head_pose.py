@@ -1,12 +1,14 @@
 """The head-pose product: parameters (:mod:`face_filter.pipeline.head_pose_settings`) →
-:class:`HeadPoseSettings` → pose tracker; one measurement cloud → :class:`HeadPoseStep` →
-landmarks CDR, head pose and transform messages + counters; a camera frame's faces →
+:class:`HeadPoseSettings` → pose tracker; one measurement cloud → :class:`HeadPoseStep` (a
+:class:`~face_filter.pipeline.step.Step`) → the CDR bytes of the landmarks, head pose, transform
+and REP-155 frames + counters; a camera frame's faces →
 :func:`process_frame` (one batched filter step, the same outputs as each face's own step).
 
 ``head_pose_node`` and ``face-filter replay`` (with a head_pose_node parameter file) build their
-trackers here and call :meth:`HeadPoseStep.process` for each message, so they publish the same
-bytes. Models: ``rigid_head_3d`` (input ``landmarks/measured``, x, y, z m) and ``rigid_head_2d``
-(``landmarks/measured_2d``, u, v px); ``filter_type`` ekf or ukf (``core.pose_filters``).
+trackers here and run each message through :func:`process_frame` (replay: a frame of one face,
+:meth:`HeadPoseStep.process`), so they publish the same bytes. Models: ``rigid_head_3d``
+(input ``landmarks/measured``, x, y, z m) and ``rigid_head_2d`` (``landmarks/measured_2d``, u, v
+px); ``filter_type`` ekf or ukf (``core.pose_filters``).
 
 Outputs (all with the measurement's header, stamp and frame, i.e. the camera frame):
 
@@ -32,12 +34,11 @@ FacialLandmarks.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence, Set
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 
 from face_filter.core import pose_compiled
 from face_filter.core.pose_filters import PoseFilter, make_pose_filter
@@ -45,6 +46,12 @@ from face_filter.core.pose_tracking import EnrollingPoseTracker
 from face_filter.core.ransac import RansacPoseGate
 from face_filter.core.tracker import LandmarkTracker, TrackOutcome
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns
+from face_filter.io.pose_cdr import (
+    Transform,
+    pose_with_covariance_cdr,
+    tf_message_cdr,
+    transform_stamped_cdr,
+)
 from face_filter.pipeline.common import FrameRule, decode_pixels, decode_points
 from face_filter.pipeline.head_pose_settings import (  # noqa: F401 (the product's names, here too)
     CAMERA_INTRINSICS,
@@ -70,47 +77,35 @@ from face_filter.pipeline.hri import (
     rep155_frames,
     rep155_pose,
 )
-from face_filter.pipeline.landmarks import estimate_cdr_of
+from face_filter.pipeline.landmarks import CLOUD_TYPE, OUTPUT_TOPIC, estimate_cdr_of
+from face_filter.pipeline.step import Output, StepResult, is_wanted
+
+LANDMARKS_TOPIC = OUTPUT_TOPIC
+POSE_TOPIC = "head_pose"
+TRANSFORM_TOPIC = "head_pose/transform"
+TF_TOPIC = "/tf"
+POSE_TYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"
+TRANSFORM_TYPE = "geometry_msgs/msg/TransformStamped"
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+FACIAL_LANDMARKS_TYPE = "hri_msgs/msg/FacialLandmarks"
 
 
-def pose_with_covariance(pose_filter: PoseFilter, header: Any) -> PoseWithCovarianceStamped:
-    """The filter's pose and its 6×6 covariance (module docstring) with ``header``."""
-    msg = PoseWithCovarianceStamped()
-    _copy_header(msg.header, header)
-    T, (w, x, y, z) = pose_filter.position_m, pose_filter.quat
-    position = msg.pose.pose.position
-    position.x, position.y, position.z = (float(v) for v in T)
-    orientation = msg.pose.pose.orientation
-    orientation.x, orientation.y, orientation.z, orientation.w = (
-        float(x),
-        float(y),
-        float(z),
-        float(w),
+def _quat_xyzw(pose_filter: PoseFilter) -> tuple[float, float, float, float]:
+    w, x, y, z = pose_filter.quat
+    return float(x), float(y), float(z), float(w)
+
+
+def pose_with_covariance(pose_filter: PoseFilter, header: Any) -> bytes:
+    """The filter's pose and its 6×6 covariance (module docstring) with ``header``, as the CDR of
+    a PoseWithCovarianceStamped."""
+    return pose_with_covariance_cdr(
+        header, pose_filter.position_m, _quat_xyzw(pose_filter), pose_filter.pose_covariance
     )
-    msg.pose.covariance = np.ascontiguousarray(pose_filter.pose_covariance, dtype=float).reshape(
-        36
-    )
-    return msg
 
 
-def pose_transform(pose_filter: PoseFilter, header: Any, child_frame_id: str) -> TransformStamped:
+def pose_transform(pose_filter: PoseFilter, header: Any, child_frame_id: str) -> Transform:
     """The filter's pose as the transform camera ← ``child_frame_id`` (module docstring)."""
-    msg = TransformStamped()
-    _copy_header(msg.header, header)
-    msg.child_frame_id = child_frame_id
-    T, (w, x, y, z) = pose_filter.position_m, pose_filter.quat
-    translation = msg.transform.translation
-    translation.x, translation.y, translation.z = (float(v) for v in T)
-    rotation = msg.transform.rotation
-    rotation.x, rotation.y, rotation.z, rotation.w = float(x), float(y), float(z), float(w)
-    return msg
-
-
-def _copy_header(target: Any, header: Any) -> None:
-    """Stamp and frame of ``header`` (an rclpy Header or a parsed ``CdrHeader``) into
-    ``target``."""
-    target.stamp.sec, target.stamp.nanosec = header.stamp.sec, header.stamp.nanosec
-    target.frame_id = header.frame_id
+    return Transform(header, child_frame_id, pose_filter.position_m, _quat_xyzw(pose_filter))
 
 
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
@@ -128,40 +123,6 @@ def _representable(positions: np.ndarray, variances: np.ndarray, P: np.ndarray) 
 
 
 @dataclass(frozen=True)
-class PoseOutput:
-    """What one measurement produced: the outcome and the messages to publish (None: nothing).
-    ``frames`` are the REP-155 (face, gaze) transforms for /tf, ``hri_landmarks`` the filtered
-    landmarks as hri_msgs/FacialLandmarks (:mod:`face_filter.pipeline.hri`).
-    ``numerical_failure`` holds the error text when the filter failed and its tracker was reset;
-    ``frame_mismatch`` the text of a frame mismatch under ``frame_check`` warn."""
-
-    outcome: TrackOutcome | None
-    landmarks: bytes | None = None
-    pose: PoseWithCovarianceStamped | None = None
-    transform: TransformStamped | None = None
-    numerical_failure: str = ""
-    frame_mismatch: str = ""
-    frames: tuple[TransformStamped, TransformStamped] | None = None
-    hri_landmarks: Any = None
-    #: The face has a pose (whether or not its messages were built).
-    has_pose: bool = False
-
-
-@dataclass(frozen=True)
-class Wanted:
-    """Which outputs a step builds: a node asks for those with a subscriber; replay for all."""
-
-    landmarks: bool = True
-    pose: bool = True
-    transform: bool = True
-    frames: bool = True
-    hri_landmarks: bool = True
-
-
-EVERYTHING = Wanted()
-
-
-@dataclass(frozen=True)
 class Measurement:
     """A decoded message: z (N, d), its header, stamp (ns) and frame-check text."""
 
@@ -172,7 +133,10 @@ class Measurement:
 
 
 class HeadPoseStep:
-    """One face's pose filter: measurement cloud in, :class:`PoseOutput` out.
+    """One face's pose filter (a :class:`~face_filter.pipeline.step.Step`): measurement cloud in,
+    :class:`~face_filter.pipeline.step.StepResult` out, its outputs the CDR of
+    ``landmarks/filtered``, ``head_pose``, ``head_pose/transform``, ``/tf`` (the REP-155 frames)
+    and the FacialLandmarks topic, each when wanted and available.
 
     The tracker is a ``LandmarkTracker`` of a pose filter, or, for ``face_model.source``
     estimated (``face_model_m`` None), an ``EnrollingPoseTracker`` whose filter is built from the
@@ -228,15 +192,26 @@ class HeadPoseStep:
             return decode_pixels(msg, s.n_landmarks)
         return decode_points(msg, s.n_landmarks, s.input.max_abs_coordinate_m)
 
-    def process(self, msg: Any, wanted: Wanted = EVERYTHING) -> PoseOutput:
-        """One measurement cloud (``landmarks/measured`` or ``landmarks/measured_2d``)."""
-        measurement = self.measure(msg)
-        return self.finish(measurement, self.track(measurement), wanted)
+    def outputs(self) -> dict[str, str]:
+        """``{topic: type}`` of what this face's step can produce (module docstring)."""
+        topics = {
+            LANDMARKS_TOPIC: CLOUD_TYPE,
+            POSE_TOPIC: POSE_TYPE,
+            TRANSFORM_TOPIC: TRANSFORM_TYPE,
+            TF_TOPIC: TF_TYPE,
+        }
+        if self.with_70:
+            topics[self.settings.hri.landmarks_topic] = FACIAL_LANDMARKS_TYPE
+        return topics
 
-    def process_hri(self, msg: Any, wanted: Wanted = EVERYTHING) -> PoseOutput:
+    def process(self, msg: Any, wanted: Set[str] | None = None) -> StepResult:
+        """One measurement cloud (``landmarks/measured`` or ``landmarks/measured_2d``): a frame
+        of this one face (:func:`process_frame`)."""
+        return process_frame([(self, self.measure(msg))], [wanted])[0]
+
+    def process_hri(self, msg: Any, wanted: Set[str] | None = None) -> StepResult:
         """One hri_msgs/FacialLandmarks (``hri.input``), as :meth:`process`."""
-        measurement = self.measure_hri(msg)
-        return self.finish(measurement, self.track(measurement), wanted)
+        return process_frame([(self, self.measure_hri(msg))], [wanted])[0]
 
     def measure(self, msg: Any) -> Measurement:
         """A cloud decoded and its frame checked; MalformedCloudError before any state changes."""
@@ -284,63 +259,68 @@ class HeadPoseStep:
             tracker.filter.set_config(tracker.filter.config)
 
     def finish(
-        self, measurement: Measurement, tracked: TrackOutcome | str, wanted: Wanted = EVERYTHING
-    ) -> PoseOutput:
-        """The outputs of a tracked measurement (those ``wanted``); the divergence check
-        resets the tracker whatever is wanted, so the state does not depend on it."""
+        self,
+        measurement: Measurement,
+        tracked: TrackOutcome | str,
+        wanted: Set[str] | None = None,
+    ) -> tuple[StepResult, list[Transform]]:
+        """The outputs of a tracked measurement (those ``wanted``) but /tf, and the REP-155 frames
+        (when /tf is wanted) that :func:`process_frame` sends as the frame's one TFMessage. The
+        divergence check resets the tracker whatever is wanted, so the state does not depend on
+        it."""
         header, frame_mismatch = measurement.header, measurement.frame_mismatch
         if isinstance(tracked, str):
-            return PoseOutput(None, numerical_failure=tracked, frame_mismatch=frame_mismatch)
+            return StepResult(None, numerical_failure=tracked, frame_mismatch=frame_mismatch), []
         outcome = tracked
         if not outcome.has_estimate:
-            return PoseOutput(outcome, frame_mismatch=frame_mismatch)
+            return StepResult(outcome, frame_mismatch=frame_mismatch), []
         tracker = self.tracker
         pose_filter = tracker.filter
         positions, variances = pose_filter.positions, pose_filter.position_variances
         if pose_filter.initialized and not _representable(positions, variances, pose_filter.P):
             tracker.reset()
-            return PoseOutput(
-                None,
-                numerical_failure="the pose diverged (landmarks or covariance not finite in "
-                "float32)",
-                frame_mismatch=frame_mismatch,
-            )
-        landmarks = estimate_cdr_of(positions, variances, header) if wanted.landmarks else None
+            failure = "the pose diverged (landmarks or covariance not finite in float32)"
+            return StepResult(None, numerical_failure=failure, frame_mismatch=frame_mismatch), []
+        stamp_ns = measurement.stamp_ns
+        outputs = []
+        if is_wanted(wanted, LANDMARKS_TOPIC):
+            cdr = estimate_cdr_of(positions, variances, header)
+            outputs.append(Output(LANDMARKS_TOPIC, cdr, stamp_ns))
         if not pose_filter.initialized:
-            return PoseOutput(outcome, landmarks, frame_mismatch=frame_mismatch)
+            return StepResult(outcome, tuple(outputs), frame_mismatch), []
         hri = self.settings.hri
-        frames = pose = transform = None
-        if wanted.frames or (hri.rep155_pose and (wanted.transform or wanted.pose)):
+        want_pose, want_transform = (is_wanted(wanted, t) for t in (POSE_TOPIC, TRANSFORM_TOPIC))
+        want_frames = is_wanted(wanted, TF_TOPIC)
+        frames = []
+        if want_frames or (hri.rep155_pose and (want_transform or want_pose)):
             R, T = pose_filter.rotation, pose_filter.position_m
-        if wanted.frames or (hri.rep155_pose and wanted.transform):
+        if want_frames or (hri.rep155_pose and want_transform):
             frames = rep155_frames(R, T, self.sellion_m, header, self.face_id, hri.frame_prefix)
+        pose = transform = None
         if hri.rep155_pose:
-            if wanted.pose:
+            if want_pose:
                 pose = rep155_pose(R, T, pose_filter.pose_covariance, self.sellion_m, header)
-            transform = frames[0] if wanted.transform else None
+            transform = frames[0] if want_transform else None
         else:
-            if wanted.pose:
+            if want_pose:
                 pose = pose_with_covariance(pose_filter, header)
-            if wanted.transform:
+            if want_transform:
                 transform = pose_transform(pose_filter, header, self.child_frame_id)
-        hri_landmarks = None
+        if pose is not None:
+            outputs.append(Output(POSE_TOPIC, pose, stamp_ns))
+        if transform is not None:
+            outputs.append(Output(TRANSFORM_TOPIC, transform_stamped_cdr(transform), stamp_ns))
+        topic = hri.landmarks_topic
         if (
-            wanted.hri_landmarks
-            and self.with_70
+            self.with_70
+            and is_wanted(wanted, topic)
             and self.image_size is not None
             and self.camera is not None
         ):
-            hri_landmarks = facial_landmarks(positions, self.camera, self.image_size, header)
-        return PoseOutput(
-            outcome,
-            landmarks,
-            pose,
-            transform,
-            frame_mismatch=frame_mismatch,
-            frames=frames if wanted.frames else None,
-            hri_landmarks=hri_landmarks,
-            has_pose=True,
-        )
+            cdr = facial_landmarks(positions, self.camera, self.image_size, header)
+            outputs.append(Output(topic, cdr, stamp_ns))
+        result = StepResult(outcome, tuple(outputs), frame_mismatch, has_pose=True)
+        return result, list(frames) if want_frames else []
 
     def landmark_tracker(self) -> LandmarkTracker | None:
         """The built ``LandmarkTracker`` (None while a face is enrolling)."""
@@ -366,13 +346,16 @@ class HeadPoseStep:
 
 
 def process_frame(
-    items: Sequence[tuple[HeadPoseStep, Measurement]], wanted: Sequence[Wanted] | None = None
-) -> list[PoseOutput]:
+    items: Sequence[tuple[HeadPoseStep, Measurement]],
+    wanted: Sequence[Set[str] | None] | None = None,
+) -> list[StepResult]:
     """The faces of one camera frame: each (step, measurement) gives what ``step.finish(m,
     step.track(m))`` gives, in order, but the faces whose trackers just predict and update with
     the same Δt, kind and model (:meth:`HeadPoseStep.batch_key`) step together, one batched
     kernel call (``pose_compiled.step_filters``, bit for bit each face's own step). A face
-    listed twice, or a batch whose kernel fails numerically, is stepped one face at a time."""
+    listed twice, or a batch whose kernel fails numerically, is stepped one face at a time.
+    Every face's REP-155 frames go out as one ``/tf`` output (one TFMessage, faces in order),
+    the last output of the last result."""
     tracked: list[TrackOutcome | str | None] = [None] * len(items)
     groups: dict[tuple, list[int]] = {}
     if len({id(step) for step, _ in items}) == len(items):
@@ -392,10 +375,15 @@ def process_frame(
             continue  # stepped one at a time below, which resets the failing face
         for i, tracker, nis_i in zip(members, trackers, nis):
             tracked[i] = tracker.record_update(items[i][1].stamp_ns, key[0], nis_i)
-    outputs = []
+    results, frames = [], []
     for i, (step, measurement) in enumerate(items):
-        result = tracked[i] if tracked[i] is not None else step.track(measurement)
-        outputs.append(
-            step.finish(measurement, result, EVERYTHING if wanted is None else wanted[i])
+        outcome = tracked[i] if tracked[i] is not None else step.track(measurement)
+        result, face_frames = step.finish(
+            measurement, outcome, None if wanted is None else wanted[i]
         )
-    return outputs
+        results.append(result)
+        frames.extend(face_frames)
+    if frames:
+        tf = Output(TF_TOPIC, tf_message_cdr(frames), items[-1][1].stamp_ns)
+        results[-1] = replace(results[-1], outputs=(*results[-1].outputs, tf))
+    return results

@@ -31,9 +31,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 
 from face_filter.core import rep155
+from face_filter.io.cdr import CdrWriter
+from face_filter.io.pointcloud_cdr import CdrHeader, CdrTime
+from face_filter.io.pose_cdr import Transform, pose_with_covariance_cdr
 from face_filter.pipeline.parameters import Param, SettingsError
 
 N_HRI_LANDMARKS = 70
@@ -169,16 +171,9 @@ def camera_from_info(msg: Any):
 
 
 # -- outputs --------------------------------------------------------------------------------------
-def _transform(header: Any, parent: str, child: str, frame: rep155.FrameTransform):
-    msg = TransformStamped()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = header.stamp.sec, header.stamp.nanosec
-    msg.header.frame_id = parent
-    msg.child_frame_id = child
-    t = msg.transform.translation
-    t.x, t.y, t.z = (float(v) for v in frame.translation_m)
-    r = msg.transform.rotation
-    r.x, r.y, r.z, r.w = (float(v) for v in frame.quat_xyzw)
-    return msg
+def _transform(header: Any, parent: str, child: str, frame: rep155.FrameTransform) -> Transform:
+    stamped = CdrHeader(CdrTime(header.stamp.sec, header.stamp.nanosec), parent)
+    return Transform(stamped, child, frame.translation_m, frame.quat_xyzw)
 
 
 #: ``gaze_<id>`` in ``face_<id>`` is the same for every face and message.
@@ -192,7 +187,7 @@ def rep155_frames(
     header: Any,
     face_id: str,
     prefix: str = "",
-) -> tuple[TransformStamped, TransformStamped]:
+) -> tuple[Transform, Transform]:
     """``<prefix>face_<id>`` in ``header.frame_id`` and ``<prefix>gaze_<id>`` in
     ``<prefix>face_<id>`` (module docstring), stamped with ``header.stamp``.
 
@@ -202,8 +197,7 @@ def rep155_frames(
     >>> face, gaze = rep155_frames(np.eye(3), np.zeros(3), np.zeros(3), Header(), "7")
     >>> face.child_frame_id, gaze.header.frame_id, gaze.child_frame_id
     ('face_7', 'face_7', 'gaze_7')
-    >>> [round(v, 3) for v in (face.transform.rotation.x, face.transform.rotation.y,
-    ...                        face.transform.rotation.z, face.transform.rotation.w)]
+    >>> [round(float(v), 3) for v in face.quat_xyzw]
     [0.5, 0.5, -0.5, 0.5]
     """
     face_frame = prefix + rep155.face_frame_id(face_id)
@@ -220,42 +214,30 @@ def rep155_pose(
     covariance: np.ndarray,
     sellion_m: np.ndarray,
     header: Any,
-) -> PoseWithCovarianceStamped:
+) -> bytes:
     """The ``face_<id>`` pose in ``header.frame_id`` with its 6 × 6 covariance (module
-    docstring)."""
+    docstring), as the CDR of a PoseWithCovarianceStamped."""
     face = rep155.face_frame(rotation, translation_m, sellion_m)
-    msg = PoseWithCovarianceStamped()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = header.stamp.sec, header.stamp.nanosec
-    msg.header.frame_id = header.frame_id
-    p = msg.pose.pose.position
-    p.x, p.y, p.z = (float(v) for v in face.translation_m)
-    o = msg.pose.pose.orientation
-    o.x, o.y, o.z, o.w = (float(v) for v in face.quat_xyzw)
     sigma = rep155.face_pose_covariance(covariance, rotation, sellion_m)
-    msg.pose.covariance = np.ascontiguousarray(sigma, dtype=float).reshape(36)
-    return msg
+    return pose_with_covariance_cdr(header, face.translation_m, face.quat_xyzw, sigma)
 
 
-def facial_landmarks(points_m: np.ndarray, camera, size: tuple[int, int], header: Any):
-    """hri_msgs/FacialLandmarks of 70 camera-frame points (m) seen through ``camera`` in an image
-    of ``size`` = (width, height) px (module docstring)."""
-    from hri_msgs.msg import FacialLandmarks, NormalizedPointOfInterest2D
-
+def facial_landmarks(points_m: np.ndarray, camera, size: tuple[int, int], header: Any) -> bytes:
+    """The CDR of the hri_msgs/FacialLandmarks of 70 camera-frame points (m) seen through
+    ``camera`` in an image of ``size`` = (width, height) px (module docstring): header, 70 ×
+    (x, y, c) float32 (unseen: 0, 0, 0), height, width."""
     width, height = size
     points_m = np.asarray(points_m, dtype=float)
     z = points_m[:, 2]
     in_front = np.isfinite(points_m).all(axis=1) & (z > 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         px = points_m[:, :2] / z[:, None] * camera.focal_length + camera.principal_point
-    xy = np.clip(px / [width, height], 0.0, 1.0)
-    msg = FacialLandmarks()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = header.stamp.sec, header.stamp.nanosec
-    msg.header.frame_id = header.frame_id
-    msg.width, msg.height = int(width), int(height)
-    msg.landmarks = [
-        NormalizedPointOfInterest2D(x=float(x), y=float(y), c=1.0)
-        if seen
-        else NormalizedPointOfInterest2D()
-        for (x, y), seen in zip(xy, in_front)
-    ]
-    return msg
+    xyc = np.zeros((points_m.shape[0], 3), dtype="<f4")
+    xyc[in_front, :2] = np.clip(px / [width, height], 0.0, 1.0)[in_front]
+    xyc[in_front, 2] = 1.0
+    writer = CdrWriter()
+    writer.header(header.stamp.sec, header.stamp.nanosec, header.frame_id)
+    writer.float32s(xyc.reshape(-1))
+    writer.uint32(int(height))
+    writer.uint32(int(width))
+    return writer.bytes()

@@ -1,5 +1,6 @@
 """The landmark product: parameters → :class:`LandmarkSettings` → tracker; one measurement cloud →
-:class:`LandmarkStep` → estimate CDR bytes + counters.
+:class:`LandmarkStep` (a :class:`~face_filter.pipeline.step.Step`) → the estimate's CDR bytes +
+counters.
 
 The landmark filter nodes (``ekf_node``, ``ukf_node``, ``filter_node``), ``face-filter replay`` and
 the tests all build their tracker with :func:`make_landmark_tracker` from the settings
@@ -21,7 +22,7 @@ FLOAT32); header (stamp and frame) copied from the measurement.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Set
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,7 +34,7 @@ from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
 from face_filter.core.models import MODEL_NAMES, FilterConfig
 from face_filter.core.one_euro import OneEuroConfig, OneEuroLandmarks
 from face_filter.core.robust import RobustFilter, RobustOptions, sigmas_to_probability
-from face_filter.core.tracker import LandmarkTracker, TrackOutcome
+from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.pointcloud import cloud_stamp_ns
 from face_filter.io.pointcloud_cdr import float32_cloud_cdr
 from face_filter.pipeline.common import (
@@ -54,10 +55,13 @@ from face_filter.pipeline.common import (
 from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS, LaggedAnswers
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 from face_filter.pipeline.profiles import profile_param
+from face_filter.pipeline.step import Output, StepResult
 
 VARIANCE_FIELDS = ("var_x", "var_y", "var_z")
 ESTIMATE_FIELDS = ("x", "y", "z", *VARIANCE_FIELDS)
 INPUT_TOPIC = "landmarks/measured"
+OUTPUT_TOPIC = "landmarks/filtered"
+CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 _DEFAULTS = FilterConfig()
 _ROBUST = RobustOptions()
 _ONE_EURO = OneEuroConfig()
@@ -519,31 +523,29 @@ def estimate_cdr_of(positions: np.ndarray, variances: np.ndarray, header: Any) -
     )
 
 
-@dataclass(frozen=True)
-class LandmarkOutput:
-    """What one measurement produced: the tracker's outcome, the estimate's CDR (None: the
-    message was dropped as stale, nothing to publish) and, with ``frame_check`` warn, the text of
-    a frame mismatch ("" if none)."""
-
-    outcome: TrackOutcome
-    estimate: bytes | None
-    frame_mismatch: str = ""
+def _stamp_ns(header: Any) -> int:
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
 def track_points(
     tracker: LandmarkTracker, z_m: np.ndarray, msg: Any, frame_mismatch: str = "", lagged=None
-) -> LandmarkOutput:
-    """``tracker.process`` the decoded ``z_m`` of ``msg`` at its stamp, and encode the answer
-    (``lagged``, a ``pipeline.image_depth.LaggedAnswers``: the fixed-lag answer to the
-    measurement L frames back, with its header, or nothing yet)."""
-    outcome = tracker.process(z_m, cloud_stamp_ns(msg))
+) -> StepResult:
+    """``tracker.process`` the decoded ``z_m`` of ``msg`` at its stamp, and encode the answer as
+    the one output on :data:`OUTPUT_TOPIC` (``lagged``, a ``pipeline.image_depth.LaggedAnswers``:
+    the fixed-lag answer to the measurement L frames back, with its header, or nothing yet; no
+    output either for a message dropped as stale)."""
+    stamp_ns = cloud_stamp_ns(msg)
+    outcome = tracker.process(z_m, stamp_ns)
     if not outcome.has_estimate:
-        return LandmarkOutput(outcome, None, frame_mismatch)
+        return StepResult(outcome, frame_mismatch=frame_mismatch)
     if lagged is None:
-        return LandmarkOutput(outcome, estimate_cdr(tracker.filter, msg.header), frame_mismatch)
+        estimate = estimate_cdr(tracker.filter, msg.header)
+        return StepResult(outcome, (Output(OUTPUT_TOPIC, estimate, stamp_ns),), frame_mismatch)
     answer = lagged.answer(tracker.filter, outcome.status, msg.header)
-    estimate = None if answer is None else estimate_cdr_of(*answer)
-    return LandmarkOutput(outcome, estimate, frame_mismatch)
+    if answer is None:
+        return StepResult(outcome, frame_mismatch=frame_mismatch)
+    output = Output(OUTPUT_TOPIC, estimate_cdr_of(*answer), _stamp_ns(answer[2]))
+    return StepResult(outcome, (output,), frame_mismatch)
 
 
 def track_cloud(
@@ -551,7 +553,7 @@ def track_cloud(
     msg: Any,
     n_landmarks: int,
     max_abs_coordinate_m: float = DEFAULT_MAX_ABS_COORDINATE_M,
-) -> LandmarkOutput:
+) -> StepResult:
     """One measurement cloud through a bare ``tracker`` (no settings, no frame rule): the
     decoding and encoding of :meth:`LandmarkStep.process`. MalformedCloudError before the tracker
     is touched."""
@@ -559,7 +561,8 @@ def track_cloud(
 
 
 class LandmarkStep:
-    """One face's landmark filter: measurement cloud in, estimate bytes out.
+    """One face's landmark filter (a :class:`~face_filter.pipeline.step.Step`): measurement cloud
+    in, the estimate's CDR on ``landmarks/filtered`` out.
 
     ``process(msg)`` takes a parsed cloud (``io.pointcloud_cdr.CdrPointCloud2``, or any object
     with a PointCloud2's fields), decodes it under the input contract
@@ -584,7 +587,16 @@ class LandmarkStep:
         """A step with a new tracker of ``settings``."""
         return cls(make_landmark_tracker(settings), settings)
 
-    def process(self, msg: Any) -> LandmarkOutput:
+    def outputs(self) -> dict[str, str]:
+        """The one output: the estimate cloud."""
+        return {OUTPUT_TOPIC: CLOUD_TYPE}
+
+    def landmark_tracker(self) -> LandmarkTracker:
+        return self.tracker
+
+    def process(self, msg: Any, wanted: Set[str] | None = None) -> StepResult:
+        """One measurement (the class docstring); ``wanted`` is accepted for the interface and
+        ignored: the one output is what the step exists for."""
         s = self.settings
         z_m = decode_points(msg, s.n_landmarks, s.input.max_abs_coordinate_m)
         frame_mismatch = self.frame_rule.check(msg.header.frame_id)

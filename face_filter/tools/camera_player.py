@@ -195,8 +195,12 @@ class CameraPlayer(Node):
 def reference_poses(clouds: Sequence[bytes], k: Sequence[float], values: dict) -> dict[int, Posed]:
     """The face frame's /tf transform per stamp when head_pose_node's step poses the chain's
     measured_2d clouds with the intrinsics ``k`` (fx, fy, cx, cy) given explicitly."""
+    from rclpy.serialization import deserialize_message
+    from tf2_msgs.msg import TFMessage
+
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
     from face_filter.pipeline.head_pose import (
+        TF_TOPIC,
         HeadPoseStep,
         head_pose_settings,
         load_camera,
@@ -212,10 +216,10 @@ def reference_poses(clouds: Sequence[bytes], k: Sequence[float], values: dict) -
     )
     poses = {}
     for data in clouds:
-        output = step.process(parse_pointcloud2(data))
-        if output.frames is None:
+        frames = step.process(parse_pointcloud2(data), {TF_TOPIC}).payload(TF_TOPIC)
+        if frames is None:
             continue
-        t = output.frames[0]
+        t = deserialize_message(frames, TFMessage).transforms[0]
         stamp = t.header.stamp.sec * NS_PER_S + t.header.stamp.nanosec
         tr, q = t.transform.translation, t.transform.rotation
         poses[stamp] = Posed(0, np.array([tr.x, tr.y, tr.z]), np.array([q.x, q.y, q.z, q.w]))

@@ -2,8 +2,11 @@
 
 Each measurement message goes through the step the node runs for it
 (:class:`face_filter.pipeline.landmarks.LandmarkStep`, or for ``head_pose_node``
-:class:`face_filter.pipeline.head_pose.HeadPoseStep`, which also writes ``/head_pose`` and
-``/head_pose/transform``), with settings built by the same table and builder
+:class:`face_filter.pipeline.head_pose.HeadPoseStep`), driven through the one step interface
+(:class:`face_filter.pipeline.step.Step`): each output written is the step's bytes on the bag
+topic of its output topic (``landmarks/filtered`` on ``--output-topic``, a head pose's
+``head_pose`` and ``head_pose/transform`` on ``/head_pose`` and ``/head_pose/transform``), with
+settings built by the same table and builder
 (:func:`~face_filter.pipeline.landmarks.landmark_settings`,
 :func:`~face_filter.pipeline.head_pose.head_pose_settings`), so the estimates are what
 ``ekf_node``/``ukf_node``/``filter_node``/``head_pose_node`` would publish for the same input,
@@ -24,8 +27,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-from rclpy.serialization import serialize_message
 
 from face_filter.core.pose_models import POSE_MODEL_NAMES
 from face_filter.core.tracker import TrackerCounts
@@ -58,15 +59,15 @@ from face_filter.pipeline.landmarks import (
 from face_filter.pipeline.parameters import SettingsError, undeclared
 from face_filter.pipeline.params_files import file_has_entry_for, read_params_files
 from face_filter.pipeline.profiles import ProfileChoice, apply_profile, choose_profile
+from face_filter.pipeline.step import Step
 from face_filter.tools.bag_analysis import CLOUD_TYPE, absolute_topic
 
 DEFAULT_FILTERED_TOPIC = "/landmarks/filtered"
 PRESET_EXECUTABLES = ("ekf", "ukf")  # ekf_node, ukf_node
 HEAD_POSE_NODE = "head_pose_node"
-POSE_TOPICS = {
-    "pose": ("/head_pose", "geometry_msgs/msg/PoseWithCovarianceStamped"),
-    "transform": ("/head_pose/transform", "geometry_msgs/msg/TransformStamped"),
-}
+#: The bag topic of each step output replay writes (the landmarks' is ``--output-topic``).
+BAG_TOPICS = {"head_pose": "/head_pose", "head_pose/transform": "/head_pose/transform"}
+LANDMARKS_OUTPUT = "landmarks/filtered"
 
 
 def default_node_name(filter_kind: str) -> str:
@@ -133,7 +134,7 @@ class ReplaySettings:
     def parameters(self) -> Mapping[str, Any]:
         return self.settings.parameters
 
-    def make_step(self, camera=None):
+    def make_step(self, camera=None) -> Step:
         """The step the node builds for its one face (a pose model's face model and camera are
         read from their files now, ValueError naming the file); ``camera`` (rigid_head_2d: the
         bag's CameraInfo intrinsics) replaces the parameters' camera."""
@@ -251,7 +252,7 @@ def replay_bag(
 ) -> ReplayResult:
     """Filter ``measured_topic`` of ``bag`` (default ``/landmarks/measured``,
     ``/landmarks/measured_2d`` for ``rigid_head_2d``) into a new rosbag2 folder ``out`` (module
-    docstring); the pose models also write :data:`POSE_TOPICS`. ``out`` appears whole or not at
+    docstring); the pose models also write :data:`BAG_TOPICS`. ``out`` appears whole or not at
     all (``outputs.new_folder``). ``progress(read, total)`` is called at the start, every 256
     messages and at the end. ``rigid_head_2d`` takes the intrinsics of the bag's first
     CameraInfo unless the parameters give a camera; ``warn`` says when the bag has none."""
@@ -259,10 +260,10 @@ def replay_bag(
         raise FileExistsError(f"{out} exists; replay writes a new rosbag2 folder")
     topics = bag_topic_info(bag)
     measured = absolute_topic(measured_topic or settings.default_measured_topic)
-    filtered = absolute_topic(filtered_topic)
-    outputs = {"landmarks": (filtered, CLOUD_TYPE)} | (POSE_TOPICS if settings.pose_model else {})
-    _check_topics(topics, measured, [name for name, _ in outputs.values()])
+    _check_topics(topics, measured, [])
     step = settings.make_step(_bag_camera(bag, topics, settings, warn))
+    outputs = _bag_outputs(step, absolute_topic(filtered_topic))
+    _check_topics(topics, measured, [name for name, _ in outputs.values()])
     result = ReplayResult(0, 0, 0, 0, step.tracker.counts)
     total = sum(info.message_count for info in topics.values())
     if progress:
@@ -285,13 +286,12 @@ def replay_bag(
                     reliability=settings.qos_reliability, depth=settings.qos_depth
                 ),
             )
-        filter_one = _pose_filter_one if settings.pose_model else _filter_one
         for read, message in enumerate(iter_bag_messages(bag), start=1):
             writer.write(message.topic, message.data, message.log_time_ns)
             result.copied += 1
             if message.topic == measured:
-                for key, cdr in filter_one(step, message.data, result):
-                    writer.write(outputs[key][0], cdr, message.log_time_ns)
+                for output in _step_one(step, message.data, result, outputs.keys()):
+                    writer.write(outputs[output.topic][0], output.payload, message.log_time_ns)
             if progress and read % 256 == 0:
                 progress(read, total)
     if progress:
@@ -354,40 +354,29 @@ def _check_topics(topics: dict, measured: str, outputs: Sequence[str]) -> None:
             )
 
 
-def _filter_one(step: LandmarkStep, cdr: bytes, result: ReplayResult) -> list[tuple[str, bytes]]:
-    """[("landmarks", CDR of the estimate)] answering one measurement, or [] (stale, or
-    rejected)."""
-    result.measurements += 1
-    try:
-        output = step.process(parse_pointcloud2(cdr))
-    except MalformedCloudError as err:
-        _rejected(result, err)
-        return []
-    if output.estimate is None:
-        return []
-    result.estimates += 1
-    return [("landmarks", output.estimate)]
+def _bag_outputs(step: Step, filtered: str) -> dict[str, tuple[str, str]]:
+    """``{step output topic: (bag topic, type)}`` of what replay writes: the landmarks on
+    ``filtered``, the outputs of :data:`BAG_TOPICS` the step has (the node's other outputs, /tf
+    and FacialLandmarks, are not replayed)."""
+    produced = step.outputs()
+    outputs = {LANDMARKS_OUTPUT: (filtered, produced[LANDMARKS_OUTPUT])}
+    for topic, bag_topic in BAG_TOPICS.items():
+        if topic in produced:
+            outputs[topic] = (bag_topic, produced[topic])
+    return outputs
 
 
-def _pose_filter_one(
-    step: HeadPoseStep, cdr: bytes, result: ReplayResult
-) -> list[tuple[str, bytes]]:
-    """The landmarks, head_pose and transform answering one measurement (what the node
-    publishes)."""
+def _step_one(step: Step, cdr: bytes, result: ReplayResult, wanted) -> tuple:
+    """The step's outputs answering one measurement (what the node publishes), () when it was
+    stale or rejected."""
     result.measurements += 1
     try:
-        answer = step.process(parse_pointcloud2(cdr))
+        answer = step.process(parse_pointcloud2(cdr), frozenset(wanted))
     except MalformedCloudError as err:
         _rejected(result, err)
-        return []
-    messages = [("landmarks", answer.landmarks)] if answer.landmarks is not None else []
-    messages += [
-        (key, serialize_message(msg))
-        for key, msg in (("pose", answer.pose), ("transform", answer.transform))
-        if msg is not None
-    ]
-    result.estimates += bool(messages)
-    return messages
+        return ()
+    result.estimates += bool(answer.outputs)
+    return answer.outputs
 
 
 def _rejected(result: ReplayResult, err: Exception) -> None:

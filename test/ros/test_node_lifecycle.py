@@ -193,7 +193,7 @@ def test_head_pose_node_walks_the_state_machine(ros_context):
         managed.executor,
         lambda: (
             pub.get_subscription_count() >= 1
-            and managed.node.single.outputs.pose.get_subscription_count() >= 1
+            and managed.node.single.outputs["head_pose"].get_subscription_count() >= 1
         ),
         what="matching",
     )
@@ -215,7 +215,7 @@ def test_head_pose_node_walks_the_state_machine(ros_context):
         managed.executor,
         lambda: (
             pub.get_subscription_count() >= 1
-            and managed.node.single.outputs.pose.get_subscription_count() >= 1
+            and managed.node.single.outputs["head_pose"].get_subscription_count() >= 1
         ),
         what="matching again",
     )

@@ -176,38 +176,31 @@ def test_malformed_2d_messages_rejected_and_state_kept(ros_context, sequence):
     )
 
 
-def test_tf_broadcast_when_tf2_ros_imports(ros_context, monkeypatch):
-    sent = []
+def test_tf_frames_go_out_on_tf_with_the_broadcasters_qos(ros_context):
+    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+    from tf2_msgs.msg import TFMessage
 
-    class FakeBroadcaster:
-        def __init__(self, node):
-            self.node = node
-
-        def sendTransform(self, transform):  # noqa: N802 (tf2_ros's name)
-            sent.append(transform)
-
-    monkeypatch.setattr(node_faces, "TransformBroadcaster", FakeBroadcaster)
     h = Sender(ros_context, model="rigid_head_3d", face_id="abc")
+    qos = h.node.tf.qos_profile  # tf2_ros.TransformBroadcaster's: reliable, keep last 100
+    assert h.node.tf.topic_name == "/tf" and qos.depth == 100
+    assert qos.reliability == ReliabilityPolicy.RELIABLE
+    assert qos.durability == DurabilityPolicy.VOLATILE
+    sent = []
+    h.client.create_subscription(TFMessage, "/tf", sent.append, node_faces.TF_QOS)
+    spin_until(h.executor, lambda: h.node.tf.get_subscription_count() >= 1, what="/tf matched")
     for stamp_ns, z in measured_frames(3):
         h.pub.publish(landmarks_to_cloud(z, stamp_ns, "camera_optical_frame"))
-    spin_until(h.executor, lambda: len(h.poses) >= 3, what="3 head poses")
+    spin_until(h.executor, lambda: len(h.poses) >= 3 and len(sent) >= 3, what="3 poses on /tf")
     # The REP-155 pair per pose: face_<id> in the camera frame, gaze_<id> in face_<id>.
-    assert [[t.child_frame_id for t in pair] for pair in sent] == [["face_abc", "gaze_abc"]] * 3
-    face, gaze = sent[-1]
+    assert [[t.child_frame_id for t in m.transforms] for m in sent] == [
+        ["face_abc", "gaze_abc"]
+    ] * 3
+    face, gaze = sent[-1].transforms
     assert (face.header.frame_id, gaze.header.frame_id) == ("camera_optical_frame", "face_abc")
     assert face.header.stamp == h.poses[-1].header.stamp
 
 
-def test_without_tf2_ros_or_broadcast_tf_false_no_broadcaster(ros_context, monkeypatch):
-    import importlib.util
-
-    assert importlib.util.find_spec("tf2_ros") is None  # this venv: the guard's other branch
-    assert node_faces.TransformBroadcaster is None
-    # tf2_msgs (built into the venv) stands in: TFMessage on /tf with tf2_ros's QoS.
-    assert isinstance(Sender(ros_context, model="rigid_head_3d").node.tf, node_faces.TfPublisher)
-    monkeypatch.setattr(
-        node_faces, "TransformBroadcaster", lambda node: pytest.fail("must not be built")
-    )
+def test_broadcast_tf_false_no_tf_publisher(ros_context):
     node = HeadPoseNode(
         "head_pose_node_no_tf",
         context=ros_context,
@@ -216,7 +209,8 @@ def test_without_tf2_ros_or_broadcast_tf_false_no_broadcaster(ros_context, monke
             Parameter("broadcast_tf", value=False),
         ],
     )
-    assert node.tf is None
+    assert node.tf is None and "/tf" not in node.node_outputs
+    assert "/tf" not in dict(node.get_publisher_names_and_types_by_node(node.get_name(), "/"))
 
 
 @pytest.mark.parametrize(

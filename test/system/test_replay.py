@@ -273,15 +273,15 @@ def test_cli_errors_are_one_line(tmp_path, input_bag, params_file, capsys):
 def test_a_replay_that_fails_midway_leaves_no_out_folder(tmp_path, input_bag, monkeypatch):
     import face_filter.tools.replay as replay
 
-    real_filter_one, calls = replay._filter_one, []
+    real_step_one, calls = replay._step_one, []
 
     def fail_on_the_fifth(*args):
         calls.append(1)
         if len(calls) == 5:
             raise OSError(28, "No space left on device")
-        return real_filter_one(*args)
+        return real_step_one(*args)
 
-    monkeypatch.setattr(replay, "_filter_one", fail_on_the_fifth)
+    monkeypatch.setattr(replay, "_step_one", fail_on_the_fifth)
     out = tmp_path / "runs" / "out"
     with pytest.raises(OSError, match="No space left"):
         replay_bag(input_bag, out, replay_settings("ukf", {}, "ukf_node"))

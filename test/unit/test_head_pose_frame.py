@@ -1,18 +1,20 @@
 """pipeline.head_pose.process_frame: a camera frame's faces in one batched step give, message
-for message, the bytes and messages of each face's own step (online == offline), and the outputs
+for message, the bytes of each face's own step (online == offline), and the outputs
 a node does not want are not built while the state stays the same."""
 
 import numpy as np
 import pytest
-from std_msgs.msg import Header
 
 from face_filter.core import pose_compiled
 from face_filter.data.face_model import synthetic_face_model
 from face_filter.io.pointcloud import landmarks_to_cloud
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.pipeline.head_pose import (
+    LANDMARKS_TOPIC,
+    POSE_TOPIC,
+    TF_TOPIC,
+    TRANSFORM_TOPIC,
     HeadPoseStep,
-    Wanted,
     head_pose_settings,
     process_frame,
 )
@@ -20,6 +22,7 @@ from face_filter.pipeline.head_pose import (
 pytestmark = pytest.mark.skipif(not pose_compiled.available(), reason="numba does not import")
 
 MODEL_M = synthetic_face_model(1) / 1000.0
+NO_TF = frozenset({LANDMARKS_TOPIC, POSE_TOPIC, TRANSFORM_TOPIC})  # a face's own outputs
 FACES, FRAMES = 4, 12
 
 
@@ -58,15 +61,8 @@ def steps(kind: str) -> list[HeadPoseStep]:
 
 
 def encoded(output) -> tuple:
-    """What a node publishes of an output: landmarks CDR bytes and the messages (compared by
-    value: rclpy's serializer leaves padding bytes unset)."""
-    return (
-        output.outcome.status if output.outcome else None,
-        output.landmarks,
-        output.pose,
-        output.transform,
-        output.frames,
-    )
+    """What a node publishes of a result: its outputs' topics and bytes, and the outcome."""
+    return (output.outcome.status if output.outcome else None, output.outputs)
 
 
 @pytest.mark.parametrize("kind", ["ekf", "ukf"])
@@ -80,9 +76,9 @@ def test_a_batched_frame_equals_each_face_stepped_alone(kind, monkeypatch):
     alone, together = steps(kind), steps(kind)
     for row in frames():
         present = [(f, msg) for f, msg in enumerate(row) if msg is not None]
-        expected = [encoded(alone[f].process(msg)) for f, msg in present]
+        expected = [encoded(alone[f].process(msg, NO_TF)) for f, msg in present]
         items = [(together[f], together[f].measure(msg)) for f, msg in present]
-        assert [encoded(o) for o in process_frame(items)] == expected
+        assert [encoded(o) for o in process_frame(items, [NO_TF] * len(items))] == expected
     # frames 1-2: faces 0, 2, 3 together; from 4 on all that share a Δt (face 2 after its gap
     # steps alone at frame 7)
     assert calls[:2] == [3, 3] and max(calls) == FACES and 3 in calls[5:]
@@ -91,21 +87,39 @@ def test_a_batched_frame_equals_each_face_stepped_alone(kind, monkeypatch):
         assert a.tracker.counts == b.tracker.counts
 
 
+def test_the_frames_rep155_frames_are_one_tf_output_after_every_face():
+    from rclpy.serialization import deserialize_message
+    from tf2_msgs.msg import TFMessage
+
+    alone, together = steps("ekf"), steps("ekf")
+    for row in frames()[:4]:
+        present = [(f, msg) for f, msg in enumerate(row) if msg is not None]
+        own = [alone[f].process(msg).payload(TF_TOPIC) for f, msg in present]
+        items = [(together[f], together[f].measure(msg)) for f, msg in present]
+        results = process_frame(items)
+    assert [r.payload(TF_TOPIC) is None for r in results] == [True] * (len(results) - 1) + [False]
+    assert results[-1].outputs[-1].topic == TF_TOPIC
+    sent = deserialize_message(results[-1].payload(TF_TOPIC), TFMessage).transforms
+    each = [t for cdr in own for t in deserialize_message(cdr, TFMessage).transforms]
+    assert [t.child_frame_id for t in sent] == [
+        f"{k}_{f}" for f in range(4) for k in ("face", "gaze")
+    ]
+    assert sent == each  # what each face's own step sends, in one message
+
+
 def test_outputs_not_wanted_are_not_built_and_the_state_is_the_same():
     full, lean = steps("ekf"), steps("ekf")
-    nothing = Wanted(False, False, False, False, False)
+    nothing = frozenset()
     for row in frames():
         present = [(f, msg) for f, msg in enumerate(row) if msg is not None]
         for f, msg in present:
             full[f].process(msg)
         items = [(lean[f], lean[f].measure(msg)) for f, msg in present]
         for output in process_frame(items, [nothing] * len(items)):
-            assert output.landmarks is output.pose is output.transform is output.frames is None
-            assert output.outcome is not None
+            assert output.outputs == () and output.outcome is not None
     for a, b in zip(full, lean):
         np.testing.assert_array_equal(a.tracker.filter.P, b.tracker.filter.P)
-    only_pose = Wanted(landmarks=False, pose=True, transform=False, frames=False)
     later = cloud(MODEL_M + [0.0, 0.0, 0.6], 1_000_000_000 + FRAMES * 33_333_333)
-    output = full[0].process(later, only_pose)
-    assert output.pose is not None and output.landmarks is None and output.transform is None
-    assert output.has_pose and isinstance(output.pose.header, Header)
+    output = full[0].process(later, {POSE_TOPIC})
+    assert [o.topic for o in output.outputs] == [POSE_TOPIC] and output.has_pose
+    assert output.outputs[0].stamp_ns == 1_000_000_000 + FRAMES * 33_333_333

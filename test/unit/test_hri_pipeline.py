@@ -80,7 +80,11 @@ def test_filtered_landmarks_clamp_off_image_and_mark_behind_the_camera_unseen():
     points[1] = [10.0, -10.0, 1.0]  # far off the image's right and top
     points[2] = [0.0, 0.0, -1.0]  # behind the camera
     header = Header(frame_id="cam")
-    msg = facial_landmarks(points, CAMERA, (1280, 720), header)
+    from hri_msgs.msg import FacialLandmarks
+    from rclpy.serialization import deserialize_message
+
+    cdr = facial_landmarks(points, CAMERA, (1280, 720), header)
+    msg = deserialize_message(cdr, FacialLandmarks)
     p = msg.landmarks
     assert (p[0].x, p[0].y, p[0].c) == (0.5, 0.5, 1.0)
     assert (p[1].x, p[1].y, p[1].c) == (1.0, 0.0, 1.0)
@@ -95,7 +99,11 @@ def test_rep155_pose_moves_the_origin_and_the_covariance_to_the_sellion():
     s = np.array([0.0, -0.015, -0.09])
     A = rng.normal(size=(6, 6))
     cov = A @ A.T * 1e-4
-    msg = rep155_pose(R, T, cov, s, Header(frame_id="cam"))
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import deserialize_message
+
+    cdr = rep155_pose(R, T, cov, s, Header(frame_id="cam"))
+    msg = deserialize_message(cdr, PoseWithCovarianceStamped)
     p = msg.pose.pose.position
     np.testing.assert_allclose([p.x, p.y, p.z], R @ s + T, atol=1e-15)
     J = np.eye(6)

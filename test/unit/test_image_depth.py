@@ -128,7 +128,7 @@ def test_the_stated_variances_match_the_innovations_even_for_correlated_noise():
 def test_fixed_lag_answers_keep_the_stamp_of_the_measurement_they_answer():
     from face_filter.io.pointcloud import landmarks_to_cloud
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
-    from face_filter.pipeline.landmarks import LandmarkStep
+    from face_filter.pipeline.landmarks import OUTPUT_TOPIC, LandmarkStep
 
     truth, measured = face_sequence()
     values = {"coordinates": "image_depth", "fixed_lag_frames": 2}
@@ -140,15 +140,18 @@ def test_fixed_lag_answers_keep_the_stamp_of_the_measurement_they_answer():
         msg = landmarks_to_cloud(z, stamp_ns, "camera_optical_frame")
         stamps.append(stamp_ns)
         out, now = step.process(msg), causal.process(msg)
-        if out.estimate is None:
+        if out.payload(OUTPUT_TOPIC) is None:
             assert k < 2  # the first two measurements wait for their two later frames
             continue
-        cloud = parse_pointcloud2(out.estimate)
+        cloud = parse_pointcloud2(out.payload(OUTPUT_TOPIC))
         answered.append(cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec)
+        assert out.outputs[0].stamp_ns == answered[-1]  # the Output says the stamp it carries
         if k >= 60:
             est = np.frombuffer(cloud.data, "<f4").reshape(-1, 6)[:, :3]
             errors["lag"].append(np.mean((est - truth[k - 2]) ** 2))
-            est = np.frombuffer(parse_pointcloud2(now.estimate).data, "<f4").reshape(-1, 6)
+            est = np.frombuffer(parse_pointcloud2(now.payload(OUTPUT_TOPIC)).data, "<f4").reshape(
+                -1, 6
+            )
             errors["causal"].append(np.mean((est[:, :3] - truth[k]) ** 2))
     assert answered == stamps[:-2]  # published 2 frames later, with the answered stamp
     assert np.mean(errors["lag"]) < np.mean(errors["causal"])  # the future frames help

@@ -1,5 +1,5 @@
-"""pipeline.head_pose: pose → PoseWithCovarianceStamped / TransformStamped layout, settings, and
-the step head_pose_node and replay share."""
+"""pipeline.head_pose: pose → PoseWithCovarianceStamped / TransformStamped layout (CDR read back by
+rclpy), settings, and the step head_pose_node and replay share."""
 
 import numpy as np
 import pytest
@@ -14,6 +14,8 @@ from face_filter.core.tracker import LandmarkTracker
 from face_filter.data.face_model import synthetic_face_model
 from face_filter.io.pointcloud import landmarks_to_cloud
 from face_filter.pipeline.head_pose import (
+    LANDMARKS_TOPIC,
+    POSE_TOPIC,
     HeadPoseStep,
     head_pose_settings,
     pose_transform,
@@ -45,7 +47,12 @@ def test_pose_message_is_xyzw_and_the_6x6_block_row_major(initialised):
     filt, q = initialised
     header = Header(frame_id="cam")
     header.stamp.sec = 5
-    msg = pose_with_covariance(filt, header)
+    from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
+    from rclpy.serialization import deserialize_message
+
+    from face_filter.io.pose_cdr import transform_stamped_cdr
+
+    msg = deserialize_message(pose_with_covariance(filt, header), PoseWithCovarianceStamped)
     assert (msg.header.frame_id, msg.header.stamp.sec) == ("cam", 5)
     o = msg.pose.pose.orientation
     np.testing.assert_allclose(
@@ -64,7 +71,8 @@ def test_pose_message_is_xyzw_and_the_6x6_block_row_major(initialised):
     T, q_back, cov_back = pose_from_message(msg)
     np.testing.assert_array_equal(q_back, filt.quat)
     np.testing.assert_array_equal(cov_back, cov)
-    transform = pose_transform(filt, header, "face_9")
+    cdr = transform_stamped_cdr(pose_transform(filt, header, "face_9"))
+    transform = deserialize_message(cdr, TransformStamped)
     assert transform.child_frame_id == "face_9" and transform.header.frame_id == "cam"
     r = transform.transform.rotation
     assert [r.x, r.y, r.z, r.w] == [o.x, o.y, o.z, o.w]
@@ -75,7 +83,7 @@ def test_numerical_failure_resets_the_tracker_and_answers_nothing(initialised, m
     filt, _ = initialised
     tracker = LandmarkTracker(filt)
     cloud = landmarks_to_cloud(filt.positions, 10, "cam")
-    assert filter_pose_measurement(tracker, cloud, "rigid_head_3d", 54, "face_0").pose is not None
+    assert filter_pose_measurement(tracker, cloud, "rigid_head_3d", 54, "face_0").has_pose
 
     def broken(z):
         raise np.linalg.LinAlgError("Matrix is not positive definite")
@@ -86,7 +94,7 @@ def test_numerical_failure_resets_the_tracker_and_answers_nothing(initialised, m
     )
     assert (
         answer.outcome is None
-        and answer.pose is None
+        and answer.outputs == ()
         and "positive definite" in answer.numerical_failure
     )
     assert tracker.last_stamp_ns is None and not filt.initialized  # the next message initialises
@@ -170,7 +178,7 @@ def test_a_diverged_state_resets_instead_of_raising_on_encode(initialised, monke
     assert (
         filter_pose_measurement(
             tracker, landmarks_to_cloud(filt.positions, 10, "cam"), "rigid_head_3d", 54, "face_0"
-        ).pose
+        ).payload(POSE_TOPIC)
         is not None
     )
 
@@ -185,9 +193,7 @@ def test_a_diverged_state_resets_instead_of_raising_on_encode(initialised, monke
         tracker, landmarks_to_cloud(np.zeros((54, 3)), 20, "cam"), "rigid_head_3d", 54, "face_0"
     )
     assert (
-        answer.outcome is None
-        and answer.landmarks is None
-        and "diverged" in answer.numerical_failure
+        answer.outcome is None and answer.outputs == () and "diverged" in answer.numerical_failure
     )
     assert not filt.initialized
 
@@ -245,7 +251,7 @@ def test_hostile_values_never_raise_anything_but_malformed(model, kind):
             answer = step.process(parse_pointcloud2(cdr))
         except MalformedCloudError:
             continue
-        answered += answer.landmarks is not None
+        answered += answer.payload(LANDMARKS_TOPIC) is not None
         failures += bool(answer.numerical_failure)
     assert answered > 2 * HOSTILE_MESSAGES // 3
     print(f"{model} {kind}: {answered} answered, {failures} numerical resets")

@@ -11,6 +11,7 @@ from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import DROPPED_STALE, INITIALIZED, UPDATED, LandmarkTracker
 from face_filter.io.pointcloud import MalformedCloudError, cloud_to_points, landmarks_to_cloud
 from face_filter.pipeline.landmarks import (
+    OUTPUT_TOPIC,
     LandmarkStep,
     estimate_cdr,
     landmark_settings,
@@ -98,7 +99,10 @@ def test_a_coordinate_beyond_the_bound_is_malformed_and_leaves_the_state():
         step.process(landmarks_to_cloud(z, 2 * 10**9, "cam"))
     np.testing.assert_array_equal(step.tracker.filter.x, before)
     unbounded = LandmarkStep.build(landmark_settings({"max_abs_coordinate_m": 0.0}))
-    assert unbounded.process(landmarks_to_cloud(z, 2 * 10**9, "cam")).estimate is not None
+    assert (
+        unbounded.process(landmarks_to_cloud(z, 2 * 10**9, "cam")).payload(OUTPUT_TOPIC)
+        is not None
+    )
 
 
 @pytest.mark.parametrize("rule, rejected", [("warn", False), ("reject", True), ("ignore", False)])
@@ -111,7 +115,7 @@ def test_a_measurement_in_another_frame_is_warned_or_rejected(rule, rejected):
             step.process(other)
         return
     output = step.process(other)
-    assert output.estimate is not None
+    assert output.payload(OUTPUT_TOPIC) is not None
     assert bool(output.frame_mismatch) == (rule == "warn")
 
 
@@ -156,7 +160,7 @@ def test_the_cdr_path_gives_the_typed_path_s_estimates_and_errors():
 
     def filter_measurement_cdr(tracker, cdr, n):
         output = track_cloud(tracker, parse_pointcloud2(cdr), n)
-        return output.outcome, output.estimate
+        return output.outcome, output.payload(OUTPUT_TOPIC)
 
     typed, raw = _tracker(), _tracker()
     for k, stamp_ns in enumerate(
