@@ -16,6 +16,10 @@ The camera is named by its image topic; its CameraInfo is the sibling ``camera_i
   (start it yourself, remapped onto the same camera; it publishes ``/humans/faces/tracked`` and
   its own ``face_<id>``, so face_filter's frames are ``filtered_face_<id>``).
 
+Both nodes are managed nodes started with ``autostart`` false as launch_ros ``LifecycleNode``s,
+configured by the launch as they start and activated once inactive
+(``face_filter.launch_actions.managed``; docs/DESIGN.md › Lifecycle), as in face_filter.launch.py.
+
 head_pose_node reads the real-face values of ``config/real_faces.yaml`` (its ``head_pose_node``
 section: ``PROFILES['real_faces']['head_pose']``).
 """
@@ -25,8 +29,8 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
 
+from face_filter.launch_actions import managed
 from launch import LaunchDescription
 
 PACKAGE = "face_filter"
@@ -65,27 +69,27 @@ def camera_info_topic(image_topic: str) -> str:
     return f"{head}{slash}camera_info"
 
 
-def _nodes(context) -> list[Node]:
+def _nodes(context) -> list:
     image_topic = LaunchConfiguration("image_topic").perform(context)
     face_source = LaunchConfiguration("face_source").perform(context)
     params_file = LaunchConfiguration("params_file")
     pose = {"model": "rigid_head_2d", "camera.info_topic": camera_info_topic(image_topic)}
     if face_source == "hri_face_detect":
         pose.update({"hri.input": True, "hri.frame_prefix": "filtered_", "hri.rep155_pose": True})
-        return [_head_pose(params_file, pose)]
+        return _head_pose(params_file, pose)
     pose["face_id_source"] = "namespace"
-    detector = Node(
+    detector = managed(
         package=PACKAGE,
         executable="landmark_detector_node",
         name="landmark_detector_node",
         output="screen",
         parameters=[{"source": "topic", "image_topic": image_topic}],
     )
-    return [detector, _head_pose(params_file, pose)]
+    return [*detector, *_head_pose(params_file, pose)]
 
 
-def _head_pose(params_file, values: dict) -> Node:
-    return Node(
+def _head_pose(params_file, values: dict) -> list:
+    return managed(
         package=PACKAGE,
         executable="head_pose_node",
         name="head_pose_node",

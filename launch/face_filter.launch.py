@@ -22,8 +22,8 @@ to a ``/**`` one, so a dict (``/**``) could not override the file's node section
 
 Every node is a managed node (docs/DESIGN.md › Lifecycle) started with ``autostart`` false as a
 launch_ros ``LifecycleNode``: the launch configures each one as it starts and activates it once it
-is inactive (:func:`_managed`), so a node whose parameters are refused stays unconfigured, says
-why in one line, and can be configured again from ``ros2 lifecycle set``.
+is inactive (``face_filter.launch_actions.managed``), so a node whose parameters are refused stays
+unconfigured, says why in one line, and can be configured again from ``ros2 lifecycle set``.
 """
 
 import os
@@ -31,14 +31,10 @@ import tempfile
 
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
-from launch.events import matches_action
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import LifecycleNode
-from launch_ros.event_handlers import OnStateTransition
-from launch_ros.events.lifecycle import ChangeState
-from lifecycle_msgs.msg import Transition
 
+from face_filter.launch_actions import managed as _managed
 from launch import LaunchDescription
 
 PACKAGE = "face_filter"
@@ -88,30 +84,6 @@ def _node_params_file(entries: dict[str, dict]) -> str:
             {name: {"ros__parameters": values} for name, values in entries.items()}, handle
         )
     return handle.name
-
-
-def _managed(**node) -> list:
-    """A ``LifecycleNode`` with ``autostart`` false, the event that configures it at launch, and
-    the handler that activates it when that configure has made it inactive."""
-    parameters = [*node.pop("parameters"), {"autostart": False}]
-    action = LifecycleNode(namespace="", parameters=parameters, **node)
-
-    def change(transition: int) -> EmitEvent:
-        return EmitEvent(
-            event=ChangeState(
-                lifecycle_node_matcher=matches_action(action), transition_id=transition
-            )
-        )
-
-    activate = RegisterEventHandler(
-        OnStateTransition(
-            target_lifecycle_node=action,
-            start_state="configuring",
-            goal_state="inactive",
-            entities=[change(Transition.TRANSITION_ACTIVATE)],
-        )
-    )
-    return [action, activate, change(Transition.TRANSITION_CONFIGURE)]
 
 
 def _nodes(context) -> list:

@@ -1,11 +1,12 @@
 """launch/camera_to_tf.launch.py with stand-ins for launch and launch_ros (not installable in the
-venv): the nodes and parameters of each face source, the camera_info beside the image topic, and
-one publisher of /humans/faces/tracked per variant (the detector, or hri_face_detect)."""
+venv): the nodes and parameters of each face source, each a managed node the launch configures
+and activates, the camera_info beside the image topic, and one publisher of /humans/faces/tracked
+per variant (the detector, or hri_face_detect)."""
 
 from __future__ import annotations
 
 import pytest
-from launch_stubs import load_launch_file
+from launch_stubs import load_launch_file, managed_nodes
 
 
 @pytest.fixture
@@ -22,12 +23,17 @@ def test_the_detector_variant_reads_the_camera_beside_its_images(launch_module):
     defaults = {a.args[0]: a.kwargs.get("default_value") for a in description.args[0][:-1]}
     assert defaults["image_topic"] == "/camera/image_raw"
     assert defaults["params_file"] == "/share/face_filter/config/real_faces.yaml"
-    nodes = launch_module._nodes(
-        _context(image_topic="/head/color/image_raw", face_source="landmark_detector")
+    nodes = managed_nodes(
+        launch_module._nodes(
+            _context(image_topic="/head/color/image_raw", face_source="landmark_detector")
+        )
     )
     detector, pose = (n.kwargs for n in nodes)
     assert detector["executable"] == "landmark_detector_node"
-    assert detector["parameters"] == [{"source": "topic", "image_topic": "/head/color/image_raw"}]
+    assert detector["parameters"] == [
+        {"source": "topic", "image_topic": "/head/color/image_raw"},
+        {"autostart": False},
+    ]
     assert pose["executable"] == "head_pose_node"
     values = pose["parameters"][1]
     assert values == {
@@ -39,7 +45,7 @@ def test_the_detector_variant_reads_the_camera_beside_its_images(launch_module):
 
 
 def test_the_hri_variant_follows_hri_face_detect(launch_module):
-    nodes = launch_module._nodes(_context(face_source="hri_face_detect"))
+    nodes = managed_nodes(launch_module._nodes(_context(face_source="hri_face_detect")))
     assert [n.kwargs["executable"] for n in nodes] == ["head_pose_node"]
     values = nodes[0].kwargs["parameters"][1]
     assert values["hri.input"] is True and values["hri.frame_prefix"] == "filtered_"
