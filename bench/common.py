@@ -547,11 +547,12 @@ DEEP_HISTORY = 1000
 
 def filter_measurement(tracker: Any, msg: Any, n_landmarks: int) -> tuple[Any, Any]:
     """``(outcome, estimate PointCloud2 or None)`` of one rclpy measurement message through a
-    bare tracker, as the filter node's step computes it (``pipeline.landmarks.track_cloud``)."""
+    bare tracker, as the filter node's step computes it
+    (``pipeline.landmark_step.track_cloud``)."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import PointCloud2
 
-    from face_filter.pipeline.landmarks import OUTPUT_TOPIC, track_cloud
+    from face_filter.pipeline.landmark_step import OUTPUT_TOPIC, track_cloud
 
     result = track_cloud(tracker, msg, n_landmarks)
     cdr = result.payload(OUTPUT_TOPIC)

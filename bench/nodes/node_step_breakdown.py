@@ -54,7 +54,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
     from face_filter.nodes.base import DiagnosticWindow
     from face_filter.pipeline.common import DEFAULT_MAX_ABS_COORDINATE_M, decode_points
-    from face_filter.pipeline.landmarks import estimate_cdr
+    from face_filter.pipeline.landmark_step import estimate_cdr
 
     frames = landmark_frames()
     tracker = LandmarkTracker(

@@ -6,7 +6,7 @@ turn a step's numbers into what a node publishes and what replay writes to a bag
 
 - landmarks, N = 54, 70, 478 (x, y, z + var_x, var_y, var_z): ``message`` builds the rclpy
   PointCloud2 (``io.pointcloud.landmarks_to_cloud``) and publishes it (rclpy converts and the rmw
-  serializes); ``bytes`` writes the CDR (``pipeline.landmarks.estimate_cdr_of``) and publishes
+  serializes); ``bytes`` writes the CDR (``pipeline.landmark_step.estimate_cdr_of``) and publishes
   it serialized. Replay's cost adds ``serialize_message`` to ``message`` and nothing to ``bytes``.
 - head pose: PoseWithCovarianceStamped + TransformStamped + a TFMessage of the two REP-155 frames,
   as rclpy messages (the builders ``pipeline.head_pose`` had before it wrote bytes) or as CDR
@@ -73,7 +73,7 @@ def _variants(node, rng: np.random.Generator) -> dict[str, Any]:
         tf_message_cdr,
         transform_stamped_cdr,
     )
-    from face_filter.pipeline.landmarks import estimate_cdr_of
+    from face_filter.pipeline.landmark_step import estimate_cdr_of
 
     keep = []
 

@@ -5,7 +5,7 @@
 a start-up error). The parameters are the rows of
 :func:`face_filter.pipeline.landmarks.landmark_params`; they become
 :class:`~face_filter.pipeline.landmarks.LandmarkSettings` once, and each face's messages go
-through a :class:`~face_filter.pipeline.landmarks.LandmarkStep`, which ``face-filter replay``
+through a :class:`~face_filter.pipeline.landmark_step.LandmarkStep`, which ``face-filter replay``
 also runs, so a replayed bag gives the bytes this node publishes. The node subscribes and
 publishes serialized bytes (no rclpy message conversion) and takes the messages already queued
 behind each callback (:func:`~face_filter.nodes.common.create_draining_subscription`). All filter
@@ -41,12 +41,8 @@ from face_filter.core.pose_models import POSE_MODEL_NAMES
 from face_filter.core.robust import RobustFilter
 from face_filter.nodes.base import TrackingNode
 from face_filter.nodes.common import StartupError, run_node
-from face_filter.pipeline.landmarks import (
-    INPUT_TOPIC,
-    LandmarkStep,
-    landmark_params,
-    landmark_settings,
-)
+from face_filter.pipeline.landmark_step import LandmarkStep
+from face_filter.pipeline.landmarks import INPUT_TOPIC, landmark_params, landmark_settings
 
 
 class FilterNode(TrackingNode):

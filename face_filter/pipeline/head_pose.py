@@ -14,7 +14,7 @@ Outputs (all with the measurement's header, stamp and frame, i.e. the camera fra
 
 - ``landmarks/filtered``: the landmarks reconstructed from the pose, R m_i + T (m), with the
   variances ``var_x, var_y, var_z`` = diag(J_i P J_iᵀ), J_i = [I, −[R m_i]×] on (δT, δθ) (m²), in
-  the landmark filters' layout (``pipeline.landmarks.estimate_cdr``). NaN while the face is not
+  the landmark filters' layout (``pipeline.landmark_step.estimate_cdr``). NaN while the face is not
   initialised (too few landmarks seen so far).
 - ``head_pose`` geometry_msgs/PoseWithCovarianceStamped: position T (m), orientation q as
   (x, y, z, w); covariance row-major 6×6 on (x, y, z, rotX, rotY, rotZ) = (δT, δθ) of the filter.
@@ -77,7 +77,7 @@ from face_filter.pipeline.hri import (
     rep155_frames,
     rep155_pose,
 )
-from face_filter.pipeline.landmarks import CLOUD_TYPE, OUTPUT_TOPIC, estimate_cdr_of
+from face_filter.pipeline.landmark_step import CLOUD_TYPE, OUTPUT_TOPIC, estimate_cdr_of
 from face_filter.pipeline.step import Output, StepResult, is_wanted
 
 LANDMARKS_TOPIC = OUTPUT_TOPIC

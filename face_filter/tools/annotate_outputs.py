@@ -13,7 +13,7 @@ UPNA's (``core.geometry.rotation_to_upna_angles``, R = Rz(roll)·Ry(yaw)·Rx(pit
 the pose covariance; every smoothed landmark in metres and its pinhole projection in pixels).
 The bag holds every message of the input bag unchanged, plus per face
 ``<ns>/<id>/landmarks/smoothed`` (PointCloud2 x, y, z, var_x, var_y, var_z: the estimate layout
-of the landmark filter nodes, ``pipeline.landmarks.estimate_cdr_of``) and
+of the landmark filter nodes, ``pipeline.landmark_step.estimate_cdr_of``) and
 ``<ns>/<id>/head_pose/smoothed`` (geometry_msgs/PoseWithCovarianceStamped, the covariance on
 (δT, δθ) as head_pose_node publishes it) at the frames with a label, stamped like the input.
 """

@@ -1,7 +1,7 @@
 """``face-filter replay``: a filter node run offline over a recorded bag.
 
 Each measurement message goes through the step the node runs for it
-(:class:`face_filter.pipeline.landmarks.LandmarkStep`, or for ``head_pose_node``
+(:class:`face_filter.pipeline.landmark_step.LandmarkStep`, or for ``head_pose_node``
 :class:`face_filter.pipeline.head_pose.HeadPoseStep`), driven through the one step interface
 (:class:`face_filter.pipeline.step.Step`): each output written is the step's bytes on the bag
 topic of its output topic (``landmarks/filtered`` on ``--output-topic``, a head pose's
@@ -49,10 +49,10 @@ from face_filter.pipeline.head_pose import (
     load_camera,
     load_face_model,
 )
+from face_filter.pipeline.landmark_step import LandmarkStep
 from face_filter.pipeline.landmarks import (
     INPUT_TOPIC,
     LandmarkSettings,
-    LandmarkStep,
     landmark_params,
     landmark_settings,
 )

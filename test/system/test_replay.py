@@ -1,9 +1,9 @@
-"""`face-filter replay`: parameter files read as rcl reads them, estimates equal to a direct
-tracker run and, byte for byte, to what a live ukf_node publishes for the same bag."""
+"""`face-filter replay` as a tool: parameter files read as rcl reads them, estimates equal to a
+direct tracker run, the input copied whole, one-line errors, -p, CameraInfo, the summary. Replay
+against the live nodes: test_replay_live.py."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -11,18 +11,30 @@ import pytest
 import rclpy
 from mcap.writer import Writer as McapWriter
 from rclpy.context import Context
-from rclpy.duration import Duration
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message, serialize_message
-from ros_env import spin_until, wait_until_matched_by
+from replay_bags import (
+    CLOUD,
+    FIELDS,
+    FILTER_NODE_PARAMS,
+    FILTERED,
+    FRAME_NS,
+    MEASURED,
+    OTHER,
+    PARAMS,
+    T0_NS,
+    N,
+    input_messages,
+    measurement_stamps_ns,
+    replayed_estimates,
+    write_input_bag,
+    write_params_file,
+)
 from sensor_msgs.msg import PointCloud2
-from std_msgs.msg import Float64MultiArray
 
 from face_filter.cli import main
 from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
-from face_filter.core.one_euro import OneEuroConfig
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.bag import (
     MessageSchema,
@@ -32,82 +44,20 @@ from face_filter.io.bag import (
     iter_bag_messages,
     ros2msg_definition,
 )
-from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points, landmarks_to_cloud
-from face_filter.nodes.common import landmark_qos
+from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points
 from face_filter.tools.replay import read_params_file, replay_bag, replay_settings
 
-N = 54
-T0_NS = 1_700_000_000_000_000_000
-FRAME_NS = 33_333_333
-CLOUD, ARRAY = "sensor_msgs/msg/PointCloud2", "std_msgs/msg/Float64MultiArray"
-MEASURED, FILTERED, OTHER = "/landmarks/measured", "/landmarks/filtered", "/evaluation/mse"
-FIELDS = ("x", "y", "z", "var_x", "var_y", "var_z")
 REPO_CONFIG = Path(__file__).resolve().parents[2] / "config" / "face_filter.yaml"
-PARAMS = """\
-/**:
-  ros__parameters:
-    measurement_noise_std: 0.002
-    ukf:
-      alpha: 0.5
-      kappa: 1.0
-    use_sim_time: false
-publisher_node:
-  ros__parameters:
-    fps: 30.0
-ukf_node:
-  ros__parameters:
-    ukf.beta: 3.0
-    process_noise_std: 0.001
-"""
-
-
-def _measurement_stamps_ns() -> list[int]:
-    """30 frames, then a repeated stamp (dropped as stale), then a jump back of 2 s (a reset)."""
-    stamps = [T0_NS + k * FRAME_NS for k in range(30)]
-    return stamps + [stamps[-1], stamps[-1] - 2_000_000_000, stamps[-1] - 2_000_000_000 + FRAME_NS]
-
-
-def _input_messages() -> list[tuple[str, str, int, bytes]]:
-    """Measurements (one landmark occluded in each; message 5 malformed) and an unrelated topic."""
-    rng = np.random.default_rng(11)
-    base = rng.normal(0.0, 0.05, (N, 3)) + [0.0, 0.0, 0.6]
-    messages = []
-    for k, stamp_ns in enumerate(_measurement_stamps_ns()):
-        z = base + 0.001 * k + rng.normal(0.0, 0.002, (N, 3))
-        z[k % N] = np.nan
-        cloud = landmarks_to_cloud(z[:-1] if k == 5 else z, stamp_ns, "camera_optical_frame")
-        log_ns = T0_NS + k * FRAME_NS + 500_000
-        messages.append((MEASURED, CLOUD, log_ns, serialize_message(cloud)))
-        messages.append(
-            (OTHER, ARRAY, log_ns + 1, serialize_message(Float64MultiArray(data=[k / 3])))
-        )
-    return messages
 
 
 @pytest.fixture
 def input_bag(tmp_path) -> Path:
-    with Rosbag2Writer(tmp_path / "input") as writer:
-        writer.add_topic(MEASURED, CLOUD)
-        writer.add_topic(OTHER, ARRAY)
-        for topic, _, log_ns, data in _input_messages():
-            writer.write(topic, data, log_ns)
-    return tmp_path / "input"
+    return write_input_bag(tmp_path / "input")
 
 
 @pytest.fixture
 def params_file(tmp_path) -> Path:
-    path = tmp_path / "params.yaml"
-    path.write_text(PARAMS)
-    return path
-
-
-def _replayed(bag: Path, out: Path, params_file: Path | None = None) -> list[PointCloud2]:
-    values = read_params_file(params_file, "ukf_node") if params_file else {}
-    replay_bag(bag, out, replay_settings("ukf", values, "ukf_node"))
-    return [deserialize_message(m.data, PointCloud2) for m in iter_bag_messages(out, [FILTERED])]
-
-
-# -- parameter files ------------------------------------------------------------------------------
+    return write_params_file(tmp_path / "params.yaml")
 
 
 def test_params_file_resolution_matches_rcl(tmp_path, ros_env):
@@ -203,13 +153,13 @@ def test_bad_parameters_are_errors_naming_them(values, message):
 
 
 def test_replay_copies_the_input_and_equals_a_direct_tracker_run(tmp_path, input_bag, params_file):
-    estimates = _replayed(input_bag, tmp_path / "out", params_file)
+    estimates = replayed_estimates(input_bag, tmp_path / "out", params_file)
     settings = replay_settings("ukf", read_params_file(params_file, "ukf_node"), "ukf_node")
     tracker = LandmarkTracker(make_filter("ukf", settings.config, N))
     expected = []
     measurements = [
         deserialize_message(data, PointCloud2)
-        for topic, _, _, data in _input_messages()
+        for topic, _, _, data in input_messages()
         if topic == MEASURED
     ]
     for msg in measurements:
@@ -225,7 +175,7 @@ def test_replay_copies_the_input_and_equals_a_direct_tracker_run(tmp_path, input
                 )
             )
     assert (
-        len(estimates) == len(expected) == len(_measurement_stamps_ns()) - 2
+        len(estimates) == len(expected) == len(measurement_stamps_ns()) - 2
     )  # malformed and stale
     for estimate, (header, values) in zip(estimates, expected):
         assert estimate.header == header
@@ -296,119 +246,6 @@ def test_a_relative_measured_topic_is_the_absolute_one(tmp_path, input_bag):
     assert topics == bag_topics(tmp_path / "absolute") and topics[FILTERED][1] > 0
 
 
-def test_replay_equals_the_live_ukf_node_byte_for_byte(
-    tmp_path, input_bag, params_file, ros_env, launch
-):
-    """The bag's measurement bytes published to a ukf_node subprocess started with the same
-    parameter file: every estimate it publishes equals replay's, header, layout and data bytes."""
-    replayed = _replayed(input_bag, tmp_path / "out", params_file)
-    live = _live_estimates(launch, ros_env, "ukf_node", params_file, input_bag, len(replayed))
-    assert len(live) == len(replayed)
-    _assert_same_estimates(live, replayed)
-
-
-def _live_estimates(
-    launch, ros_env, executable: str, params_file: Path, input_bag: Path, count: int
-) -> list:
-    """The estimates a live node, started with ``params_file``, publishes for the bag's
-    measurements."""
-    node = launch(executable, "--ros-args", "--params-file", str(params_file))
-    context = Context()
-    rclpy.init(context=context, domain_id=int(ros_env["ROS_DOMAIN_ID"]))
-    try:
-        live = _play_through_node(
-            context, executable, [m.data for m in iter_bag_messages(input_bag, [MEASURED])], count
-        )
-    finally:
-        context.try_shutdown()
-    assert node.proc.poll() is None, node.stderr()
-    return live
-
-
-def _assert_same_estimates(live: list, replayed: list) -> None:
-    """Header, layout and data bytes equal, message by message."""
-    for got, want in zip(live, replayed):
-        assert (got.header, got.fields, got.point_step, got.width, got.is_dense) == (
-            want.header,
-            want.fields,
-            want.point_step,
-            want.width,
-            want.is_dense,
-        )
-        assert bytes(got.data) == bytes(want.data)
-
-
-FILTER_NODE_PARAMS = {
-    "hybrid": """\
-/**:
-  ros__parameters:
-    measurement_noise_std: 0.002
-filter_node:
-  ros__parameters:
-    filter_type: hybrid
-    measurement_noise_std: 0.001     # overconfident for the 2 mm noise: the band and the gate act
-    model: constant_velocity
-    acceleration_noise_std: 0.25
-    gating:
-      probability: 0.9999
-      reacquire_frames: 2
-    robust: {huber_k: 1.5}
-    hybrid:
-      switch_to_ekf_nis: 1.5
-      switch_to_ukf_nis: 1.1
-""",
-    "one_euro": """\
-filter_node:
-  ros__parameters:
-    filter_type: one_euro
-    one_euro:
-      min_cutoff: 0.5
-      beta: 60.0
-      d_cutoff: 1.0
-      scale_by_face_size: true
-""",
-}
-
-
-@pytest.mark.parametrize("filter_type", list(FILTER_NODE_PARAMS))
-def test_replay_equals_the_live_filter_node_byte_for_byte(
-    tmp_path, input_bag, filter_type, ros_env, launch
-):
-    """filter_node with filter_type hybrid (gated, Huber, a band) or one_euro (tuned): replay's
-    estimates are its bytes, including the NaN variances of One Euro."""
-    path = tmp_path / "params.yaml"
-    path.write_text(FILTER_NODE_PARAMS[filter_type])
-    settings = replay_settings(filter_type, read_params_file(path, "filter_node"), "filter_node")
-    tracker = settings.make_step().tracker
-    for msg in (
-        deserialize_message(data, PointCloud2)
-        for topic, _, _, data in _input_messages()
-        if topic == MEASURED
-    ):
-        if msg.width == N:
-            tracker.process(cloud_to_points(msg), cloud_stamp_ns(msg))
-    if (
-        filter_type == "hybrid"
-    ):  # the options act: gated landmark-updates, restarts, EKF/UKF switches
-        assert (
-            tracker.filter.gated_total,
-            tracker.filter.restarted_total,
-            tracker.filter.inner.switches,
-        ) == (96, 3, 2)
-    else:
-        assert tracker.filter.config == OneEuroConfig(0.5, 60.0, 1.0, True)
-    replay_bag(input_bag, tmp_path / "out", settings)
-    replayed = [
-        deserialize_message(m.data, PointCloud2)
-        for m in iter_bag_messages(tmp_path / "out", [FILTERED])
-    ]
-    live = _live_estimates(launch, ros_env, "filter_node", path, input_bag, len(replayed))
-    assert len(live) == len(replayed) == len(_measurement_stamps_ns()) - 2
-    _assert_same_estimates(live, replayed)
-    variances = cloud_to_points(replayed[-1], FIELDS)[:, 3:]
-    assert np.isnan(variances).all() == (filter_type == "one_euro")
-
-
 def test_replay_cli_takes_the_new_filter_types(tmp_path, input_bag, capsys):
     path = tmp_path / "params.yaml"
     path.write_text(FILTER_NODE_PARAMS["one_euro"])
@@ -446,38 +283,11 @@ def test_replay_cli_takes_the_new_filter_types(tmp_path, input_bag, capsys):
     assert "filter_type" in error and "'one_euro'" in error  # the file says one_euro
 
 
-def _play_through_node(
-    context: Context, node_name: str, measurements: list[bytes], expected: int
-) -> list[PointCloud2]:
-    """Publish raw CDR measurements (reliable, depth 100) and collect the estimates of
-    ``node_name``."""
-    client = Node("replay_test_player", context=context)
-    qos = landmark_qos("reliable", 100)
-    publisher = client.create_publisher(PointCloud2, "landmarks/measured", qos)
-    received: list[PointCloud2] = []
-    client.create_subscription(PointCloud2, "landmarks/filtered", received.append, qos)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(client)
-    spin_until(
-        executor, lambda: publisher.get_subscription_count() >= 1, timeout_s=30.0, what=node_name
-    )
-    wait_until_matched_by(executor, client, node_name)
-    for data in measurements:
-        publisher.publish(data)
-    assert publisher.wait_for_all_acked(Duration(seconds=20)), "measurements not acknowledged"
-    spin_until(
-        executor, lambda: len(received) >= expected, timeout_s=30.0, what=f"{expected} estimates"
-    )
-    executor.shutdown()
-    client.destroy_node()
-    return received
-
-
 def test_replay_copies_topics_of_types_not_installed_here(tmp_path):
     """A recorded type this machine has no .msg for keeps its schema, hash and bytes."""
     source = tmp_path / "custom.mcap"
     measurements = [
-        (data, log_ns) for topic, _, log_ns, data in _input_messages()[:6] if topic == MEASURED
+        (data, log_ns) for topic, _, log_ns, data in input_messages()[:6] if topic == MEASURED
     ]
     with source.open("wb") as stream:
         writer = McapWriter(stream)
@@ -499,35 +309,6 @@ def test_replay_copies_topics_of_types_not_installed_here(tmp_path):
     assert [m for m in iter_bag_messages(tmp_path / "out") if m.topic != FILTERED] == list(
         iter_bag_messages(source)
     )
-
-
-def test_node_and_replay_warn_alike_on_a_misspelt_node_key_and_an_undeclared_name(
-    tmp_path, launch
-):
-    """Both ignore what the node does not declare and say so in one line each."""
-    typo = tmp_path / "typo.yaml"
-    typo.write_text("ukf_nod:\n  ros__parameters:\n    dt: 0.5\n")
-    extra = tmp_path / "extra.yaml"
-    extra.write_text("ukf_node:\n  ros__parameters:\n    ukf.alfa: 0.1\n")
-    node = launch(
-        "ukf_node", "--ros-args", "--params-file", str(typo), "--params-file", str(extra)
-    )
-    deadline = time.monotonic() + 30.0
-    while "ukf filter on" not in node.stderr() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    node_warnings = [line for line in node.stderr().splitlines() if "WARN" in line]
-    replay_warnings: list[str] = []
-    values = read_params_file(typo, "ukf_node", replay_warnings.append)
-    values |= read_params_file(extra, "ukf_node", replay_warnings.append)
-    replay_settings("ukf", values, "ukf_node", replay_warnings.append)
-    assert len(node_warnings) == len(replay_warnings) == 2, (node_warnings, replay_warnings)
-    assert "ignored parameter(s) ukf.alfa" in node_warnings[0] + node_warnings[1]
-    assert f"{typo} has no entry for /ukf_node" in node_warnings[0] + node_warnings[1]
-    assert "ignored parameter(s) ukf.alfa" in replay_warnings[1]
-    assert f"{typo} has no entry for /ukf_node" in replay_warnings[0]
-
-
-# -- replay as a tool: no file needed, -p, CameraInfo, the summary ------------------------------
 
 
 def _estimates(out: Path) -> np.ndarray:

@@ -128,7 +128,7 @@ def test_the_stated_variances_match_the_innovations_even_for_correlated_noise():
 def test_fixed_lag_answers_keep_the_stamp_of_the_measurement_they_answer():
     from face_filter.io.pointcloud import landmarks_to_cloud
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
-    from face_filter.pipeline.landmarks import OUTPUT_TOPIC, LandmarkStep
+    from face_filter.pipeline.landmark_step import OUTPUT_TOPIC, LandmarkStep
 
     truth, measured = face_sequence()
     values = {"coordinates": "image_depth", "fixed_lag_frames": 2}

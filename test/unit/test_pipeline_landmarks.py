@@ -10,13 +10,8 @@ from face_filter.core.filters import make_filter
 from face_filter.core.models import FilterConfig
 from face_filter.core.tracker import DROPPED_STALE, INITIALIZED, UPDATED, LandmarkTracker
 from face_filter.io.pointcloud import MalformedCloudError, cloud_to_points, landmarks_to_cloud
-from face_filter.pipeline.landmarks import (
-    OUTPUT_TOPIC,
-    LandmarkStep,
-    estimate_cdr,
-    landmark_settings,
-    make_landmark_tracker,
-)
+from face_filter.pipeline.landmark_step import OUTPUT_TOPIC, LandmarkStep, estimate_cdr
+from face_filter.pipeline.landmarks import landmark_settings, make_landmark_tracker
 from face_filter.pipeline.parameters import SettingsError
 
 N = 54
@@ -156,7 +151,7 @@ def test_the_cdr_path_gives_the_typed_path_s_estimates_and_errors():
     from rclpy.serialization import deserialize_message, serialize_message
 
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
-    from face_filter.pipeline.landmarks import track_cloud
+    from face_filter.pipeline.landmark_step import track_cloud
 
     def filter_measurement_cdr(tracker, cdr, n):
         output = track_cloud(tracker, parse_pointcloud2(cdr), n)

@@ -19,7 +19,7 @@ from face_filter.data.face_model import synthetic_face_model
 from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, landmarks_to_cloud
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.pipeline.head_pose import HeadPoseStep, head_pose_settings
-from face_filter.pipeline.landmarks import track_cloud
+from face_filter.pipeline.landmark_step import track_cloud
 
 N = 54
 T0_S = 1_700_000_000
