@@ -37,8 +37,8 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from face_filter.core.pose_models import POSE_MODEL_NAMES
-from face_filter.core.robust import RobustFilter
+from face_filter.core.pose.models import POSE_MODEL_NAMES
+from face_filter.core.robust.robust_filter import RobustFilter
 from face_filter.nodes.base import TrackingNode
 from face_filter.nodes.common import StartupError, run_node
 from face_filter.pipeline.landmark_step import LandmarkStep

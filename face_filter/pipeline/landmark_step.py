@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from face_filter.core.filters import LandmarkFilter
-from face_filter.core.hybrid import HybridFilter
-from face_filter.core.image_depth import ImageDepthFilter
-from face_filter.core.one_euro import OneEuroLandmarks
-from face_filter.core.robust import RobustFilter
+from face_filter.core.filters.hybrid import HybridFilter
+from face_filter.core.filters.image_depth import ImageDepthFilter
+from face_filter.core.filters.one_euro import OneEuroLandmarks
+from face_filter.core.robust.robust_filter import RobustFilter
 from face_filter.core.tracker import LandmarkTracker
 from face_filter.io.pointcloud import cloud_stamp_ns
 from face_filter.io.pointcloud_cdr import float32_cloud_cdr

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from face_filter.core.pose_models import POSE_MODEL_NAMES
+from face_filter.core.pose.models import POSE_MODEL_NAMES
 from face_filter.core.tracker import TrackerCounts
 from face_filter.io.bag import (
     BagError,

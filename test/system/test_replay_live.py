@@ -30,7 +30,7 @@ from replay_bags import (
 from ros_env import spin_until, wait_until_matched_by
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.one_euro import OneEuroConfig
+from face_filter.core.filters.one_euro import OneEuroConfig
 from face_filter.io.bag import (
     iter_bag_messages,
 )

@@ -5,7 +5,7 @@ a node does not want are not built while the state stays the same."""
 import numpy as np
 import pytest
 
-from face_filter.core import pose_compiled
+from face_filter.core.pose import compiled as pose_compiled
 from face_filter.data.face_model import synthetic_face_model
 from face_filter.io.pointcloud import landmarks_to_cloud
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
