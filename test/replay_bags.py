@@ -1,12 +1,14 @@
 """What the replay tests share: the input bag (measurements with an occluded landmark, a malformed
 message, a stale stamp and a jump back; an unrelated topic), the ukf_node parameter file, and
-replay's estimates of them."""
+replay's estimates of them; the fixtures ``input_bag`` and ``params_file`` (a test module takes
+them by name: ``input_bag = replay_bags.input_bag``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import PointCloud2
 from std_msgs.msg import Float64MultiArray
@@ -75,6 +77,18 @@ def write_input_bag(folder: Path) -> Path:
 def write_params_file(path: Path) -> Path:
     path.write_text(PARAMS)
     return path
+
+
+@pytest.fixture
+def input_bag(tmp_path) -> Path:
+    """The input bag of the module docstring in the test's folder."""
+    return write_input_bag(tmp_path / "input")
+
+
+@pytest.fixture
+def params_file(tmp_path) -> Path:
+    """The ukf_node parameter file (:data:`PARAMS`) in the test's folder."""
+    return write_params_file(tmp_path / "params.yaml")
 
 
 def replayed_estimates(bag: Path, out: Path, params_file: Path | None = None) -> list[PointCloud2]:

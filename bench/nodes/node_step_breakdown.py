@@ -36,7 +36,8 @@ GAP_S = 1.0 / 30.0
 T0_NS = 1_700_000_000_000_000_000
 
 
-def _busy_wait(seconds: float) -> None:
+def busy_wait(seconds: float) -> None:
+    """Spin for ``seconds``: the CPU stays awake while the caches go cold."""
     end = time.perf_counter() + seconds
     while time.perf_counter() < end:
         pass
@@ -75,7 +76,7 @@ def breakdown(kind: str, hot: int, cold: int) -> dict[str, dict[str, float]]:
     for k in range(warm + hot + cold):
         regime = "hot" if k < warm + hot else "cold"
         if regime == "cold":
-            _busy_wait(GAP_S)
+            busy_wait(GAP_S)
         data = frames[k % len(frames)]
         set_stamp(data, T0_NS + k * 33_333_333)
         raw = bytes(data)
@@ -170,13 +171,14 @@ def run(quick: bool = False, hot: int | None = None, cold: int | None = None) ->
     return result
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(description: str = __doc__, what: str = "messages") -> argparse.ArgumentParser:
+    """--quick, --hot, --cold (the in-process per-message benches share it)."""
     parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        description=description, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--hot", type=int, help="back-to-back messages (default 2000)")
-    parser.add_argument("--cold", type=int, help="messages after a 1/30 s gap (default 300)")
+    parser.add_argument("--hot", type=int, help=f"back-to-back {what} (default 2000)")
+    parser.add_argument("--cold", type=int, help=f"{what} after a 1/30 s gap (default 300)")
     return parser
 
 

@@ -20,7 +20,6 @@ writes to a reader as in a node with a listener.
 
 from __future__ import annotations
 
-import argparse
 import time
 from types import SimpleNamespace
 from typing import Any
@@ -28,15 +27,9 @@ from typing import Any
 import numpy as np
 
 from bench.common import bench_session, log, machine, main_for, ros_context
+from bench.nodes import node_step_breakdown
 
-GAP_S = 1.0 / 30.0
 SIZES = (54, 70, 478)
-
-
-def _busy_wait(seconds: float) -> None:
-    end = time.perf_counter() + seconds
-    while time.perf_counter() < end:
-        pass
 
 
 def _header(stamp_ns: int):
@@ -163,7 +156,7 @@ def measure(variants: dict[str, Any], rounds: int, cold: bool, to_bag: bool) -> 
         shift = k % len(names)
         for name in names[shift:] + names[:shift]:
             if cold:
-                _busy_wait(GAP_S)
+                node_step_breakdown.busy_wait(node_step_breakdown.GAP_S)
             start = time.perf_counter()
             variants[name](1_700_000_000_000_000_000 + k * 33_333_333, to_bag)
             samples[name].append(time.perf_counter() - start)
@@ -173,8 +166,8 @@ def measure(variants: dict[str, Any], rounds: int, cold: bool, to_bag: bool) -> 
 def run(quick: bool = False, hot: int | None = None, cold: int | None = None) -> dict[str, Any]:
     from rclpy.node import Node
 
-    hot = hot or (300 if quick else 3000)
-    cold = cold or (30 if quick else 150)
+    hot = hot or (300 if quick else 2000)
+    cold = cold or (30 if quick else 300)
     result: dict[str, Any] = {
         "benchmark": "product_output",
         "quick": quick,
@@ -182,7 +175,7 @@ def run(quick: bool = False, hot: int | None = None, cold: int | None = None) ->
         "unit": "us, median per message",
         "hot_rounds": hot,
         "cold_rounds": cold,
-        "cold_gap_s": GAP_S,
+        "cold_gap_s": node_step_breakdown.GAP_S,
     }
     with bench_session() as session, ros_context(session, prompt_heartbeats=False) as context:
         node = Node("product_output_bench", context=context)
@@ -200,16 +193,8 @@ def run(quick: bool = False, hot: int | None = None, cold: int | None = None) ->
     return result
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--hot", type=int, help="back-to-back rounds (default 3000)")
-    parser.add_argument(
-        "--cold", type=int, help="rounds with a 1/30 s gap before each (default 150)"
-    )
-    return parser
+def build_parser():
+    return node_step_breakdown.build_parser(__doc__, "rounds")
 
 
 if __name__ == "__main__":

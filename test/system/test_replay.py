@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+import replay_bags
 from mcap.writer import Writer as McapWriter
 from rclpy.context import Context
 from rclpy.node import Node
@@ -27,8 +28,6 @@ from replay_bags import (
     input_messages,
     measurement_stamps_ns,
     replayed_estimates,
-    write_input_bag,
-    write_params_file,
 )
 from sensor_msgs.msg import PointCloud2
 
@@ -49,15 +48,7 @@ from face_filter.tools.replay import read_params_file, replay_bag, replay_settin
 
 REPO_CONFIG = Path(__file__).resolve().parents[2] / "config" / "face_filter.yaml"
 
-
-@pytest.fixture
-def input_bag(tmp_path) -> Path:
-    return write_input_bag(tmp_path / "input")
-
-
-@pytest.fixture
-def params_file(tmp_path) -> Path:
-    return write_params_file(tmp_path / "params.yaml")
+input_bag, params_file = replay_bags.input_bag, replay_bags.params_file  # the fixtures
 
 
 def test_params_file_resolution_matches_rcl(tmp_path, ros_env):

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+import replay_bags
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
@@ -24,8 +25,6 @@ from replay_bags import (
     input_messages,
     measurement_stamps_ns,
     replayed_estimates,
-    write_input_bag,
-    write_params_file,
 )
 from ros_env import spin_until, wait_until_matched_by
 from sensor_msgs.msg import PointCloud2
@@ -38,15 +37,7 @@ from face_filter.io.pointcloud import cloud_stamp_ns, cloud_to_points
 from face_filter.nodes.common import landmark_qos
 from face_filter.tools.replay import read_params_file, replay_bag, replay_settings
 
-
-@pytest.fixture
-def input_bag(tmp_path) -> Path:
-    return write_input_bag(tmp_path / "input")
-
-
-@pytest.fixture
-def params_file(tmp_path) -> Path:
-    return write_params_file(tmp_path / "params.yaml")
+input_bag, params_file = replay_bags.input_bag, replay_bags.params_file  # the fixtures
 
 
 def test_replay_equals_the_live_ukf_node_byte_for_byte(
