@@ -2,9 +2,10 @@
 
 Subscribes (raw, CDR bytes) to ``landmarks/ground_truth``, ``measured_topic`` (scored too: the raw
 baseline) and each of ``estimate_topics``. Every message is written into ``OUT/bag/`` (rosbag2,
-MCAP) exactly as received, then decoded from those bytes (:mod:`face_filter.io.pointcloud_cdr`)
-and matched to the ground-truth message with the same header stamp, in bounded buffers
-(``max_pending`` messages each; evictions are counted).
+MCAP) exactly as received, then goes through the evaluator's step
+(:class:`face_filter.pipeline.evaluation.EvaluationStep`): decoded from those bytes and matched
+to the ground-truth message with the same header stamp, in bounded buffers (``max_pending``
+messages each; evictions are counted).
 
 Each match gives one per-frame MSE (mm², :func:`face_filter.core.metrics.mse_mm2`):
 - published on ``evaluation/mse`` as ``diagnostic_msgs/DiagnosticArray``: one message per
@@ -31,11 +32,9 @@ is in summary.json, ``mse.csv`` and the bag alike, and every recorded message is
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import sys
-from array import array
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
@@ -44,13 +43,8 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.matching import Match, StampMatcher, mse_statistics
-from face_filter.core.metrics import mse_mm2
 from face_filter.io.bag import BagError, Rosbag2Writer, offered_qos_yaml
 from face_filter.io.bag.recover import recover_bag
-from face_filter.io.diagnostics_cdr import OK, Status, diagnostic_array_cdr
-from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
-from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.nodes.common import (
     ParamSpec,
     StartupError,
@@ -60,12 +54,12 @@ from face_filter.nodes.common import (
     run_node,
 )
 from face_filter.nodes.lifecycle import ManagedNode
+from face_filter.pipeline.evaluation import CSV_HEADER, EvaluationStep
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 MSE_TYPE = "diagnostic_msgs/msg/DiagnosticArray"
 TRUTH_TOPIC = "landmarks/ground_truth"
 MSE_TOPIC = "evaluation/mse"
-CSV_HEADER = "topic,stamp_ns,frame,mse_mm2\n"
 FLUSH_PERIOD_S = 0.5
 # Exit code after a shutdown that followed a write failure (the outputs are short of something).
 WRITE_FAILURE_EXIT_CODE = 1
@@ -118,14 +112,14 @@ class EvaluatorNode(ManagedNode):
         self.truth_topic = self.resolve_topic_name(TRUTH_TOPIC)
         self.scored_topics = self._scored_topics()
         self.out_dir = self._output_dir()  # last: a refused start-up leaves no folder behind
-        self.matcher = StampMatcher(self.scored_topics, self.params["max_pending"])
-        # Every score is kept for the exact medians of summary.json: 8 bytes each (array of C
-        # doubles).
-        self.mse: dict[str, array] = {topic: array("d") for topic in self.scored_topics}
-        self.received: dict[str, int] = {t: 0 for t in (self.truth_topic, *self.scored_topics)}
-        self.rejected: dict[str, int] = dict.fromkeys(self.received, 0)
+        self.step = EvaluationStep(
+            self.truth_topic,
+            self.scored_topics,
+            self.params["max_pending"],
+            self.resolve_topic_name(MSE_TOPIC),
+            self.get_name(),
+        )
         self._closed = False
-        self._truth_frame_id = ""
         # What failed to be written, by output (bag, mse.csv, summary.json): each logged once.
         self.write_errors: dict[str, str] = {}
         try:
@@ -221,54 +215,20 @@ class EvaluatorNode(ManagedNode):
 
     # -- messages ---------------------------------------------------------------------------------
     def _handle_message(self, topic: str, data: bytes) -> None:
-        """Record the CDR bytes, decode, match and score."""
+        """Record the CDR bytes; the step decodes, matches and scores; each score goes to the
+        CSV, its evaluation/mse message to the bag and the topic."""
         self._record(topic, data)
-        self.received[topic] += 1
-        try:
-            msg = parse_pointcloud2(data)
-            points_m = cloud_to_points(msg)
-            stamp_ns = cloud_stamp_ns(msg)
-        except MalformedCloudError as err:
-            self._reject(topic, str(err))
-            return
-        if topic == self.truth_topic:
-            self._truth_frame_id = msg.header.frame_id
-            matches = self.matcher.add_truth(stamp_ns, points_m)
-        else:
-            match = self.matcher.add_estimate(topic, stamp_ns, points_m)
-            matches = [] if match is None else [match]
-        for match in matches:
-            self._score(match)
-
-    def _reject(self, topic: str, reason: str) -> None:
-        """Count an undecodable message (it stays in the bag) and warn, throttled."""
-        self.rejected[topic] += 1
-        self.get_logger().warning(
-            f"{topic}: rejected message: {reason}", throttle_duration_sec=5.0
-        )
-
-    def _score(self, match: Match) -> None:
-        """MSE of one match: CSV row, evaluation/mse message (published and recorded)."""
-        if match.estimate_m.shape != match.truth_m.shape:
-            self._reject(
-                match.topic,
-                f"{match.estimate_m.shape[0]} points, ground truth has {match.truth_m.shape[0]}",
-            )
-            return
-        mse = float(mse_mm2(match.estimate_m, match.truth_m))
-        data = self._mse_message(match, mse)
-        self._record(self.mse_pub.topic_name, data)
-        self.mse[match.topic].append(mse)
-        self.csv.append(f"{match.topic},{match.stamp_ns},{match.frame},{mse!r}\n")
-        try:
-            self.mse_pub.publish(data)  # published as the recorded bytes
-        except (
-            RuntimeError
-        ):  # rclpy's RCLError: SIGINT/SIGTERM shut the context down mid-callback;
-            if (
-                self.context.ok()
-            ):  # the score is recorded (bag, CSV, summary), so counts still agree
-                raise
+        result = self.step.process(topic, data)
+        if result.rejection:
+            self.get_logger().warning(result.rejection, throttle_duration_sec=5.0)
+        for score, output in zip(result.scores, result.outputs):
+            self._record(output.topic, output.payload)
+            self.csv.append(score.csv_row)
+            try:
+                self.mse_pub.publish(output.payload)  # published as the recorded bytes
+            except RuntimeError:  # rclpy's RCLError: SIGINT/SIGTERM shut the context down
+                if self.context.ok():  # mid-callback; the score is recorded (bag, CSV, summary)
+                    raise
 
     # -- writing ----------------------------------------------------------------------------------
     def _record(self, topic: str, data: bytes) -> None:
@@ -316,40 +276,11 @@ class EvaluatorNode(ManagedNode):
             f"{folder}: closed with the {report.messages} messages before the failure"
         )
 
-    def _mse_message(self, match: Match, mse: float) -> bytes:
-        """The CDR bytes of the evaluation/mse message of one match."""
-        values = (
-            ("mse_mm2", repr(mse)),
-            ("rmse_mm", repr(math.sqrt(mse))),
-            ("frame", str(match.frame)),
-            ("stamp_ns", str(match.stamp_ns)),
-        )
-        status = Status(OK, match.topic, f"frame {match.frame}", self.get_name(), values)
-        sec, nanosec = divmod(match.stamp_ns, 1_000_000_000)
-        return diagnostic_array_cdr(sec, nanosec, self._truth_frame_id, [status])
-
     # -- shutdown ---------------------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
         """What summary.json holds: per scored topic the MSE statistics and message counts."""
-        topics = {
-            topic: {
-                **mse_statistics(values),
-                "received": self.received[topic],
-                "rejected": self.rejected[topic],
-                "evicted_unmatched": self.matcher.evicted[topic],
-            }
-            for topic, values in self.mse.items()
-        }
-        truth = {
-            "topic": self.truth_topic,
-            "frames": self.matcher.truth_frames,
-            "received": self.received[self.truth_topic],
-            "rejected": self.rejected[self.truth_topic],
-            "evicted": self.matcher.evicted_truth,
-        }
         return {
-            "ground_truth": truth,
-            "topics": topics,
+            **self.step.summary(),
             "bag": "bag",
             "mse_csv": "mse.csv",
             "write_errors": dict(self.write_errors),
