@@ -1,4 +1,5 @@
-"""The landmark publisher node: plays one UPNA-layout sequence as PointCloud2 messages.
+"""The landmark publisher node: plays one UPNA-layout sequence as PointCloud2 messages, the bytes
+of the publisher's step (:class:`face_filter.pipeline.playback.Playback`).
 
 Frame k of loop i (i = 0 without ``loop``) is published on ``landmarks/ground_truth`` (the truth
 x_k) and ``landmarks/measured`` (z_k = x_k + σ_m·ε_k with ε from
@@ -34,16 +35,9 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
 from rclpy.duration import Duration
 from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.pose.models import project
-from face_filter.core.tracker import frame_stamps_ns
-from face_filter.data.noise import gaussian_measurements, pixel_measurements
-from face_filter.data.sequence import ground_truth_m, open_database
-from face_filter.data.upna import DatasetError
-from face_filter.io.pointcloud import landmarks_to_cloud, pixels_to_cloud
 from face_filter.nodes.common import (
     ParamSpec,
     StartupError,
@@ -52,6 +46,12 @@ from face_filter.nodes.common import (
     run_node,
 )
 from face_filter.nodes.lifecycle import ManagedNode
+from face_filter.pipeline.playback import (
+    MEASURED_2D_TOPIC,
+    MEASURED_TOPIC,
+    TRUTH_TOPIC,
+    Playback,
+)
 
 # Fast DDS answers wait_for_all_acked only after its next heartbeat, every 3 s by default; this
 # profile makes the publisher's writers heartbeat every 1 ms while data is unacknowledged, so
@@ -193,15 +193,23 @@ class PublisherNode(ManagedNode):
         super().__init__(node_name, PUBLISHER_SPECS, **node_kwargs)
 
     def _configure(self) -> None:
-        self.truth_m, self.truth_px = self._load_truth()
+        p = self.params
+        try:
+            self.playback = Playback(p)
+        except ValueError as err:
+            raise StartupError(str(err)) from None
+        self.get_logger().info(
+            f"user {p['user']} video {p['video']}: {self.playback.n_frames} frames from "
+            f"{self.playback.root}"
+        )
 
     def _activate(self) -> None:
         """The publishers, and a playback from the first frame on a worker thread."""
         qos = landmark_qos(self.params["qos_reliability"], self.params["qos_depth"])
-        self.truth_pub = self.create_publisher(PointCloud2, "landmarks/ground_truth", qos)
-        self.measured_pub = self.create_publisher(PointCloud2, "landmarks/measured", qos)
+        self.truth_pub = self.create_publisher(PointCloud2, TRUTH_TOPIC, qos)
+        self.measured_pub = self.create_publisher(PointCloud2, MEASURED_TOPIC, qos)
         self.measured_2d_pub = (
-            self.create_publisher(PointCloud2, "landmarks/measured_2d", qos)
+            self.create_publisher(PointCloud2, MEASURED_2D_TOPIC, qos)
             if self.params["publish_2d"]
             else None
         )
@@ -217,27 +225,7 @@ class PublisherNode(ManagedNode):
             self._worker.join(timeout=FINAL_ACK_TIMEOUT_S)
 
     def _cleanup(self) -> None:
-        self.truth_m = self.truth_px = None
-
-    def _load_truth(self) -> tuple[np.ndarray, np.ndarray | None]:
-        """Ground truth (T, 54, 3) m of the chosen sequence and, with ``publish_2d``, its
-        projection (T, 54, 2) px by the dataset's camera; StartupError naming the bad parameter."""
-        p = self.params
-        try:
-            db = open_database(p["dataset"], p["face_model_path"] or None)
-            truth = ground_truth_m(db, p["user"], p["video"])
-            camera = db.camera() if p["publish_2d"] else None
-        except (DatasetError, OSError) as err:
-            raise StartupError(
-                f"cannot play dataset={p['dataset']!r} user={p['user']} "
-                f"video={p['video']} face_model_path={p['face_model_path']!r}: {err}"
-            ) from None
-        self.get_logger().info(
-            f"user {p['user']} video {p['video']}: {truth.shape[0]} frames from {db.root}"
-        )
-        if camera is None:
-            return truth, None
-        return truth, project(truth, camera.focal_length, camera.principal_point)
+        self.playback = None
 
     # -- playback (worker thread) -----------------------------------------------------------------
     def _play(self) -> None:
@@ -302,36 +290,18 @@ class PublisherNode(ManagedNode):
         return True
 
     def _play_once(self, loop_index: int, start_ns: int, start_s: float) -> bool:
-        """Publish every frame of loop ``loop_index``; False if stopped on the way."""
-        p = self.params
-        n_frames = self.truth_m.shape[0]
-        measured_m = gaussian_measurements(
-            self.truth_m,
-            p["noise_std"],
-            p["seed"],
-            p["user"],
-            p["video"],
-            [loop_index],
-        )[0]
-        measured_px = (
-            None
-            if self.truth_px is None
-            else pixel_measurements(
-                self.truth_px, p["pixel_noise_std"], p["seed"], p["user"], p["video"], [loop_index]
-            )[0]
-        )
-        stamps_ns = frame_stamps_ns((loop_index + 1) * n_frames, p["fps"], start_ns)[
-            loop_index * n_frames :
-        ]
-        for k, (truth, measured, stamp_ns) in enumerate(zip(self.truth_m, measured_m, stamps_ns)):
-            if not self._pace(int(stamp_ns) - start_ns, start_s):
+        """Publish every frame of loop ``loop_index`` (the step's bytes); False if stopped on
+        the way."""
+        publishers = {
+            TRUTH_TOPIC: self.truth_pub,
+            MEASURED_TOPIC: self.measured_pub,
+            MEASURED_2D_TOPIC: self.measured_2d_pub,
+        }
+        for stamp_ns, outputs in self.playback.loop(loop_index, start_ns):
+            if not self._pace(stamp_ns - start_ns, start_s):
                 return False
-            self.truth_pub.publish(landmarks_to_cloud(truth, int(stamp_ns), p["frame_id"]))
-            self.measured_pub.publish(landmarks_to_cloud(measured, int(stamp_ns), p["frame_id"]))
-            if measured_px is not None:
-                self.measured_2d_pub.publish(
-                    pixels_to_cloud(measured_px[k], int(stamp_ns), p["frame_id"])
-                )
+            for output in outputs:
+                publishers[output.topic].publish(output.payload)
             self.frames_published += 1
         return True
 
