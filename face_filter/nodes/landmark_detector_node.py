@@ -65,20 +65,16 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.duration import Duration
 from sensor_msgs.msg import CameraInfo, Image, PointCloud2
 
 from face_filter.core.layouts import LAYOUTS
-from face_filter.detector.association import FaceAssociator
 from face_filter.detector.command import (
     MEASURED,
     MEASURED_2D,
-    camera_info_cdr,
     child_environment,
     choose_intrinsics,
-    pixels_cdr,
 )
 from face_filter.detector.framing import (
     STATUS_FAILED,
@@ -88,9 +84,8 @@ from face_filter.detector.framing import (
     encode_image,
     read_record,
 )
-from face_filter.detector.geometry import measure
+from face_filter.detector.step import CAMERA_INFO, DetectionStep
 from face_filter.io.diagnostics_cdr import diagnostic_array_cdr
-from face_filter.io.pointcloud_cdr import pointcloud2_cdr
 from face_filter.nodes.common import (
     landmark_qos,
     run_node,
@@ -155,7 +150,14 @@ class LandmarkDetectorNode(ManagedNode):
         )
         self.layout = LAYOUTS[values["layout"]]
         self.qos = landmark_qos(values["qos_reliability"], values["qos_depth"])
-        self.associator = FaceAssociator(values["gate"], values["max_missed"])
+        self.step = DetectionStep(
+            self.layout,
+            values["gate"],
+            values["max_missed"],
+            values["ipd_m"],
+            values["faces_namespace"],
+            values["frame_id"],
+        )
         self.counts = {"frames": 0, "failed_frames": 0, "bad_images": 0, "dropped_images": 0}
         self.health = DetectorHealth()
         self.restarts = 0
@@ -178,6 +180,7 @@ class LandmarkDetectorNode(ManagedNode):
         values = self.values
         self._stopping = False
         self.camera_info_pub = self._camera_info_publisher(values["publish_camera_info"])
+        self.step.camera_info = self.camera_info_pub is not None
         self.tracked_pub = None
         if IdsList is not None:
             self.tracked_pub = self.create_publisher(
@@ -335,7 +338,7 @@ class LandmarkDetectorNode(ManagedNode):
                     f"the detector child {what}; restart {self.restarts} of "
                     f"{self.values['max_restarts']}"
                 )
-                self.associator.reset()
+                self.step.reset()
                 self._start_child()
                 continue
             print(
@@ -384,7 +387,7 @@ class LandmarkDetectorNode(ManagedNode):
         if self._reader is not None:
             self._reader.join(2 * CHILD_STOP_S)
         self._faces = {}
-        self.associator.reset()
+        self.step.reset()
 
     # -- the camera (topic source) ---------------------------------------------------------
     def _on_image(self, msg: Image) -> None:
@@ -463,6 +466,8 @@ class LandmarkDetectorNode(ManagedNode):
 
     # -- faces out -------------------------------------------------------------------------
     def _publish(self, record: FacesRecord) -> None:
+        """One frame of the child: the step's outputs (:class:`DetectionStep`), each on its
+        publisher (a face's are made at its first frame and destroyed when it closes)."""
         self.counts["frames"] += 1
         self.health.frame(len(record.points), record.process_ms)
         if record.status == STATUS_FAILED:
@@ -474,30 +479,24 @@ class LandmarkDetectorNode(ManagedNode):
             if self._base_ns is None:
                 self._base_ns = self.get_clock().now().nanoseconds - int(record.stamp_ns)
             stamp = self._base_ns + int(record.stamp_ns)
-        ids = self.associator.step(list(record.points))
-        metres, pixels = measure(record.points, self.layout, camera, self.values["ipd_m"])
-        open_ids = self.associator.open_ids()
-        self._close_faces(set(open_ids))
-        frame_id = self.values["frame_id"]
-        sec, nanosec = divmod(stamp, 1_000_000_000)
-        if self.camera_info_pub is not None:
-            self._send(self.camera_info_pub, camera_info_cdr(camera, stamp, frame_id))
-        n = self.layout.n_landmarks
-        for face_id in open_ids:
-            face = self._face(face_id)
-            if face_id in ids:
-                row = ids.index(face_id)
-                points_m, points_px = metres[row], pixels[row]
-            else:
-                points_m, points_px = np.full((n, 3), np.nan), np.full((n, 2), np.nan)
-            self._send(face.measured, pointcloud2_cdr(points_m, sec, nanosec, frame_id))
-            self._send(face.flat, pixels_cdr(points_px, stamp, frame_id))
-        if self.tracked_pub is not None:
-            msg = IdsList()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-            msg.header.frame_id = frame_id
-            msg.ids = list(open_ids)
-            self._send(self.tracked_pub, msg)
+        result = self.step.process(record.points, camera, stamp)
+        self._close_faces(set(result.open_ids))
+        for face_id in result.open_ids:
+            self._face(face_id)
+        for output in result.outputs:
+            publisher = self._publisher(output.topic)
+            if publisher is not None:
+                self._send(publisher, output.payload)
+
+    def _publisher(self, topic: str):
+        """The publisher of a step output's topic (None: not published here)."""
+        if topic == CAMERA_INFO:
+            return self.camera_info_pub
+        if topic == self.step.tracked_topic:
+            return self.tracked_pub
+        face_id = topic[len(self.step.namespace) + 1 :].split("/", 1)[0]
+        face = self._faces[face_id]
+        return face.measured if topic.endswith(MEASURED) else face.flat
 
     def _publish_diagnostics(self) -> None:
         """One DiagnosticStatus ``<node>: face mesh`` (:class:`DetectorHealth`'s keys)."""
@@ -520,10 +519,13 @@ class LandmarkDetectorNode(ManagedNode):
     def _face(self, face_id: str) -> _FacePublishers:
         with self._lock:
             if face_id not in self._faces:
-                prefix = f"{self.values['faces_namespace']}/{face_id}"
                 self._faces[face_id] = _FacePublishers(
-                    self.create_publisher(PointCloud2, f"{prefix}/{MEASURED}", self.qos),
-                    self.create_publisher(PointCloud2, f"{prefix}/{MEASURED_2D}", self.qos),
+                    self.create_publisher(
+                        PointCloud2, self.step.topic(face_id, MEASURED), self.qos
+                    ),
+                    self.create_publisher(
+                        PointCloud2, self.step.topic(face_id, MEASURED_2D), self.qos
+                    ),
                 )
             return self._faces[face_id]
 
