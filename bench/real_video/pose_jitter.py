@@ -38,7 +38,7 @@ from face_filter.core.pose.baselines import kabsch_pose, pnp_gauss_newton
 from face_filter.io.bag import iter_bag_messages
 from face_filter.io.pointcloud import PIXEL_FIELDS, cloud_to_points
 from face_filter.io.pointcloud_cdr import parse_pointcloud2
-from face_filter.pipeline.head_pose import HeadPoseStep, head_pose_settings, load_face_model
+from face_filter.pipeline.head_pose import HeadPoseStep, head_pose_settings
 from face_filter.pipeline.hri import camera_from_info
 from face_filter.pipeline.profiles import profile_values
 from face_filter.tools.annotate_smoothing import pearson_lag_frames
@@ -98,7 +98,7 @@ def run_filter(face: dict, model: str, filter_type: str, overrides: dict) -> dic
         "filter_type": filter_type,
     }
     settings = head_pose_settings(values)
-    step = HeadPoseStep(settings, load_face_model(settings), face["camera"])
+    step = HeadPoseStep.build(settings, face["camera"])
     clouds = face["clouds"][model]
     R = np.full((len(clouds), 3, 3), np.nan)
     z = np.full((len(clouds), settings.n_landmarks, dof), np.nan)

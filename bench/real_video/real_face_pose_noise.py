@@ -39,7 +39,6 @@ from face_filter.io.pointcloud_cdr import parse_pointcloud2
 from face_filter.pipeline.head_pose import (
     HeadPoseStep,
     head_pose_settings,
-    load_face_model,
 )
 from face_filter.pipeline.hri import camera_from_info
 
@@ -64,7 +63,7 @@ def run_filter(bag: Path, topic: str, values: dict) -> dict:
     info = next(iter_bag_messages(bag, ["/camera/camera_info"]))
     camera = camera_from_info(deserialize_message(info.data, CameraInfo))
     settings = head_pose_settings({"model": "rigid_head_2d", **values})
-    step = HeadPoseStep(settings, load_face_model(settings), camera)
+    step = HeadPoseStep.build(settings, camera)
     nis_dof, residual = [], []
     for message in iter_bag_messages(bag, [topic]):
         cloud = parse_pointcloud2(message.data)

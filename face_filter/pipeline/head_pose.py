@@ -175,6 +175,18 @@ class HeadPoseStep:
         else:
             self.tracker = self._build(face_model_m)
 
+    @classmethod
+    def build(cls, settings: HeadPoseSettings, camera=None) -> HeadPoseStep:
+        """The step of one face ``settings.faces.face_id`` with the face model and camera its
+        files give (read now; ValueError naming the file); ``camera`` (a CameraParameters,
+        e.g. a bag's CameraInfo intrinsics) replaces the parameters' camera."""
+        return cls(
+            settings,
+            load_face_model(settings),
+            camera if camera is not None else load_camera(settings),
+            f"face_{settings.faces.face_id}",
+        )
+
     def _build(self, model_m: np.ndarray) -> LandmarkTracker:
         s = self.settings
         pose_filter = make_pose_filter(

@@ -149,8 +149,9 @@ class LandmarkStep:
         self.lagged = LaggedAnswers(lag) if lag else None
 
     @classmethod
-    def build(cls, settings: LandmarkSettings) -> LandmarkStep:
-        """A step with a new tracker of ``settings``."""
+    def build(cls, settings: LandmarkSettings, camera=None) -> LandmarkStep:
+        """A step with a new tracker of ``settings`` (``camera``: for the interface; the landmark
+        filters need none)."""
         return cls(make_landmark_tracker(settings), settings)
 
     def outputs(self) -> dict[str, str]:

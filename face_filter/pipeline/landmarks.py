@@ -346,6 +346,11 @@ class LandmarkSettings:
     def model(self) -> str:
         return self.config.model
 
+    @property
+    def input_topic(self) -> str:
+        """The measurement topic (relative), as the head-pose settings name theirs."""
+        return INPUT_TOPIC
+
     def changed(self, changes: Mapping[str, Any]) -> LandmarkSettings:
         """These settings with some parameters changed (a live ``ros2 param set``); SettingsError
         naming the parameter if the result is invalid."""

@@ -46,8 +46,6 @@ from face_filter.pipeline.head_pose import (
     HeadPoseStep,
     head_pose_params,
     head_pose_settings,
-    load_camera,
-    load_face_model,
 )
 from face_filter.pipeline.landmark_step import LandmarkStep
 from face_filter.pipeline.landmarks import (
@@ -68,6 +66,29 @@ HEAD_POSE_NODE = "head_pose_node"
 #: The bag topic of each step output replay writes (the landmarks' is ``--output-topic``).
 BAG_TOPICS = {"head_pose": "/head_pose", "head_pose/transform": "/head_pose/transform"}
 LANDMARKS_OUTPUT = "landmarks/filtered"
+
+
+@dataclass(frozen=True)
+class Product:
+    """A node's product as replay builds it: its parameter table and settings builder (both
+    given the preset ``filter_type``, None for none) and its step class (``build(settings,
+    camera)``)."""
+
+    name: str
+    params: Callable[[str | None], tuple]
+    settings: Callable[[Mapping[str, Any], str | None], Any]
+    step: type
+
+
+PRODUCTS = {
+    "landmarks": Product("landmarks", landmark_params, landmark_settings, LandmarkStep),
+    "head_pose": Product(
+        "head_pose",
+        lambda preset: head_pose_params(),
+        lambda values, preset: head_pose_settings(values),
+        HeadPoseStep,
+    ),
+}
 
 
 def default_node_name(filter_kind: str) -> str:
@@ -99,16 +120,17 @@ def read_params_file(
 
 @dataclass(frozen=True)
 class ReplaySettings:
-    """What the node would run with: its settings (landmark or head pose) and its node name."""
+    """What the node would run with: its product (:data:`PRODUCTS`), settings and node name."""
 
     settings: LandmarkSettings | HeadPoseSettings
     node_name: str
     profile: ProfileChoice = ProfileChoice("paper", "set")
+    product: str = "landmarks"
 
     @property
     def pose_model(self) -> bool:
         """True for the rigid-head models (``head_pose_node``)."""
-        return isinstance(self.settings, HeadPoseSettings)
+        return self.product == "head_pose"
 
     @property
     def filter_type(self) -> str:
@@ -126,7 +148,7 @@ class ReplaySettings:
             e = self.settings.one_euro
             scaled = ", per face size" if e.scale_by_face_size else ""
             return f"low-pass, min_cutoff {e.min_cutoff_hz:g} Hz, beta {e.beta:g}{scaled}"
-        if getattr(self.settings, "image_depth", None) is not None:
+        if self.product == "landmarks" and self.settings.image_depth is not None:
             return "image_depth, constant_velocity"
         return self.config.model
 
@@ -138,14 +160,7 @@ class ReplaySettings:
         """The step the node builds for its one face (a pose model's face model and camera are
         read from their files now, ValueError naming the file); ``camera`` (rigid_head_2d: the
         bag's CameraInfo intrinsics) replaces the parameters' camera."""
-        if not self.pose_model:
-            return LandmarkStep.build(self.settings)
-        return HeadPoseStep(
-            self.settings,
-            load_face_model(self.settings),
-            camera if camera is not None else load_camera(self.settings),
-            f"face_{self.settings.faces.face_id}",
-        )
+        return PRODUCTS[self.product].step.build(self.settings, camera)
 
     @property
     def camera_from_parameters(self) -> bool:
@@ -156,8 +171,7 @@ class ReplaySettings:
 
     @property
     def default_measured_topic(self) -> str:
-        topic = self.settings.input_topic if self.pose_model else "landmarks/measured"
-        return f"/{topic}"
+        return f"/{self.settings.input_topic}"
 
     @property
     def implementation(self) -> str:
@@ -197,7 +211,8 @@ def replay_settings(
     preset = filter_kind if filter_kind in PRESET_EXECUTABLES and not pose else None
     if preset is None:  # no preset: --filter is the filter_type unless the file sets one
         values.setdefault("filter_type", filter_kind)
-    table = head_pose_params() if pose else landmark_params(preset)
+    product = PRODUCTS["head_pose" if pose else "landmarks"]
+    table = product.params(preset)
     unknown = undeclared(table, values)
     if unknown and warn is not None:
         warn(f"ignored parameter(s) {', '.join(unknown)}: {node_name} does not declare them")
@@ -209,9 +224,8 @@ def replay_settings(
             face_id_source=str(values.get("face_id_source", "none")),
             hri_input=values.get("hri.input") is True,
         )
-        product = "head_pose" if pose else "landmarks"
-        values = apply_profile(values, profile.name, product, table)
-        settings = head_pose_settings(values) if pose else landmark_settings(values, preset)
+        values = apply_profile(values, profile.name, product.name, table)
+        settings = product.settings(values, preset)
     except SettingsError as err:
         raise ValueError(str(err)) from None
     if settings.filter_type != filter_kind:
@@ -223,7 +237,7 @@ def replay_settings(
         raise ValueError(
             f"replay runs one face: face_id_source must be 'none', got {settings.faces.source!r}"
         )
-    return ReplaySettings(settings, node_name, profile)
+    return ReplaySettings(settings, node_name, profile, product.name)
 
 
 # --- the replay ---------------------------------------------------------------------------------
@@ -307,7 +321,7 @@ def _bag_camera(bag: Path, topics: dict, settings: ReplaySettings, warn):
     """rigid_head_2d's intrinsics from the first CameraInfo of the bag with a valid K (the topic
     ``/camera/camera_info`` first, as ``face-filter detect`` writes it), or None: the parameters'
     camera (given by the user, or with one ``warn`` line the synthetic database's)."""
-    if not settings.pose_model or settings.config.model != "rigid_head_2d":
+    if settings.config.model != "rigid_head_2d":
         return None
     if settings.camera_from_parameters:
         return None
