@@ -212,8 +212,8 @@ def face_params(input_topic: str, pose: bool) -> tuple[Param, ...]:
         Param(
             "broadcast_tf",
             True,
-            "Broadcast each face's REP-155 frames face_<id>, gaze_<id> on /tf (tf2_ros, or "
-            "tf2_msgs/TFMessage when only that imports)",
+            "Broadcast each face's REP-155 frames face_<id>, gaze_<id> on /tf "
+            "(tf2_msgs/TFMessage with tf2_ros's broadcaster QoS)",
             read_only=True,
             field="faces.broadcast_tf",
         ),
