@@ -147,6 +147,12 @@ ekf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    image_depth.moving_acceleration_std: 0.0
+    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    image_depth.mode_dwell_s: 1.0
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -252,6 +258,12 @@ ukf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    image_depth.moving_acceleration_std: 0.0
+    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    image_depth.mode_dwell_s: 1.0
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -357,6 +369,12 @@ filter_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    image_depth.moving_acceleration_std: 0.0
+    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    image_depth.mode_dwell_s: 1.0
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -420,10 +438,16 @@ head_pose_node:
     camera.cx: 0.0
     # rigid_head_2d: principal point c_y, px ([0.0, 1000000.0]; read-only)
     camera.cy: 0.0
-    # rigid_head_3d: sigma_m of the 3D landmarks, m (R = sigma_m^2 I) ([1e-06, 1.0])
+    # rigid_head_3d: sigma_m of the 3D landmarks (R = sigma_m^2 I; with noise_scale face_size the per-point part), m ([1e-06, 1.0])
     pose.measurement_noise_std: 0.001
-    # rigid_head_2d: sigma_px of the 2D landmarks, px (R = sigma_px^2 I) ([0.001, 100.0])
+    # rigid_head_2d: sigma_px of the 2D landmarks (R = sigma_px^2 I; with noise_scale face_size the size-independent floor), px ([0.001, 100.0])
     pose.pixel_noise_std: 1.0
+    # Measurement noise: 'fixed' (R from sigma_px / sigma_m, the paper's) or 'face_size' (per frame from the measured face: 2D R = (sigma_px^2 + (k s)^2) I, s the landmarks' RMS radius in px, k = pose.relative_noise_std; 3D R = sigma_m^2 I + a common depth error of relative std pose.depth_noise_per_m x mean depth) (fixed | face_size)
+    pose.noise_scale: fixed
+    # rigid_head_2d, noise_scale face_size: k, the landmarks' misfit per px of the face's RMS radius, dimensionless ([0.0, 10.0])
+    pose.relative_noise_std: 0.08
+    # rigid_head_3d, noise_scale face_size: k_z, the relative depth error of the whole face per metre of depth (depth std k_z Z^2, Z in m; 1/m) ([0.0, 10.0])
+    pose.depth_noise_per_m: 0.04
     # sigma_a, white linear acceleration std, m/s^2 ([1e-06, 1000.0])
     pose.acceleration_noise_std: 0.3
     # sigma_alpha, white angular acceleration std, rad/s^2 ([1e-06, 1000.0])
