@@ -5,7 +5,7 @@
 a start-up error). The parameters are the rows of
 :func:`face_filter.pipeline.landmarks.landmark_params`; they become
 :class:`~face_filter.pipeline.landmarks.LandmarkSettings` once, and each face's messages go
-through a :class:`~face_filter.pipeline.landmarks.LandmarkStep`, which ``face-filter replay``
+through a :class:`~face_filter.pipeline.landmark_step.LandmarkStep`, which ``face-filter replay``
 also runs, so a replayed bag gives the bytes this node publishes. The node subscribes and
 publishes serialized bytes (no rclpy message conversion) and takes the messages already queued
 behind each callback (:func:`~face_filter.nodes.common.create_draining_subscription`). All filter
@@ -37,20 +37,12 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 
-from sensor_msgs.msg import PointCloud2
-
 from face_filter.core.pose.models import POSE_MODEL_NAMES
 from face_filter.core.robust.robust_filter import RobustFilter
-from face_filter.nodes.base import FaceTrack, TrackingNode
+from face_filter.nodes.base import TrackingNode
 from face_filter.nodes.common import StartupError, run_node
-from face_filter.nodes.faces import FaceOutputs, output_names
-from face_filter.pipeline.landmarks import (
-    INPUT_TOPIC,
-    LandmarkOutput,
-    LandmarkStep,
-    landmark_params,
-    landmark_settings,
-)
+from face_filter.pipeline.landmark_step import LandmarkStep
+from face_filter.pipeline.landmarks import INPUT_TOPIC, landmark_params, landmark_settings
 
 
 class FilterNode(TrackingNode):
@@ -105,15 +97,6 @@ class FilterNode(TrackingNode):
 
     def _new_step(self, face_id: str) -> LandmarkStep:
         return LandmarkStep.build(self.settings)
-
-    def _create_outputs(self, face_id: str) -> FaceOutputs:
-        landmarks, _, _ = output_names(self.source, self.settings.faces.namespace, face_id)
-        return FaceOutputs(self.create_publisher(PointCloud2, landmarks, self.qos))
-
-    def _publish(self, face: FaceTrack, output: LandmarkOutput):
-        if output.estimate is not None:
-            face.outputs.landmarks.publish(output.estimate)
-        return output.outcome
 
 
 def main(args: Sequence[str] | None = None) -> None:

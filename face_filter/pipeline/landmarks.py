@@ -1,10 +1,12 @@
 """The landmark product: parameters → :class:`LandmarkSettings` → tracker; one measurement cloud →
-:class:`LandmarkStep` → estimate CDR bytes + counters.
+:class:`~face_filter.pipeline.landmark_step.LandmarkStep` (a
+:class:`~face_filter.pipeline.step.Step`) → the estimate's CDR bytes + counters.
 
 The landmark filter nodes (``ekf_node``, ``ukf_node``, ``filter_node``), ``face-filter replay`` and
 the tests all build their tracker with :func:`make_landmark_tracker` from the settings
 :func:`landmark_settings` resolves through the one table :func:`landmark_params`, and run each
-message through :meth:`LandmarkStep.process`, so a replayed bag gives the bytes the node publishes.
+message through ``LandmarkStep.process`` (:mod:`face_filter.pipeline.landmark_step`), so a
+replayed bag gives the bytes the node publishes.
 
 - ``ekf`` / ``ukf``: :func:`~face_filter.core.filters.make_filter`;
 - ``hybrid``: :class:`~face_filter.core.filters.hybrid.HybridFilter` (fast only);
@@ -28,9 +30,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from face_filter.core.filters import FILTER_TYPES, LandmarkFilter, make_filter
+from face_filter.core.filters import FILTER_TYPES, make_filter
 from face_filter.core.filters.hybrid import SWITCH_TO_EKF_NIS, SWITCH_TO_UKF_NIS, HybridFilter
 from face_filter.core.filters.image_depth import ImageDepthConfig, ImageDepthFilter
 from face_filter.core.filters.models import MODEL_NAMES, FilterConfig
@@ -40,25 +40,20 @@ from face_filter.core.robust.robust_filter import (
     RobustOptions,
     sigmas_to_probability,
 )
-from face_filter.core.tracker import LandmarkTracker, TrackOutcome
-from face_filter.io.pointcloud import cloud_stamp_ns
-from face_filter.io.pointcloud_cdr import float32_cloud_cdr
+from face_filter.core.tracker import LandmarkTracker
 from face_filter.pipeline.common import (
-    DEFAULT_MAX_ABS_COORDINATE_M,
     DIAGNOSTICS_PARAMS,
     INPUT_PARAMS,
     QOS_PARAMS,
     TRACKER_PARAMS,
     FaceSettings,
-    FrameRule,
     InputSettings,
     NodeSettings,
     TrackerTiming,
-    decode_points,
     face_params,
     shared_groups,
 )
-from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS, LaggedAnswers
+from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 from face_filter.pipeline.profiles import profile_param
 
@@ -351,6 +346,11 @@ class LandmarkSettings:
     def model(self) -> str:
         return self.config.model
 
+    @property
+    def input_topic(self) -> str:
+        """The measurement topic (relative), as the head-pose settings name theirs."""
+        return INPUT_TOPIC
+
     def changed(self, changes: Mapping[str, Any]) -> LandmarkSettings:
         """These settings with some parameters changed (a live ``ros2 param set``); SettingsError
         naming the parameter if the result is invalid."""
@@ -469,139 +469,3 @@ def make_landmark_tracker(settings: LandmarkSettings) -> LandmarkTracker:
     if settings.robust.enabled:
         landmark_filter = RobustFilter(landmark_filter, settings.robust)
     return settings.timing.tracker(landmark_filter)
-
-
-def apply_live(tracker: LandmarkTracker, settings: LandmarkSettings) -> None:
-    """Push the live settings into a running tracker: the config (Kalman types), the One Euro
-    options or the hybrid band, and the time rules."""
-    landmark_filter = tracker.filter
-    if isinstance(landmark_filter, OneEuroLandmarks):
-        landmark_filter.set_config(settings.one_euro)
-    elif isinstance(landmark_filter, ImageDepthFilter):
-        landmark_filter.set_config(settings.image_depth)
-    else:
-        landmark_filter.set_config(settings.config)
-    core = landmark_filter.inner if isinstance(landmark_filter, RobustFilter) else landmark_filter
-    if isinstance(core, HybridFilter):
-        core.set_thresholds(
-            switch_to_ekf_nis=settings.hybrid.switch_to_ekf_nis,
-            switch_to_ukf_nis=settings.hybrid.switch_to_ukf_nis,
-        )
-    settings.timing.apply(tracker)
-
-
-def filter_counters(landmark_filter: Any) -> dict[str, str]:
-    """Counters the filter keeps cheaply, for /diagnostics: landmark-updates the gate rejected and
-    restarted (RobustFilter), hybrid face-frames in UKF mode, their fraction, and mode switches.
-    Empty for a filter that keeps none."""
-    counters = {}
-    if isinstance(landmark_filter, RobustFilter):
-        counters["gated_landmarks"] = str(landmark_filter.gated_total)
-        counters["gate_restarts"] = str(landmark_filter.restarted_total)
-        landmark_filter = landmark_filter.inner
-    if isinstance(landmark_filter, HybridFilter):
-        steps = landmark_filter.steps
-        counters["hybrid_ukf_steps"] = str(landmark_filter.ukf_steps)
-        counters["hybrid_ukf_fraction"] = (
-            repr(landmark_filter.ukf_steps / steps) if steps else "nan"
-        )
-        counters["hybrid_switches"] = str(landmark_filter.switches)
-    return counters
-
-
-def estimate_cdr(landmark_filter: LandmarkFilter, header: Any) -> bytes:
-    """The filter's positions (m) and position variances (m²) as PointCloud2 CDR bytes with
-    ``header``'s stamp and frame_id (an rclpy Header or a parsed ``CdrHeader``), written directly:
-    positions and variances go into one float32 buffer by two block copies."""
-    return estimate_cdr_of(landmark_filter.positions, landmark_filter.position_variances, header)
-
-
-def estimate_cdr_of(positions: np.ndarray, variances: np.ndarray, header: Any) -> bytes:
-    """``estimate_cdr`` of positions (N, 3) m and their variances (N, 3) m² already computed."""
-    buffer = np.empty((positions.shape[0], len(ESTIMATE_FIELDS)), dtype="<f4")
-    buffer[:, :3] = positions
-    buffer[:, 3:] = variances
-    return float32_cloud_cdr(
-        buffer, ESTIMATE_FIELDS, header.stamp.sec, header.stamp.nanosec, header.frame_id
-    )
-
-
-@dataclass(frozen=True)
-class LandmarkOutput:
-    """What one measurement produced: the tracker's outcome, the estimate's CDR (None: the
-    message was dropped as stale, nothing to publish) and, with ``frame_check`` warn, the text of
-    a frame mismatch ("" if none)."""
-
-    outcome: TrackOutcome
-    estimate: bytes | None
-    frame_mismatch: str = ""
-
-
-def track_points(
-    tracker: LandmarkTracker, z_m: np.ndarray, msg: Any, frame_mismatch: str = "", lagged=None
-) -> LandmarkOutput:
-    """``tracker.process`` the decoded ``z_m`` of ``msg`` at its stamp, and encode the answer
-    (``lagged``, a ``pipeline.image_depth.LaggedAnswers``: the fixed-lag answer to the
-    measurement L frames back, with its header, or nothing yet)."""
-    outcome = tracker.process(z_m, cloud_stamp_ns(msg))
-    if not outcome.has_estimate:
-        return LandmarkOutput(outcome, None, frame_mismatch)
-    if lagged is None:
-        return LandmarkOutput(outcome, estimate_cdr(tracker.filter, msg.header), frame_mismatch)
-    answer = lagged.answer(tracker.filter, outcome.status, msg.header)
-    estimate = None if answer is None else estimate_cdr_of(*answer)
-    return LandmarkOutput(outcome, estimate, frame_mismatch)
-
-
-def track_cloud(
-    tracker: LandmarkTracker,
-    msg: Any,
-    n_landmarks: int,
-    max_abs_coordinate_m: float = DEFAULT_MAX_ABS_COORDINATE_M,
-) -> LandmarkOutput:
-    """One measurement cloud through a bare ``tracker`` (no settings, no frame rule): the
-    decoding and encoding of :meth:`LandmarkStep.process`. MalformedCloudError before the tracker
-    is touched."""
-    return track_points(tracker, decode_points(msg, n_landmarks, max_abs_coordinate_m), msg)
-
-
-class LandmarkStep:
-    """One face's landmark filter: measurement cloud in, estimate bytes out.
-
-    ``process(msg)`` takes a parsed cloud (``io.pointcloud_cdr.CdrPointCloud2``, or any object
-    with a PointCloud2's fields), decodes it under the input contract
-    (``pipeline.common.decode_points``), runs ``tracker.process`` and encodes the answer. A
-    malformed message raises MalformedCloudError before the tracker is touched.
-
-    Examples
-    --------
-    >>> settings = landmark_settings({})
-    >>> step = LandmarkStep(make_landmark_tracker(settings), settings)
-    """
-
-    def __init__(self, tracker: LandmarkTracker, settings: LandmarkSettings) -> None:
-        self.tracker = tracker
-        self.settings = settings
-        self.frame_rule = FrameRule(settings.input)
-        lag = settings.parameters.get("fixed_lag_frames", 0)
-        self.lagged = LaggedAnswers(lag) if lag else None
-
-    @classmethod
-    def build(cls, settings: LandmarkSettings) -> LandmarkStep:
-        """A step with a new tracker of ``settings``."""
-        return cls(make_landmark_tracker(settings), settings)
-
-    def process(self, msg: Any) -> LandmarkOutput:
-        s = self.settings
-        z_m = decode_points(msg, s.n_landmarks, s.input.max_abs_coordinate_m)
-        frame_mismatch = self.frame_rule.check(msg.header.frame_id)
-        return track_points(self.tracker, z_m, msg, frame_mismatch, self.lagged)
-
-    def update_settings(self, settings: LandmarkSettings) -> None:
-        """A live change: the new settings into the running tracker."""
-        self.settings = settings
-        apply_live(self.tracker, settings)
-
-    def counters(self) -> dict[str, str]:
-        """:func:`filter_counters` of this face's filter."""
-        return filter_counters(self.tracker.filter)

@@ -1,9 +1,12 @@
 """``face-filter replay``: a filter node run offline over a recorded bag.
 
 Each measurement message goes through the step the node runs for it
-(:class:`face_filter.pipeline.landmarks.LandmarkStep`, or for ``head_pose_node``
-:class:`face_filter.pipeline.head_pose.HeadPoseStep`, which also writes ``/head_pose`` and
-``/head_pose/transform``), with settings built by the same table and builder
+(:class:`face_filter.pipeline.landmark_step.LandmarkStep`, or for ``head_pose_node``
+:class:`face_filter.pipeline.head_pose.HeadPoseStep`), driven through the one step interface
+(:class:`face_filter.pipeline.step.Step`): each output written is the step's bytes on the bag
+topic of its output topic (``landmarks/filtered`` on ``--output-topic``, a head pose's
+``head_pose`` and ``head_pose/transform`` on ``/head_pose`` and ``/head_pose/transform``), with
+settings built by the same table and builder
 (:func:`~face_filter.pipeline.landmarks.landmark_settings`,
 :func:`~face_filter.pipeline.head_pose.head_pose_settings`), so the estimates are what
 ``ekf_node``/``ukf_node``/``filter_node``/``head_pose_node`` would publish for the same input,
@@ -25,8 +28,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rclpy.serialization import serialize_message
-
 from face_filter.core.pose.models import POSE_MODEL_NAMES
 from face_filter.core.tracker import TrackerCounts
 from face_filter.io.bag import (
@@ -45,27 +46,48 @@ from face_filter.pipeline.head_pose import (
     HeadPoseStep,
     head_pose_params,
     head_pose_settings,
-    load_camera,
-    load_face_model,
 )
+from face_filter.pipeline.landmark_step import LandmarkStep
 from face_filter.pipeline.landmarks import (
     INPUT_TOPIC,
     LandmarkSettings,
-    LandmarkStep,
     landmark_params,
     landmark_settings,
 )
 from face_filter.pipeline.parameters import SettingsError, undeclared
 from face_filter.pipeline.params_files import file_has_entry_for, read_params_files
 from face_filter.pipeline.profiles import ProfileChoice, apply_profile, choose_profile
+from face_filter.pipeline.step import Step
 from face_filter.tools.bag_analysis import CLOUD_TYPE, absolute_topic
 
 DEFAULT_FILTERED_TOPIC = "/landmarks/filtered"
 PRESET_EXECUTABLES = ("ekf", "ukf")  # ekf_node, ukf_node
 HEAD_POSE_NODE = "head_pose_node"
-POSE_TOPICS = {
-    "pose": ("/head_pose", "geometry_msgs/msg/PoseWithCovarianceStamped"),
-    "transform": ("/head_pose/transform", "geometry_msgs/msg/TransformStamped"),
+#: The bag topic of each step output replay writes (the landmarks' is ``--output-topic``).
+BAG_TOPICS = {"head_pose": "/head_pose", "head_pose/transform": "/head_pose/transform"}
+LANDMARKS_OUTPUT = "landmarks/filtered"
+
+
+@dataclass(frozen=True)
+class Product:
+    """A node's product as replay builds it: its parameter table and settings builder (both
+    given the preset ``filter_type``, None for none) and its step class (``build(settings,
+    camera)``)."""
+
+    name: str
+    params: Callable[[str | None], tuple]
+    settings: Callable[[Mapping[str, Any], str | None], Any]
+    step: type
+
+
+PRODUCTS = {
+    "landmarks": Product("landmarks", landmark_params, landmark_settings, LandmarkStep),
+    "head_pose": Product(
+        "head_pose",
+        lambda preset: head_pose_params(),
+        lambda values, preset: head_pose_settings(values),
+        HeadPoseStep,
+    ),
 }
 
 
@@ -98,16 +120,17 @@ def read_params_file(
 
 @dataclass(frozen=True)
 class ReplaySettings:
-    """What the node would run with: its settings (landmark or head pose) and its node name."""
+    """What the node would run with: its product (:data:`PRODUCTS`), settings and node name."""
 
     settings: LandmarkSettings | HeadPoseSettings
     node_name: str
     profile: ProfileChoice = ProfileChoice("paper", "set")
+    product: str = "landmarks"
 
     @property
     def pose_model(self) -> bool:
         """True for the rigid-head models (``head_pose_node``)."""
-        return isinstance(self.settings, HeadPoseSettings)
+        return self.product == "head_pose"
 
     @property
     def filter_type(self) -> str:
@@ -125,7 +148,7 @@ class ReplaySettings:
             e = self.settings.one_euro
             scaled = ", per face size" if e.scale_by_face_size else ""
             return f"low-pass, min_cutoff {e.min_cutoff_hz:g} Hz, beta {e.beta:g}{scaled}"
-        if getattr(self.settings, "image_depth", None) is not None:
+        if self.product == "landmarks" and self.settings.image_depth is not None:
             return "image_depth, constant_velocity"
         return self.config.model
 
@@ -133,18 +156,11 @@ class ReplaySettings:
     def parameters(self) -> Mapping[str, Any]:
         return self.settings.parameters
 
-    def make_step(self, camera=None):
+    def make_step(self, camera=None) -> Step:
         """The step the node builds for its one face (a pose model's face model and camera are
         read from their files now, ValueError naming the file); ``camera`` (rigid_head_2d: the
         bag's CameraInfo intrinsics) replaces the parameters' camera."""
-        if not self.pose_model:
-            return LandmarkStep.build(self.settings)
-        return HeadPoseStep(
-            self.settings,
-            load_face_model(self.settings),
-            camera if camera is not None else load_camera(self.settings),
-            f"face_{self.settings.faces.face_id}",
-        )
+        return PRODUCTS[self.product].step.build(self.settings, camera)
 
     @property
     def camera_from_parameters(self) -> bool:
@@ -155,8 +171,7 @@ class ReplaySettings:
 
     @property
     def default_measured_topic(self) -> str:
-        topic = self.settings.input_topic if self.pose_model else "landmarks/measured"
-        return f"/{topic}"
+        return f"/{self.settings.input_topic}"
 
     @property
     def implementation(self) -> str:
@@ -196,7 +211,8 @@ def replay_settings(
     preset = filter_kind if filter_kind in PRESET_EXECUTABLES and not pose else None
     if preset is None:  # no preset: --filter is the filter_type unless the file sets one
         values.setdefault("filter_type", filter_kind)
-    table = head_pose_params() if pose else landmark_params(preset)
+    product = PRODUCTS["head_pose" if pose else "landmarks"]
+    table = product.params(preset)
     unknown = undeclared(table, values)
     if unknown and warn is not None:
         warn(f"ignored parameter(s) {', '.join(unknown)}: {node_name} does not declare them")
@@ -208,9 +224,8 @@ def replay_settings(
             face_id_source=str(values.get("face_id_source", "none")),
             hri_input=values.get("hri.input") is True,
         )
-        product = "head_pose" if pose else "landmarks"
-        values = apply_profile(values, profile.name, product, table)
-        settings = head_pose_settings(values) if pose else landmark_settings(values, preset)
+        values = apply_profile(values, profile.name, product.name, table)
+        settings = product.settings(values, preset)
     except SettingsError as err:
         raise ValueError(str(err)) from None
     if settings.filter_type != filter_kind:
@@ -222,7 +237,7 @@ def replay_settings(
         raise ValueError(
             f"replay runs one face: face_id_source must be 'none', got {settings.faces.source!r}"
         )
-    return ReplaySettings(settings, node_name, profile)
+    return ReplaySettings(settings, node_name, profile, product.name)
 
 
 # --- the replay ---------------------------------------------------------------------------------
@@ -251,7 +266,7 @@ def replay_bag(
 ) -> ReplayResult:
     """Filter ``measured_topic`` of ``bag`` (default ``/landmarks/measured``,
     ``/landmarks/measured_2d`` for ``rigid_head_2d``) into a new rosbag2 folder ``out`` (module
-    docstring); the pose models also write :data:`POSE_TOPICS`. ``out`` appears whole or not at
+    docstring); the pose models also write :data:`BAG_TOPICS`. ``out`` appears whole or not at
     all (``outputs.new_folder``). ``progress(read, total)`` is called at the start, every 256
     messages and at the end. ``rigid_head_2d`` takes the intrinsics of the bag's first
     CameraInfo unless the parameters give a camera; ``warn`` says when the bag has none."""
@@ -259,10 +274,10 @@ def replay_bag(
         raise FileExistsError(f"{out} exists; replay writes a new rosbag2 folder")
     topics = bag_topic_info(bag)
     measured = absolute_topic(measured_topic or settings.default_measured_topic)
-    filtered = absolute_topic(filtered_topic)
-    outputs = {"landmarks": (filtered, CLOUD_TYPE)} | (POSE_TOPICS if settings.pose_model else {})
-    _check_topics(topics, measured, [name for name, _ in outputs.values()])
+    _check_topics(topics, measured, [])
     step = settings.make_step(_bag_camera(bag, topics, settings, warn))
+    outputs = _bag_outputs(step, absolute_topic(filtered_topic))
+    _check_topics(topics, measured, [name for name, _ in outputs.values()])
     result = ReplayResult(0, 0, 0, 0, step.tracker.counts)
     total = sum(info.message_count for info in topics.values())
     if progress:
@@ -285,13 +300,12 @@ def replay_bag(
                     reliability=settings.qos_reliability, depth=settings.qos_depth
                 ),
             )
-        filter_one = _pose_filter_one if settings.pose_model else _filter_one
         for read, message in enumerate(iter_bag_messages(bag), start=1):
             writer.write(message.topic, message.data, message.log_time_ns)
             result.copied += 1
             if message.topic == measured:
-                for key, cdr in filter_one(step, message.data, result):
-                    writer.write(outputs[key][0], cdr, message.log_time_ns)
+                for output in _step_one(step, message.data, result, outputs.keys()):
+                    writer.write(outputs[output.topic][0], output.payload, message.log_time_ns)
             if progress and read % 256 == 0:
                 progress(read, total)
     if progress:
@@ -307,7 +321,7 @@ def _bag_camera(bag: Path, topics: dict, settings: ReplaySettings, warn):
     """rigid_head_2d's intrinsics from the first CameraInfo of the bag with a valid K (the topic
     ``/camera/camera_info`` first, as ``face-filter detect`` writes it), or None: the parameters'
     camera (given by the user, or with one ``warn`` line the synthetic database's)."""
-    if not settings.pose_model or settings.config.model != "rigid_head_2d":
+    if settings.config.model != "rigid_head_2d":
         return None
     if settings.camera_from_parameters:
         return None
@@ -354,40 +368,29 @@ def _check_topics(topics: dict, measured: str, outputs: Sequence[str]) -> None:
             )
 
 
-def _filter_one(step: LandmarkStep, cdr: bytes, result: ReplayResult) -> list[tuple[str, bytes]]:
-    """[("landmarks", CDR of the estimate)] answering one measurement, or [] (stale, or
-    rejected)."""
-    result.measurements += 1
-    try:
-        output = step.process(parse_pointcloud2(cdr))
-    except MalformedCloudError as err:
-        _rejected(result, err)
-        return []
-    if output.estimate is None:
-        return []
-    result.estimates += 1
-    return [("landmarks", output.estimate)]
+def _bag_outputs(step: Step, filtered: str) -> dict[str, tuple[str, str]]:
+    """``{step output topic: (bag topic, type)}`` of what replay writes: the landmarks on
+    ``filtered``, the outputs of :data:`BAG_TOPICS` the step has (the node's other outputs, /tf
+    and FacialLandmarks, are not replayed)."""
+    produced = step.outputs()
+    outputs = {LANDMARKS_OUTPUT: (filtered, produced[LANDMARKS_OUTPUT])}
+    for topic, bag_topic in BAG_TOPICS.items():
+        if topic in produced:
+            outputs[topic] = (bag_topic, produced[topic])
+    return outputs
 
 
-def _pose_filter_one(
-    step: HeadPoseStep, cdr: bytes, result: ReplayResult
-) -> list[tuple[str, bytes]]:
-    """The landmarks, head_pose and transform answering one measurement (what the node
-    publishes)."""
+def _step_one(step: Step, cdr: bytes, result: ReplayResult, wanted) -> tuple:
+    """The step's outputs answering one measurement (what the node publishes), () when it was
+    stale or rejected."""
     result.measurements += 1
     try:
-        answer = step.process(parse_pointcloud2(cdr))
+        answer = step.process(parse_pointcloud2(cdr), frozenset(wanted))
     except MalformedCloudError as err:
         _rejected(result, err)
-        return []
-    messages = [("landmarks", answer.landmarks)] if answer.landmarks is not None else []
-    messages += [
-        (key, serialize_message(msg))
-        for key, msg in (("pose", answer.pose), ("transform", answer.transform))
-        if msg is not None
-    ]
-    result.estimates += bool(messages)
-    return messages
+        return ()
+    result.estimates += bool(answer.outputs)
+    return answer.outputs
 
 
 def _rejected(result: ReplayResult, err: Exception) -> None:
