@@ -156,14 +156,15 @@ def render(
     turns: np.ndarray | None = None,
     truth=None,
     level: Degradation | None = None,
+    seed: int = 23,
 ):
     """Yield (stamp ns, frame) of the warped photograph, 30 fps; with ``turns`` (``--degrade``)
     also turned by H_t and degraded at ``level`` (:func:`degrade`, the speed from ``truth``'s
-    centroid)."""
+    centroid; ``seed`` the sensor noise's)."""
     import cv2
 
     height, width = image.shape[:2]
-    rng = np.random.default_rng(23)
+    rng = np.random.default_rng(seed)
     for k, a in enumerate(affine):
         if turns is None:
             frame = cv2.warpAffine(
@@ -178,10 +179,13 @@ def render(
         yield round(k * 1e9 / FPS), frame
 
 
-def build(frames: int = DEFAULT_FRAMES, progress=None, degraded: str | None = None) -> dict:
+def build(
+    frames: int = DEFAULT_FRAMES, progress=None, degraded: str | None = None, seed: int = 23
+) -> dict:
     """Render and detect the sequence; the arrays of the module docstring (``degraded``: a key of
     :data:`DEGRADATIONS`, turned and damaged as a camera would, :func:`turn_homographies`,
-    :func:`degrade`; None: neither)."""
+    :func:`degrade`; None: neither; ``seed``: the sensor noise's, so that renders of the same
+    motion with different noise give the detector's error an ensemble)."""
     import skimage.data
 
     from face_filter.detector.mesh import FaceMeshDetector, detect_frames
@@ -202,7 +206,7 @@ def build(frames: int = DEFAULT_FRAMES, progress=None, degraded: str | None = No
         truth = apply_homography(turns, truth)
     inside = (truth >= MARGIN_PX) & (truth <= np.array([width, height]) - 1 - MARGIN_PX)
     level = DEGRADATIONS[degraded] if degraded else None
-    frames_iter = render(image, affine, turns, truth, level)
+    frames_iter = render(image, affine, turns, truth, level, seed)
     with FaceMeshDetector(max_faces=1) as detector:
         detections = detect_frames(frames_iter, detector, "astronaut", FPS, progress)
     return {
@@ -226,11 +230,18 @@ def main(argv: list[str] | None = None) -> int:
         help="turn the face (±15°) and damage the frames as a camera would (blur, flicker, "
         f"noise, JPEG); LEVEL {' or '.join(sorted(DEGRADATIONS))} (default {DEFAULT_DEGRADATION})",
     )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=23,
+        help="the sensor noise's seed with --degrade (default 23): other seeds render the same "
+        "motion with other noise",
+    )
     args = p.parse_args(argv)
     os.environ.setdefault("GLOG_minloglevel", "2")
     from face_filter.detector.mesh import save_detections
 
-    result = build(args.frames, degraded=args.degrade)
+    result = build(args.frames, degraded=args.degrade, seed=args.seed)
     extra = {k: v for k, v in result.items() if k != "detections"}
     save_detections(args.out, result["detections"], **extra)
     return 0
