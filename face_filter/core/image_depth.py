@@ -43,10 +43,12 @@ import numpy as np
 
 from face_filter.core.filters.base import visible_landmarks
 from face_filter.core.fixed_lag import FixedLagChannels
+from face_filter.core.rigid_image import RigidOffsetChannels
 
 MAD_TO_STD = 0.6745  # median |N(0, 1)|
 _GROUPS = ("image", "depth", "relief")  # the ConstantVelocityChannels attributes
 D2_VARIANCE = 6.0  # Var(Δ²w) / Var(w) for white w
+IMAGE_MODELS = ("per_landmark", "rigid_offsets")
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,8 @@ class ImageDepthConfig:
     scale_time_constant_s: float = 3.0  # τ_k
     noise_time_constant_s: float = 3.0  # τ_n
     lead_s: float = 0.0  # ℓ
+    image_model: str = "per_landmark"  # or "rigid_offsets" (core.rigid_image)
+    deformation_acceleration_std: float = 0.05  # σ_def, 1/s² (rigid_offsets only)
     initial_image_noise_std: float = 1.0e-3  # σ before the stream gave one, 1 (≈ 1 px at f 1000)
     initial_depth_noise_std: float = 2.0e-3  # m
 
@@ -67,6 +71,7 @@ class ImageDepthConfig:
             "image_acceleration_std",
             "depth_acceleration_std",
             "relief_acceleration_std",
+            "deformation_acceleration_std",
             "initial_image_noise_std",
             "initial_depth_noise_std",
         ):
@@ -77,6 +82,10 @@ class ImageDepthConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.lead_s >= 0:
             raise ValueError(f"lead_s must be >= 0, got {self.lead_s}")
+        if self.image_model not in IMAGE_MODELS:
+            raise ValueError(
+                f"image_model must be one of {', '.join(IMAGE_MODELS)}, got {self.image_model!r}"
+            )
 
     def with_changes(self, **changes) -> ImageDepthConfig:
         return replace(self, **changes)
@@ -179,7 +188,8 @@ class ImageDepthFilter:
 
     def reset(self) -> None:
         c, n = self.config, self.n_landmarks
-        self.image = ConstantVelocityChannels(2 * n)
+        rigid = c.image_model == "rigid_offsets"
+        self.image = RigidOffsetChannels(2 * n) if rigid else ConstantVelocityChannels(2 * n)
         self.depth = ConstantVelocityChannels(1)
         self.relief = ConstantVelocityChannels(n)
         image_var, depth_var = c.initial_image_noise_std**2, c.initial_depth_noise_std**2
@@ -201,7 +211,10 @@ class ImageDepthFilter:
     def predict(self, dt_s: float) -> None:
         c, dt = self.config, float(dt_s)
         self.dt_s = dt
-        self.image.predict(dt, c.image_acceleration_std**2)
+        if isinstance(self.image, RigidOffsetChannels):
+            self.image.predict(dt, c.image_acceleration_std**2, c.deformation_acceleration_std**2)
+        else:
+            self.image.predict(dt, c.image_acceleration_std**2)
         self.depth.predict(dt, c.depth_acceleration_std**2)
         self.relief.predict(dt, c.relief_acceleration_std**2)
         for name, window in self.windows.items():
@@ -252,7 +265,10 @@ class ImageDepthFilter:
         old = np.concatenate([self.initialized, self.initialized]) & seen_ab
         z_prior = self.depth.p[0] + self.relief.p
         z_var_prior = self.depth.P00[0] + self.relief.P00
-        y_ab, s_ab = self.image.update(ab, r_ab, old)
+        if isinstance(self.image, RigidOffsetChannels):
+            y_ab, s_ab = self.image.update(ab, r_ab, old, self._inverse_depths())
+        else:
+            y_ab, s_ab = self.image.update(ab, r_ab, old)
         y_rel, _ = self.relief.update(relief, r_rel, old[: self.n_landmarks])
         seen = seen_ab[: self.n_landmarks]
         nis = np.full(self.n_landmarks, np.nan)
@@ -273,6 +289,13 @@ class ImageDepthFilter:
         for name, window in self.windows.items():
             window.filtered(getattr(self, name))
         return np.where(tracked, nis, np.nan)
+
+    def _inverse_depths(self) -> np.ndarray:
+        """1 / (Ẑ + r̂_i) of the predicted state (N,), ones while the depth is unknown (the
+        rigid span then has no parallax)."""
+        z = self.depth.p[0] + np.where(self.relief.started, self.relief.p, 0.0)
+        ok = self.depth.started[0] & (z > 0)
+        return np.where(ok, 1.0 / np.where(ok, z, 1.0), 1.0)
 
     def _calibrated_nis(self, nis_ab: np.ndarray, nis_z: np.ndarray, dt: float) -> np.ndarray:
         """Per-landmark NIS (3 dof) with the innovation variances scaled by the calibration

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
+from face_filter.core.image_depth import IMAGE_MODELS, ImageDepthConfig, ImageDepthFilter
 from face_filter.core.tracker import UPDATED
 from face_filter.pipeline.parameters import Param
 
@@ -90,6 +90,26 @@ IMAGE_DEPTH_PARAMS = (
         low=0.0,
         high=1.0,
         field="image_depth.lead_s",
+    ),
+    Param(
+        "image_depth.image_model",
+        _D.image_model,
+        "image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per "
+        "coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head "
+        "plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's "
+        "span, deformation_acceleration_std on the rest; core/rigid_image.py)",
+        choices=IMAGE_MODELS,
+        read_only=True,
+        field="image_depth.image_model",
+    ),
+    Param(
+        "image_depth.deformation_acceleration_std",
+        _D.deformation_acceleration_std,
+        "image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the "
+        "rigid head's motion (the face's deformation), 1/s^2",
+        low=1.0e-6,
+        high=1.0e4,
+        field="image_depth.deformation_acceleration_std",
     ),
 )
 
