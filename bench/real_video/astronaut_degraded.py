@@ -22,8 +22,25 @@ slow and fast parts (:func:`slow_fast`): e − ⟨e⟩ low-passed by a centred 9
 (0.3 s, first zero at 3.3 Hz) and the rest. The white part σ̂ is
 :func:`~bench.real_video.white_noise.white_noise_px`, the estimator used on the real clips;
 white noise of σ̂ per coordinate adds 2σ̂² px² to the variance part, so 2σ̂²/variance bounds what
-any temporal filter could remove. Issue #23's target: the default filter's variance part ≤ 0.5 ×
-the detector's, and its MSE never above the detector's.
+any temporal filter could remove.
+
+That split over time counts as "variance" every error that changes with time, and on this
+fixture most of it does not come from the camera's noise: the detector's error is, for the most
+part, a function of the frame's geometry (where MediaPipe puts its 3D face model's points on a
+turned, blurred planar photograph), the same in every render of it. So the bench also renders
+the same motion ``--seeds`` times with independent sensor noise (seeds 23, 24, …) and takes the
+standard bias–variance decomposition of an estimator at each instant over the noise's
+realisations s = 1…S (:func:`ensemble_decompose`): with m = ⟨e⟩_s per frame, landmark and
+coordinate,
+
+    MSE = ⟨e²⟩ = bias² + variance,   variance = mean_{t,n} Σ_c Σ_s (e − m)² / (S − 1),
+    bias² = mean_{t,n} Σ_c m² − variance / S = constant + pose-dependent,
+
+the constant part the per-landmark mean over time of m (what the split over time calls bias²),
+the pose-dependent part the rest (m's change with the motion: identical in every render, so
+no filter of the detections can tell it from the motion). The variance is the part a temporal
+filter can act on. Issue #23's target: the default filter's variance ≤ 0.5 × the detector's,
+and its MSE never above the detector's.
 """
 
 from __future__ import annotations
@@ -41,6 +58,10 @@ from bench.real_video.white_noise import white_noise_px
 
 FILTERS = {
     "default (replay --filter ukf, profile real_faces)": ("ukf", {}),
+    "image_depth per_landmark (the previous default)": (
+        "ukf",
+        {"image_depth.image_model": "per_landmark"},
+    ),
     "paper default (ekf random_walk)": ("ekf", {"profile": "paper"}),
     "ekf constant_velocity (paper profile)": (
         "ekf",
@@ -54,6 +75,7 @@ FILTERS = {
 
 
 SLOW_WINDOW = 9  # frames: the centred moving mean of slow_fast
+FIRST_SEED, DEFAULT_SEEDS = 23, 8
 
 
 def decompose(error: np.ndarray) -> dict:
@@ -64,6 +86,26 @@ def decompose(error: np.ndarray) -> dict:
         "mse_px2": float(np.mean(np.sum(error**2, axis=-1))),
         "bias2_px2": float(np.mean(np.sum(mean**2, axis=-1))),
         "variance_px2": float(np.mean(np.sum((error - mean) ** 2, axis=(0, -1)) / len(error))),
+    }
+
+
+def ensemble_decompose(errors: np.ndarray) -> dict:
+    """MSE, bias² (constant and pose-dependent) and variance, px², of (S, F, N, 2) errors of S
+    renders of the same F frames (the module docstring's equations; MSE = bias² + variance
+    exactly, the variance unbiased)."""
+    S = errors.shape[0]
+    if S < 2:
+        raise ValueError(f"the ensemble needs at least 2 renders, got {S}")
+    m = errors.mean(axis=0)
+    variance = float(np.mean(np.sum(np.sum((errors - m) ** 2, axis=0) / (S - 1), axis=-1)))
+    bias2 = float(np.mean(np.sum(m**2, axis=-1))) - variance / S
+    constant = float(np.mean(np.sum(m.mean(axis=0) ** 2, axis=-1)))
+    return {
+        "ens_mse_px2": float(np.mean(np.sum(errors**2, axis=-1))),
+        "ens_bias2_px2": bias2,
+        "ens_bias2_constant_px2": constant,
+        "ens_bias2_pose_px2": bias2 - constant,
+        "ens_variance_px2": variance,
     }
 
 
@@ -111,13 +153,15 @@ def score(estimate: np.ndarray, truth: np.ndarray, frames: np.ndarray) -> dict:
     }
 
 
-def detections_npz(work: Path, level: str) -> Path:
-    """Run the detector environment on the degraded sequence; the .npz it writes."""
+def detections_npz(work: Path, level: str, seed: int = FIRST_SEED) -> Path:
+    """Run the detector environment on the degraded sequence (sensor noise ``seed``); the .npz
+    it writes."""
     from face_filter.detector.command import default_detector_python
 
-    npz = work / "astronaut_degraded.npz"
+    npz = work / f"astronaut_degraded_{seed}.npz"
     command = [str(default_detector_python()), "-m", "face_filter.detector.astronaut"]
-    subprocess.run([*command, "--out", str(npz), "--degrade", level], check=True, timeout=1800)
+    command += ["--out", str(npz), "--degrade", level, "--seed", str(seed)]
+    subprocess.run(command, check=True, timeout=1800)
     return npz
 
 
@@ -167,23 +211,44 @@ def filter_estimates(npz: Path, filters: dict, work: Path) -> tuple:
     return truth, frames, estimates
 
 
-def main(argv: list[str] | None = None) -> int:
-    from face_filter.detector.astronaut import DEFAULT_DEGRADATION, DEGRADATIONS
+def ensemble(npzs: list[Path], work: Path) -> tuple[dict, int]:
+    """Each estimate's row: :func:`score` on the first render, :func:`ensemble_decompose` over
+    all of them, on the frames scored in every render; and how many frames those are."""
+    runs = []
+    for k, npz in enumerate(npzs):
+        (work / f"render{k}").mkdir()
+        runs.append(filter_estimates(npz, FILTERS, work / f"render{k}"))
+    truth = runs[0][0]
+    for other, _, _ in runs[1:]:
+        if not np.array_equal(other, truth):
+            raise ValueError("the renders do not share one motion: not an ensemble")
+    frames = np.logical_and.reduce([f for _, f, _ in runs])
+    rows = {}
+    for name, first in runs[0][2].items():
+        row = score(first, truth, frames)
+        if len(runs) > 1:
+            errors = np.stack([est[name][frames] - truth[frames] for _, _, est in runs])
+            row.update(ensemble_decompose(errors))
+        rows[name] = row
+    return rows, int(frames.sum())
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--out", type=Path, default=Path("out/astronaut_degraded"))
-    p.add_argument("--degrade", choices=sorted(DEGRADATIONS), default=DEFAULT_DEGRADATION)
-    p.add_argument("--detections", type=Path, help="an .npz already written by --degrade")
-    args = p.parse_args(argv)
-    with tempfile.TemporaryDirectory(prefix="astronaut_") as tmp:
-        work = Path(tmp)
-        npz = args.detections or detections_npz(work, args.degrade)
-        truth, frames, estimates = filter_estimates(npz, FILTERS, work)
-    rows = {name: score(estimate, truth, frames) for name, estimate in estimates.items()}
+
+def print_tables(rows: dict) -> None:
+    """The Markdown tables of docs/results/REAL_VIDEO.md (the ensemble's when there is one)."""
     base = rows["detector (raw)"]
+    if "ens_variance_px2" in base:
+        print("| | MSE px² | bias² const px² | bias² pose px² | variance px² | × detector's |")
+        print("|---|---|---|---|---|---|")
+        for name, r in rows.items():
+            ratio = r["ens_variance_px2"] / base["ens_variance_px2"]
+            print(
+                f"| {name} | {r['ens_mse_px2']:.3f} | {r['ens_bias2_constant_px2']:.3f} | "
+                f"{r['ens_bias2_pose_px2']:.3f} | {r['ens_variance_px2']:.3f} | {ratio:.2f} |"
+            )
+        print()
     print(
-        "| | MSE px² | bias² px² | variance part px² | × detector's | slow px² | fast px² "
-        "| white σ̂ px (of e) | 2σ̂²/variance | σ̂ of u px |"
+        "| | MSE px² | bias² px² | spread over time px² | × detector's | slow px² | fast px² "
+        "| white σ̂ px (of e) | 2σ̂²/spread | σ̂ of u px |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
@@ -194,8 +259,42 @@ def main(argv: list[str] | None = None) -> int:
             f"{ratio:.2f} | {r['slow_px2']:.3f} | {r['fast_px2']:.3f} | {r['white_px']:.3f} | "
             f"{share:.2f} | {r['white_raw_px']:.3f} |"
         )
+
+
+def main(argv: list[str] | None = None) -> int:
+    from face_filter.detector.astronaut import DEFAULT_DEGRADATION, DEGRADATIONS
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=Path("out/astronaut_degraded"))
+    p.add_argument("--degrade", choices=sorted(DEGRADATIONS), default=DEFAULT_DEGRADATION)
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=DEFAULT_SEEDS,
+        help=f"renders with independent sensor noise (seeds {FIRST_SEED}, {FIRST_SEED + 1}, "
+        f"...) for the bias-variance decomposition; 1: the split over time only "
+        f"(default {DEFAULT_SEEDS})",
+    )
+    p.add_argument(
+        "--detections", type=Path, nargs="+", help=".npz files already written by --degrade"
+    )
+    args = p.parse_args(argv)
+    if args.seeds < 1:
+        p.error(f"--seeds: must be >= 1, got {args.seeds}")
+    with tempfile.TemporaryDirectory(prefix="astronaut_") as tmp:
+        work = Path(tmp)
+        npzs = args.detections or [
+            detections_npz(work, args.degrade, FIRST_SEED + k) for k in range(args.seeds)
+        ]
+        rows, scored = ensemble(npzs, work)
+    print_tables(rows)
     args.out.mkdir(parents=True, exist_ok=True)
-    result = {"degradation": args.degrade, "scored_frames": int(frames.sum()), "rows": rows}
+    result = {
+        "degradation": args.degrade,
+        "renders": len(npzs),
+        "scored_frames": scored,
+        "rows": rows,
+    }
     name = "astronaut_degraded.json" if args.degrade == DEFAULT_DEGRADATION else None
     name = name or f"astronaut_degraded_{args.degrade}.json"
     (args.out / name).write_text(json.dumps(result, indent=1) + "\n")

@@ -45,6 +45,12 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             # of the frontier in docs/results/REAL_VIDEO.md (bench/real_video/frontier.py)
             "coordinates": "image_depth",
             "model": "constant_velocity",
+            # the image coordinates as a rigid head plus slow per-landmark offsets
+            # (core/rigid_image.py): 49-92 % of MediaPipe's image jitter on the shared clips is
+            # a motion of the whole face, the rest is averaged with σ_def 0.05 s^-2, the least
+            # pixel jitter whose expression (similarity-aligned shape) lag stays <= half a frame
+            # on liveportrait_d3 and d14 (Hamilton held out); REAL_VIDEO.md › Rigid head
+            "image_depth.image_model": "rigid_offsets",
         },
         "head_pose": {
             # Measured on the three shared clips (docs/results/REAL_VIDEO.md, "Head pose on
