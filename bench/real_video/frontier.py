@@ -19,12 +19,14 @@ node publishes with those parameters. The figures are those of issue #23 (and of
 - **Lag** = the shift k (frames, −15…30) maximising the mean over coordinates of the Pearson
   correlation of x̂(t + k) with z(t), refined by a parabola through the peak, times the median
   frame period, **plus the publication delay**: a fixed-lag smoother's answer to frame t is
-  published L frames later and counts L frame periods.
+  published L frames later and counts L frame periods; **lag_px** the same on u, v (a filter
+  can follow the depth quickly and the image slowly: J_px is compared at equal lag_px).
 
 Methods and their sweeps (``SWEEPS``): the paper's default (EKF random walk), the
 constant-velocity EKF over σ_a, One Euro over min_cutoff × β, ``coordinates: image_depth``
-(``core.image_depth``) over σ_ab, and the same with the fixed-lag smoother
-(``core.fixed_lag``) at L = 1 and 2 frames. **Tuning rotates**: for each clip, every method's
+(``core.image_depth``) over σ_ab, the same with the fixed-lag smoother
+(``core.fixed_lag``) at L = 1 and 2 frames, and with ``image_model: rigid_offsets``
+(``core.rigid_image``) over σ_ab. **Tuning rotates**: for each clip, every method's
 setting is chosen on the *other* clips only (least mean J among the settings whose lag is at most
 one frame, plus the fixed lag's L frames, on every tuning clip; the least-lag setting if none is)
 and reported on the clip.
@@ -48,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from face_filter.pipeline.profiles import profile_values
 from face_filter.tools.annotate_smoothing import pearson_lag_frames
 
 FACE_PREFIX, FACE_SUFFIX = "/humans/faces/", "/landmarks/measured"
@@ -55,7 +58,7 @@ ONE_FRAME = 1.0
 SWEEPS: dict[str, list[tuple[str, dict, int]]] = {
     "paper default (ekf random_walk)": [("ekf", {}, 0)],
     # what `replay --filter ukf` runs on a detect bag without a params file (profile real_faces)
-    "real_faces profile default (ukf)": [("ukf", {"coordinates": "image_depth"}, 0)],
+    "real_faces profile default (ukf)": [("ukf", profile_values("real_faces", "landmarks"), 0)],
     "ekf constant_velocity": [
         ("ekf", {"model": "constant_velocity", "acceleration_noise_std": s}, 0)
         for s in (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
@@ -80,6 +83,19 @@ SWEEPS: dict[str, list[tuple[str, dict, int]]] = {
             ("image_depth + fixed lag L=2", 2),
         )
     },
+    # the rigid head plus slow offsets (core.rigid_image) at the profile's σ_def, over σ_ab
+    "image_depth rigid_offsets": [
+        (
+            "ukf",
+            {
+                "coordinates": "image_depth",
+                "image_depth.image_model": "rigid_offsets",
+                "image_depth.image_acceleration_std": s,
+            },
+            0,
+        )
+        for s in (0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+    ],
 }
 
 
@@ -106,7 +122,11 @@ def score(est: np.ndarray, raw: np.ndarray, period_s: float, K, delay_frames: in
     est = np.where(np.isfinite(raw), est, np.nan)
     lag = pearson_lag_frames(est, raw) + delay_frames
     out = {"J": jitter(est, raw), "lag_frames": lag, "lag_ms": lag * period_s * 1e3}
-    out["J_px"] = jitter(project(est, K), project(raw, K)) if K is not None else float("nan")
+    out["J_px"] = out["lag_px_ms"] = float("nan")
+    if K is not None:
+        est_px, raw_px = project(est, K), project(raw, K)
+        out["J_px"] = jitter(est_px, raw_px)
+        out["lag_px_ms"] = (pearson_lag_frames(est_px, raw_px) + delay_frames) * period_s * 1e3
     return out
 
 
@@ -227,8 +247,8 @@ def markdown(picks: dict) -> str:
     for clip, rows in picks.items():
         lines += [
             f"\n**{clip}** (settings chosen on the other clips)\n",
-            "| method | J | J_px | lag ms | NIS/dof | setting |",
-            "|---|---|---|---|---|---|",
+            "| method | J | J_px | lag ms | lag_px ms | NIS/dof | setting |",
+            "|---|---|---|---|---|---|---|",
         ]
         for method, r in rows.items():
             shown = {
@@ -239,6 +259,7 @@ def markdown(picks: dict) -> str:
             }
             lines.append(
                 f"| {method} | {r['J']:.3f} | {r['J_px']:.3f} | {r['lag_ms']:.1f} | "
+                f"{r['lag_px_ms']:.1f} | "
                 f"{r['nis_per_dof']:.2f} | "
                 f"{', '.join(f'{k} {v}' for k, v in shown.items()) or 'defaults'} |"
             )
