@@ -1,6 +1,7 @@
 """The ``coordinates`` parameter and the ``image_depth.*`` rows of the landmark filter nodes:
 landmarks filtered in image coordinates and one shared depth
-(:class:`face_filter.core.image_depth.ImageDepthFilter`), the real-face profile's filter."""
+(:class:`face_filter.core.filters.image_depth.ImageDepthFilter`), the real-face profile's
+filter."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from face_filter.core.image_depth import IMAGE_MODELS, ImageDepthConfig, ImageDepthFilter
+from face_filter.core.filters.image_depth import IMAGE_MODELS, ImageDepthConfig, ImageDepthFilter
 from face_filter.core.tracker import UPDATED
 from face_filter.pipeline.parameters import Param
 
@@ -97,7 +98,7 @@ IMAGE_DEPTH_PARAMS = (
         "image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per "
         "coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head "
         "plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's "
-        "span, deformation_acceleration_std on the rest; core/rigid_image.py)",
+        "span, deformation_acceleration_std on the rest; core/filters/rigid_image.py)",
         choices=IMAGE_MODELS,
         read_only=True,
         field="image_depth.image_model",

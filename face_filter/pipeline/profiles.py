@@ -46,10 +46,11 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             "coordinates": "image_depth",
             "model": "constant_velocity",
             # the image coordinates as a rigid head plus slow per-landmark offsets
-            # (core/rigid_image.py): 49-92 % of MediaPipe's image jitter on the shared clips is
-            # a motion of the whole face, the rest is averaged with σ_def 0.05 s^-2, the least
-            # pixel jitter whose expression (similarity-aligned shape) lag stays <= half a frame
-            # on liveportrait_d3 and d14 (Hamilton held out); REAL_VIDEO.md › Rigid head
+            # (core/filters/rigid_image.py): 49-92 % of MediaPipe's image jitter on the shared
+            # clips is a motion of the whole face, the rest is averaged with σ_def 0.05 s^-2,
+            # the least pixel jitter whose expression (similarity-aligned shape) lag stays
+            # <= half a frame on liveportrait_d3 and d14 (Hamilton held out); REAL_VIDEO.md ›
+            # Rigid head plus slow offsets
             "image_depth.image_model": "rigid_offsets",
         },
         "head_pose": {
@@ -72,7 +73,7 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             # the RTS over constant velocity at σ_a = 0.1 m/s²: J 0.007-0.016 x raw at |lag| <=
             # 0.5 ms on the long tracks of the three clips, against 0.020-0.076 at 1 m/s²
             # (docs/results/REAL_VIDEO.md › Annotating real video); the RTS runs on x, y, z
-            # (core.smoother's axis blocks), whatever coordinates the live filters use
+            # (core.filters.smoother's axis blocks), whatever coordinates the live filters use
             "coordinates": "cartesian",
             "model": "constant_velocity",
             "acceleration_noise_std": 0.1,

@@ -1,4 +1,4 @@
-"""core.rigid_image: image coordinates as a rigid head plus slow per-landmark offsets."""
+"""core.filters.rigid_image: image coordinates as a rigid head plus slow per-landmark offsets."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from numerics import EPS
 
-from face_filter.core.image_depth import ImageDepthConfig, ImageDepthFilter
-from face_filter.core.rigid_image import RIGID_DOF, RigidOffsetChannels, rigid_basis
+from face_filter.core.filters.image_depth import ImageDepthConfig, ImageDepthFilter
+from face_filter.core.filters.rigid_image import RIGID_DOF, RigidOffsetChannels, rigid_basis
 from face_filter.core.tracker import LandmarkTracker
 
 N, DT = 54, 1 / 30

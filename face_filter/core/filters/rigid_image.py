@@ -3,9 +3,9 @@
 The landmarks of a face move together: a head is a rigid body carrying a shape that changes
 slowly (expressions), landmarks = pose ∘ (face + slowly varying per-landmark offsets). In the
 normalised image coordinates a_i = x_i / z_i, b_i = y_i / z_i of
-:mod:`face_filter.core.image_depth`, a small 6-DoF motion (rotation ω, translation t) of a rigid
-point at depth Z_i moves its image by the point's interaction matrix (the image Jacobian of
-visual servoing),
+:mod:`face_filter.core.filters.image_depth`, a small 6-DoF motion (rotation ω, translation t)
+of a rigid point at depth Z_i moves its image by the point's interaction matrix (the image
+Jacobian of visual servoing),
 
     δa_i = −a_i b_i ω_x + (1 + a_i²) ω_y − b_i ω_z + (t_x − a_i t_z) / Z_i,
     δb_i = −(1 + b_i²) ω_x + a_i b_i ω_y + a_i ω_z + (t_y − b_i t_z) / Z_i,
@@ -28,8 +28,9 @@ lies in the rigid span when it is independent per landmark, is averaged with the
 covariance form is exact for a fixed span and kept as the approximation of a slowly turning one.
 
 The per-channel marginals exposed (p, v, P00, P01, P11, like
-:class:`~face_filter.core.image_depth.ConstantVelocityChannels`) are those of the two scalar
-filters mixed by each coordinate's rigid share π_i = Π_ii: P_i = π_i P_rig + (1 − π_i) P_def.
+:class:`~face_filter.core.filters.image_depth.ConstantVelocityChannels`) are those of the two
+scalar filters mixed by each coordinate's rigid share π_i = Π_ii: P_i = π_i P_rig + (1 − π_i)
+P_def.
 """
 
 from __future__ import annotations

@@ -42,8 +42,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from face_filter.core.filters.base import visible_landmarks
-from face_filter.core.fixed_lag import FixedLagChannels
-from face_filter.core.rigid_image import RigidOffsetChannels
+from face_filter.core.filters.fixed_lag import FixedLagChannels
+from face_filter.core.filters.rigid_image import RigidOffsetChannels
 
 MAD_TO_STD = 0.6745  # median |N(0, 1)|
 _GROUPS = ("image", "depth", "relief")  # the ConstantVelocityChannels attributes
@@ -61,7 +61,7 @@ class ImageDepthConfig:
     scale_time_constant_s: float = 3.0  # τ_k
     noise_time_constant_s: float = 3.0  # τ_n
     lead_s: float = 0.0  # ℓ
-    image_model: str = "per_landmark"  # or "rigid_offsets" (core.rigid_image)
+    image_model: str = "per_landmark"  # or "rigid_offsets" (core.filters.rigid_image)
     deformation_acceleration_std: float = 0.05  # σ_def, 1/s² (rigid_offsets only)
     initial_image_noise_std: float = 1.0e-3  # σ before the stream gave one, 1 (≈ 1 px at f 1000)
     initial_depth_noise_std: float = 2.0e-3  # m
@@ -352,7 +352,8 @@ class ImageDepthFilter:
 
     def lagged(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The fixed-lag answer x_{t−L}|t for the measurement ``lag_frames`` steps back
-        (:mod:`face_filter.core.fixed_lag`): (positions, variances), None until L steps exist;
+        (:mod:`face_filter.core.filters.fixed_lag`): (positions, variances), None until L steps
+        exist;
         with L = 0 the causal estimate."""
         states = [self.windows[name].smoothed() for name in _GROUPS]
         if any(state is None for state in states):
