@@ -18,7 +18,8 @@ occlusion by objects (the photograph is rigid and planar). ``--degrade`` adds wh
 a turn of the planar face (±15° about the vertical, a homography applied to the truth too),
 motion blur, flicker, sensor noise and JPEG compression (issue #23, item 8), at a level of
 :data:`DEGRADATIONS`: ``real`` (the default: a low-light webcam, which puts the detector's white
-noise inside the range measured on real clips) or ``mild`` (a well-lit camera).
+noise inside the range measured on real clips) or ``mild`` (a well-lit camera), or one of
+:data:`ABLATIONS` (``real``'s steps without its sensor noise).
 
 ``python -m face_filter.detector.astronaut --out FILE.npz [--frames N] [--degrade [LEVEL]]``
 writes the :class:`~face_filter.detector.mesh.Detections` of the sequence (tracking mode, as
@@ -124,6 +125,18 @@ DEGRADATIONS = {
     ),
 }
 DEFAULT_DEGRADATION = "real"
+# ``real`` taken apart (bench.real_video.astronaut_sources): the turn alone, + its blur, +
+# flicker, + JPEG 50, every step without sensor noise, so the detector's error in them is a
+# function of the frames' geometry alone
+ABLATIONS = {
+    "turn": Degradation(
+        read_noise=0.0, shot_gain=0.0, exposure=0.0, flicker=0.0, jpeg_quality=100
+    ),
+    "turn+blur": Degradation(0.0, 0.0, 1.0, 0.0, 100),
+    "turn+blur+flicker": Degradation(0.0, 0.0, 1.0, 0.06, 100),
+    "real-noiseless": Degradation(0.0, 0.0, 1.0, 0.06, 50),
+}
+DEGRADATIONS.update(ABLATIONS)
 
 
 def degrade(
