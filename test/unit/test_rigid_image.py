@@ -181,3 +181,46 @@ def test_fewer_than_four_landmarks_are_corrected_as_rigid():
 def test_a_bad_image_model_is_named():
     with pytest.raises(ValueError, match="image_model must be one of per_landmark, rigid_offsets"):
         ImageDepthConfig(image_model="rigid")
+
+
+def test_the_real_faces_profile_runs_the_rigid_model_and_a_user_value_wins():
+    from face_filter.pipeline.landmarks import (
+        landmark_params,
+        landmark_settings,
+        make_landmark_tracker,
+    )
+    from face_filter.pipeline.profiles import apply_profile
+
+    table = landmark_params()
+    values = apply_profile({"filter_type": "ukf"}, "real_faces", "landmarks", table)
+    tracker = make_landmark_tracker(landmark_settings(values))
+    assert isinstance(tracker.filter.image, RigidOffsetChannels)
+    mine = {"filter_type": "ukf", "image_depth.image_model": "per_landmark"}
+    tracker = make_landmark_tracker(
+        landmark_settings(apply_profile(mine, "real_faces", "landmarks", table))
+    )
+    assert not isinstance(tracker.filter.image, RigidOffsetChannels)
+
+
+def test_the_fixed_lag_smoother_runs_over_the_rigid_model():
+    """With fixed_lag_frames the RTS runs per coordinate on the mixed marginals (module
+    docstring of core.filters.rigid_image): it must answer, and smooth (less second-difference
+    power than the causal filter on the same noisy head)."""
+    _, _, measured = head_with_offsets(T=150)
+    config = ImageDepthConfig(image_model="rigid_offsets")
+    filters = {
+        "causal": ImageDepthFilter(config, N),
+        "lagged": ImageDepthFilter(config, N, lag_frames=1),
+    }
+    trackers = {name: LandmarkTracker(f) for name, f in filters.items()}
+    out: dict[str, list] = {"causal": [], "lagged": []}
+    for k, z in enumerate(measured):
+        stamp = int(round(k * DT * 1e9))
+        for name, f in filters.items():
+            trackers[name].process(z, stamp)
+            answer = f.positions if name == "causal" else (f.lagged() or (None,))[0]
+            if answer is not None:
+                out[name].append(image(answer))
+    d2 = {n: np.diff(np.array(v[30:]), 2, axis=0) for n, v in out.items()}
+    assert len(out["lagged"]) >= len(measured) - 1  # an answer for (nearly) every frame
+    assert np.mean(d2["lagged"] ** 2) < np.mean(d2["causal"] ** 2)
