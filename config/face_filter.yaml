@@ -147,6 +147,10 @@ ekf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
+    image_depth.image_model: per_landmark
+    # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
+    image_depth.deformation_acceleration_std: 0.05
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -252,6 +256,10 @@ ukf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
+    image_depth.image_model: per_landmark
+    # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
+    image_depth.deformation_acceleration_std: 0.05
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
@@ -357,6 +365,10 @@ filter_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
+    image_depth.image_model: per_landmark
+    # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
+    image_depth.deformation_acceleration_std: 0.05
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
     # The measurements' expected header.frame_id (the camera frame); '' = the first message's (read-only)
