@@ -15,7 +15,12 @@ import subprocess
 import numpy as np
 import pytest
 
-from bench.real_video.astronaut_degraded import decompose, filter_estimates, score
+from bench.real_video.astronaut_degraded import (
+    decompose,
+    ensemble_decompose,
+    filter_estimates,
+    score,
+)
 from face_filter.detector.command import default_detector_python
 
 DETECTOR_PYTHON = default_detector_python()
@@ -31,20 +36,32 @@ FRAMES = 180
 REAL_WHITE_PX = (0.34, 1.23)
 
 
-@pytest.fixture(scope="module")
-def scored(tmp_path_factory):
-    """{name: score} of the detector and the default filter, and the scored errors."""
-    work = tmp_path_factory.mktemp("astronaut_degraded")
-    npz = work / "degraded.npz"
+def render(work, seed: int):
+    """The degraded sequence's detections (sensor noise ``seed``) through the default filter:
+    (truth, scored frames, {name: estimate})."""
+    npz = work / f"degraded_{seed}.npz"
     command = [str(DETECTOR_PYTHON), "-m", "face_filter.detector.astronaut", "--out", str(npz)]
     subprocess.run(
-        [*command, "--frames", str(FRAMES), "--degrade"],
+        [*command, "--frames", str(FRAMES), "--degrade", "--seed", str(seed)],
         check=True,
         timeout=900,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
     )
-    truth, frames, estimates = filter_estimates(npz, {"default": ("ukf", {})}, work)
+    (work / str(seed)).mkdir()
+    return filter_estimates(npz, {"default": ("ukf", {})}, work / str(seed))
+
+
+@pytest.fixture(scope="module")
+def renders(tmp_path_factory):
+    work = tmp_path_factory.mktemp("astronaut_degraded")
+    return [render(work, seed) for seed in (23, 24)]
+
+
+@pytest.fixture(scope="module")
+def scored(renders):
+    """{name: score} of the detector and the default filter, and the scored errors."""
+    truth, frames, estimates = renders[0]
     rows = {name: score(estimate, truth, frames) for name, estimate in estimates.items()}
     errors = {name: (estimate - truth)[frames] for name, estimate in estimates.items()}
     return rows, errors, frames
@@ -82,3 +99,21 @@ def test_default_filter_is_not_worse_in_mse_and_takes_white_noise(scored):
     raw, default = rows["detector (raw)"], rows["default"]
     assert default["mse_px2"] <= raw["mse_px2"]
     assert default["white_px"] < raw["white_px"]
+
+
+def test_the_renders_split_the_error_into_pose_dependent_bias_and_noise(renders):
+    (truth, frames, first), (truth2, frames2, second) = renders
+    assert np.array_equal(truth, truth2)  # one motion, two noises
+    both = frames & frames2
+    split = {
+        name: ensemble_decompose(np.stack([(e[name] - truth)[both] for e in (first, second)]))
+        for name in first
+    }
+    for name, r in split.items():
+        # two float64 means of ~4e4 O(1) terms: rounding ~1e-12 relative
+        assert r["ens_mse_px2"] == pytest.approx(r["ens_bias2_px2"] + r["ens_variance_px2"])
+    raw, default = split["detector (raw)"], split["default"]
+    # the camera's noise varies between the renders, the detector's answer to the frames'
+    # geometry does not: both are there, and the filter takes some of the first only
+    assert raw["ens_variance_px2"] > 0 and raw["ens_bias2_pose_px2"] > 0
+    assert default["ens_variance_px2"] < raw["ens_variance_px2"]
