@@ -14,7 +14,7 @@ import numpy as np
 
 from face_filter.core.metrics import MM_PER_M
 from face_filter.core.pose.filters import POSE_FILTER_KINDS
-from face_filter.core.pose.models import POSE_MODEL_NAMES, PoseFilterConfig
+from face_filter.core.pose.models import NOISE_SCALES, POSE_MODEL_NAMES, PoseFilterConfig
 from face_filter.core.robust.ransac import DEFAULT_HYPOTHESES
 from face_filter.pipeline.common import (
     DIAGNOSTICS_PARAMS,
@@ -174,7 +174,8 @@ def head_pose_params() -> tuple[Param, ...]:
         Param(
             "pose.measurement_noise_std",
             d.measurement_noise_std,
-            "rigid_head_3d: sigma_m of the 3D landmarks, m (R = sigma_m^2 I)",
+            "rigid_head_3d: sigma_m of the 3D landmarks (R = sigma_m^2 I; with noise_scale "
+            "face_size the per-point part), m",
             low=1.0e-6,
             high=1.0,
             field="config.measurement_noise_std",
@@ -182,10 +183,39 @@ def head_pose_params() -> tuple[Param, ...]:
         Param(
             "pose.pixel_noise_std",
             d.pixel_noise_std,
-            "rigid_head_2d: sigma_px of the 2D landmarks, px (R = sigma_px^2 I)",
+            "rigid_head_2d: sigma_px of the 2D landmarks (R = sigma_px^2 I; with noise_scale "
+            "face_size the size-independent floor), px",
             low=1.0e-3,
             high=100.0,
             field="config.pixel_noise_std",
+        ),
+        Param(
+            "pose.noise_scale",
+            d.noise_scale,
+            "Measurement noise: 'fixed' (R from sigma_px / sigma_m, the paper's) or "
+            "'face_size' (per frame from the measured face: 2D R = (sigma_px^2 + (k s)^2) I, s "
+            "the landmarks' RMS radius in px, k = pose.relative_noise_std; 3D R = sigma_m^2 I + "
+            "a common depth error of relative std pose.depth_noise_per_m x mean depth)",
+            choices=NOISE_SCALES,
+            field="config.noise_scale",
+        ),
+        Param(
+            "pose.relative_noise_std",
+            d.relative_noise_std,
+            "rigid_head_2d, noise_scale face_size: k, the landmarks' misfit per px of the "
+            "face's RMS radius, dimensionless",
+            low=0.0,
+            high=10.0,
+            field="config.relative_noise_std",
+        ),
+        Param(
+            "pose.depth_noise_per_m",
+            d.depth_noise_per_m,
+            "rigid_head_3d, noise_scale face_size: k_z, the relative depth error of the whole "
+            "face per metre of depth (depth std k_z Z^2, Z in m; 1/m)",
+            low=0.0,
+            high=10.0,
+            field="config.depth_noise_per_m",
         ),
         Param(
             "pose.acceleration_noise_std",

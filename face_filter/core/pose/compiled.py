@@ -190,14 +190,31 @@ class _Compiled:
         return nis.reshape(self.batch_shape)
 
     def _update_kernel(self, x, P, z, active, nis) -> int:
+        """One update over the flattened heads; 1/r and (3D) σ_ε² per head from z itself
+        (``kernel.noise_terms``: ``pose.models.RigidHeadModel.measurement_variances`` and
+        ``common_scale_variance`` compiled)."""
         k, m = _kernels(), self.model
-        r_inv = 1.0 / m.measurement_variance()
+        r_inv, scale_var = self._noise_terms(k, z)
         face = self._face_model()
         if m.measurement_dim == 3:
-            return self._kernel_3d(k, x, P, z, face, r_inv, active, nis)
+            return self._kernel_3d(k, x, P, z, face, r_inv, scale_var, active, nis)
         return self._kernel_2d(
             k, x, P, z, face, m.focal_length_px, m.principal_point_px, r_inv, active, nis
         )
+
+    def _noise_terms(self, k, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(1/r, σ_ε²) per head (B,): ``kernel.noise_terms`` under ``noise_scale`` face_size;
+        under fixed the constant arrays, kept per (B, r) (read-only to the kernels)."""
+        c, heads, r0 = self.config, z.shape[0], float(self.model.measurement_variance())
+        if c.noise_scale == "face_size":
+            r_inv, scale_var = np.empty(heads), np.empty(heads)
+            k2, kz2 = c.relative_noise_std**2, c.depth_noise_per_m**2
+            k.noise_terms(z, r0, k2, kz2, r_inv, scale_var)
+            return r_inv, scale_var
+        cached = getattr(self, "_fixed_noise", None)
+        if cached is None or cached[0] != (heads, r0):
+            cached = self._fixed_noise = ((heads, r0), np.full(heads, 1.0 / r0), np.zeros(heads))
+        return cached[1], cached[2]
 
     def _face_model(self) -> np.ndarray:
         return self._face_c
@@ -211,8 +228,8 @@ class EKFKernels(_Compiled):
         _kernels().ekf_predict(x, P, dt_s, var_a, var_alpha, active)
 
     @staticmethod
-    def _kernel_3d(k, x, P, z, face, r_inv, active, nis) -> int:
-        return k.ekf_update_3d(x, P, z, face, r_inv, active, nis)
+    def _kernel_3d(k, x, P, z, face, r_inv, scale_var, active, nis) -> int:
+        return k.ekf_update_3d(x, P, z, face, r_inv, scale_var, active, nis)
 
     @staticmethod
     def _kernel_2d(k, x, P, z, face, focal, principal, r_inv, active, nis) -> int:
@@ -239,9 +256,9 @@ class UKFKernels(_Compiled):
         if status:
             _raise_for(status)
 
-    def _kernel_3d(self, k, x, P, z, face, r_inv, active, nis) -> int:
+    def _kernel_3d(self, k, x, P, z, face, r_inv, scale_var, active, nis) -> int:
         Wm, Wc, spread = self._weights()
-        return k.ukf_update_3d(x, P, z, face, r_inv, Wm, Wc, float(spread), active, nis)
+        return k.ukf_update_3d(x, P, z, face, r_inv, scale_var, Wm, Wc, float(spread), active, nis)
 
     def _kernel_2d(self, k, x, P, z, face, focal, principal, r_inv, active, nis) -> int:
         Wm, Wc, spread = self._weights()
