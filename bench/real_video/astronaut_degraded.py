@@ -2,14 +2,16 @@
 would (``face_filter.detector.astronaut --degrade``), the filters scored against the known motion.
 
     .venv/bin/python -m bench.real_video.astronaut_degraded [--out docs/results/data]
-        [--degrade real|mild] [--detections NPZ]
+        [--degrade LEVEL] [--seeds N] [--detections NPZ...]
 
 Needs the detector environment (``make detector``). The detections go into a bag as ``face-filter
-detect`` writes it (upna54, default intrinsics, a face id held over the exit so one track covers
-the sequence), each filter runs through replay's code on the bag's ``/humans/faces/f00000/...``
-topic (so ``auto`` picks the ``real_faces`` profile for the default), and the estimates are
-projected back to pixels. Scored on the frames F where the whole face is in view, away from the
-exit and return (frames < 180 or ≥ 275), and where the detector and every filter have a value.
+detect`` writes it (upna54, default intrinsics, ``max_missed`` 90 so that a face id can be held
+over the exit; the association may still open a second id when the face returns), each filter
+runs through replay's code on each of the bag's ``/humans/faces/<id>/landmarks/measured``
+topics (so ``auto`` picks the ``real_faces`` profile for the default), each frame taking the
+estimate of the id that measured it, and the estimates are projected back to pixels. Scored on
+the frames F where the whole face is in view, away from the exit and return (frames < 180 or
+≥ 275), and where the detector and every filter have a value.
 With e_{n,c}(t) = estimate − truth of landmark n, coordinate c (u or v), px, and ⟨·⟩ the mean
 over t ∈ F (:func:`decompose`):
 
@@ -172,10 +174,10 @@ def filter_estimates(npz: Path, filters: dict, work: Path) -> tuple:
     and with a value in every estimate."""
     from face_filter.core.layouts import UPNA54
     from face_filter.detector.astronaut import EXIT_START
-    from face_filter.detector.command import BagSettings, face_topic, write_detection_bag
+    from face_filter.detector.command import BagSettings, write_detection_bag
     from face_filter.detector.geometry import Intrinsics, project
     from face_filter.detector.mesh import load_detections
-    from face_filter.io.bag import iter_bag_messages
+    from face_filter.io.bag import bag_topic_info, iter_bag_messages
     from face_filter.io.pointcloud import cloud_to_points
     from face_filter.io.pointcloud_cdr import parse_pointcloud2
     from face_filter.tools.replay import default_node_name, replay_bag, replay_settings
@@ -193,18 +195,27 @@ def filter_estimates(npz: Path, filters: dict, work: Path) -> tuple:
     raw[detections.det_frame] = UPNA54.take(detections.det_points[:, :, :2])
     estimates = {"detector (raw)": raw}
     frame_of = {int(s): k for k, s in enumerate(detections.stamps_ns)}
-    measured = face_topic("f00000", "landmarks/measured")
+    # one filter per face id, as a node runs them: the association may open a new id when the
+    # face returns from the exit; each frame takes the estimate of the id that measured it
+    topics = [t for t in bag_topic_info(bag) if t.endswith("/landmarks/measured")]
+    seen = {t: np.zeros(n, dtype=bool) for t in topics}
+    for message in iter_bag_messages(bag, topics):
+        cloud = parse_pointcloud2(message.data)
+        stamp = cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec
+        seen[message.topic][frame_of[stamp]] = np.isfinite(cloud_to_points(cloud)).all()
     for k, (name, (kind, values)) in enumerate(filters.items()):
-        settings = replay_settings(
-            kind, values, default_node_name(kind), warn=None, measured_topic=measured
-        )
-        out = work / f"filter{k}"
-        replay_bag(bag, out, settings, measured, "/landmarks/filtered", warn=None)
         estimate = np.full_like(raw, np.nan)
-        for message in iter_bag_messages(out, ["/landmarks/filtered"]):
-            cloud = parse_pointcloud2(message.data)
-            stamp = cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec
-            estimate[frame_of[stamp]] = project(cloud_to_points(cloud), camera)
+        for j, measured in enumerate(topics):
+            settings = replay_settings(
+                kind, values, default_node_name(kind), warn=None, measured_topic=measured
+            )
+            out = work / f"filter{k}_{j}"
+            replay_bag(bag, out, settings, measured, "/landmarks/filtered", warn=None)
+            for message in iter_bag_messages(out, ["/landmarks/filtered"]):
+                cloud = parse_pointcloud2(message.data)
+                stamp = cloud.header.stamp.sec * 1_000_000_000 + cloud.header.stamp.nanosec
+                if seen[measured][frame_of[stamp]]:
+                    estimate[frame_of[stamp]] = project(cloud_to_points(cloud), camera)
         estimates[name] = estimate
     for estimate in estimates.values():
         frames &= np.isfinite(estimate).all(axis=(1, 2))
