@@ -147,6 +147,10 @@ ekf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
+    image_depth.image_model: per_landmark
+    # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
+    image_depth.deformation_acceleration_std: 0.05
     # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
@@ -260,6 +264,10 @@ ukf_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
+    image_depth.image_model: per_landmark
+    # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
+    image_depth.deformation_acceleration_std: 0.05
     # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
@@ -373,6 +381,10 @@ filter_node:
     image_depth.noise_time_constant_s: 3.0
     # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
+    # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
+    image_depth.image_model: per_landmark
+    # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
+    image_depth.deformation_acceleration_std: 0.05
     # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])

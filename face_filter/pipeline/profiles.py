@@ -45,22 +45,21 @@ PROFILES: dict[str, dict[str, dict[str, Any]]] = {
             # of the frontier in docs/results/REAL_VIDEO.md (bench/real_video/frontier.py)
             "coordinates": "image_depth",
             "model": "constant_velocity",
-            # the still/moving IMM of the image coordinates (core.filters.still_moving): still
-            # σ_ab 0.1 s⁻², moving 1.0, 1 s dwell; the likelihood pooled over a face's 108
-            # channels counts ≈ 5 independent looks (C / (1 + (C − 1) ρ), ρ ≈ 0.17-0.38 the
-            # common share of the detector's error): pooling 20. One model at σ_ab 0.5 lagged a
-            # fast clip (Hamilton at 2x speed) by 15.5 ms against the tuned One Euro's 8.7; the
-            # IMM 9.9 ms, the still clips' pixel jitter lower (docs/results/REAL_VIDEO.md)
-            "image_depth.image_acceleration_std": 0.1,
-            "image_depth.moving_acceleration_std": 1.0,
-            "image_depth.mode_dwell_s": 1.0,
-            "image_depth.mode_pooling": 20.0,
-            # the face's depth follows the same mode (σ_Z 0.2 still, 0.7 m/s² moving): its lag
-            # was 38-67 ms on Hamilton-like small faces (1.1-4 frames) against 7-10 ms for the
-            # image coordinates; 0.7 is the most even margin on the 18-clip stress set of
-            # docs/results/REAL_VIDEO.md (J against 0.5 x One Euro's on d14 at 2x speed, lag
-            # against One Euro's + 5 ms on Hamilton at half size)
-            "image_depth.moving_depth_acceleration_std": 0.7,
+            # the image coordinates as a rigid head plus slow per-landmark offsets
+            # (core/filters/rigid_image.py): 49-92 % of MediaPipe's image jitter on the shared
+            # clips is a motion of the whole face, the rest is averaged with σ_def 0.05 s^-2,
+            # the least pixel jitter whose expression (similarity-aligned shape) lag stays
+            # <= half a frame on liveportrait_d3 and d14 (Hamilton held out); REAL_VIDEO.md ›
+            # Rigid head plus slow offsets
+            "image_depth.image_model": "rigid_offsets",
+            # σ_ab 0.8 s^-2 on the rigid span and σ_Z 0.4 m/s^2: the most even margin on the
+            # 18-clip stress set (bench/real_video/clip_variants.py; REAL_VIDEO.md › Clips the
+            # setting was not chosen on): the depth of a small face lagged 38-67 ms at σ_Z 0.2,
+            # and σ_ab 0.5 lagged Hamilton at 2x speed and at half size beyond One Euro's lag +
+            # 5 ms; 16 of 18 clips meet (14 before), the least margins 8 % of the lag bound on
+            # half-size Hamilton and 13 % of the J bound on d14 at 2x speed
+            "image_depth.image_acceleration_std": 0.8,
+            "image_depth.depth_acceleration_std": 0.4,
         },
         "head_pose": {
             # Measured on the three shared clips (docs/results/REAL_VIDEO.md, "Head pose on

@@ -44,11 +44,13 @@ import numpy as np
 from face_filter.core.filters.base import visible_landmarks
 from face_filter.core.filters.constant_velocity import ConstantVelocityChannels
 from face_filter.core.filters.fixed_lag import FixedLagChannels
+from face_filter.core.filters.rigid_image import RigidOffsetChannels
 from face_filter.core.filters.still_moving import StillMovingChannels
 
 MAD_TO_STD = 0.6745  # median |N(0, 1)|
 _GROUPS = ("image", "depth", "relief")  # the ConstantVelocityChannels attributes
 D2_VARIANCE = 6.0  # Var(Δ²w) / Var(w) for white w
+IMAGE_MODELS = ("per_landmark", "rigid_offsets")
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,8 @@ class ImageDepthConfig:
     scale_time_constant_s: float = 3.0  # τ_k
     noise_time_constant_s: float = 3.0  # τ_n
     lead_s: float = 0.0  # ℓ
+    image_model: str = "per_landmark"  # or "rigid_offsets" (core.filters.rigid_image)
+    deformation_acceleration_std: float = 0.05  # σ_def, 1/s² (rigid_offsets only)
     moving_acceleration_std: float = 0.0  # σ_ab of the moving mode (core.filters.still_moving)
     mode_dwell_s: float = 1.0  # τ, the modes' mean dwell time
     mode_pooling: float = 1.0  # the pooled likelihood's divisor
@@ -73,6 +77,7 @@ class ImageDepthConfig:
             "image_acceleration_std",
             "depth_acceleration_std",
             "relief_acceleration_std",
+            "deformation_acceleration_std",
             "initial_image_noise_std",
             "initial_depth_noise_std",
         ):
@@ -83,7 +88,16 @@ class ImageDepthConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.lead_s >= 0:
             raise ValueError(f"lead_s must be >= 0, got {self.lead_s}")
+        if self.image_model not in IMAGE_MODELS:
+            raise ValueError(
+                f"image_model must be one of {', '.join(IMAGE_MODELS)}, got {self.image_model!r}"
+            )
         moving = self.moving_acceleration_std
+        if moving and self.image_model != "per_landmark":
+            raise ValueError(
+                f"moving_acceleration_std (the still/moving IMM) needs image_model "
+                f"per_landmark, got {self.image_model!r}"
+            )
         if moving and not moving > self.image_acceleration_std:
             raise ValueError(
                 f"moving_acceleration_std must be 0 (one model) or > image_acceleration_std "
@@ -183,6 +197,8 @@ class ImageDepthFilter:
         """One constant-velocity model of the image coordinates, or the still/moving IMM when
         ``moving_acceleration_std`` is set (σ_ab the still mode's)."""
         c = self.config
+        if c.image_model == "rigid_offsets":
+            return RigidOffsetChannels(channels)
         if not c.moving_acceleration_std:
             return ConstantVelocityChannels(channels)
         return StillMovingChannels(
@@ -200,7 +216,10 @@ class ImageDepthFilter:
     def predict(self, dt_s: float) -> None:
         c, dt = self.config, float(dt_s)
         self.dt_s = dt
-        self.image.predict(dt, c.image_acceleration_std**2)
+        if isinstance(self.image, RigidOffsetChannels):
+            self.image.predict(dt, c.image_acceleration_std**2, c.deformation_acceleration_std**2)
+        else:
+            self.image.predict(dt, c.image_acceleration_std**2)
         self.depth.predict(dt, self._depth_q())
         self.relief.predict(dt, c.relief_acceleration_std**2)
         for name, window in self.windows.items():
@@ -251,7 +270,10 @@ class ImageDepthFilter:
         old = np.concatenate([self.initialized, self.initialized]) & seen_ab
         z_prior = self.depth.p[0] + self.relief.p
         z_var_prior = self.depth.P00[0] + self.relief.P00
-        y_ab, s_ab = self.image.update(ab, r_ab, old)
+        if isinstance(self.image, RigidOffsetChannels):
+            y_ab, s_ab = self.image.update(ab, r_ab, old, self._inverse_depths())
+        else:
+            y_ab, s_ab = self.image.update(ab, r_ab, old)
         y_rel, _ = self.relief.update(relief, r_rel, old[: self.n_landmarks])
         seen = seen_ab[: self.n_landmarks]
         nis = np.full(self.n_landmarks, np.nan)
@@ -272,6 +294,13 @@ class ImageDepthFilter:
         for name, window in self.windows.items():
             window.filtered(getattr(self, name))
         return np.where(tracked, nis, np.nan)
+
+    def _inverse_depths(self) -> np.ndarray:
+        """1 / (Ẑ + r̂_i) of the predicted state (N,), ones while the depth is unknown (the
+        rigid span then has no parallax)."""
+        z = self.depth.p[0] + np.where(self.relief.started, self.relief.p, 0.0)
+        ok = self.depth.started[0] & (z > 0)
+        return np.where(ok, 1.0 / np.where(ok, z, 1.0), 1.0)
 
     def _calibrated_nis(self, nis_ab: np.ndarray, nis_z: np.ndarray, dt: float) -> np.ndarray:
         """Per-landmark NIS (3 dof) with the innovation variances scaled by the calibration
