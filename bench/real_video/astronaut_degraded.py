@@ -62,7 +62,11 @@ FILTERS = {
     "default (replay --filter ukf, profile real_faces)": ("ukf", {}),
     "image_depth per_landmark (the previous default)": (
         "ukf",
-        {"image_depth.image_model": "per_landmark"},
+        {
+            "image_depth.image_model": "per_landmark",
+            "image_depth.image_acceleration_std": 0.5,
+            "image_depth.depth_acceleration_std": 0.2,
+        },
     ),
     "paper default (ekf random_walk)": ("ekf", {"profile": "paper"}),
     "ekf constant_velocity (paper profile)": (
