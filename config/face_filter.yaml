@@ -151,7 +151,7 @@ ekf_node:
     image_depth.image_model: per_landmark
     # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
     image_depth.deformation_acceleration_std: 0.05
-    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0]; read-only)
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
     image_depth.moving_depth_acceleration_std: 0.0
@@ -268,7 +268,7 @@ ukf_node:
     image_depth.image_model: per_landmark
     # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
     image_depth.deformation_acceleration_std: 0.05
-    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0]; read-only)
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
     image_depth.moving_depth_acceleration_std: 0.0
@@ -385,7 +385,7 @@ filter_node:
     image_depth.image_model: per_landmark
     # image_depth, image_model rigid_offsets: white acceleration std of x/z, y/z off the rigid head's motion (the face's deformation), 1/s^2 ([1e-06, 10000.0])
     image_depth.deformation_acceleration_std: 0.05
-    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0])
+    # image_depth: white acceleration std of x/z and y/z while the face moves: with it, a still/moving IMM (image_acceleration_std the still mode's, one mode probability per face); 0 = one constant-velocity model, 1/s^2 ([0.0, 10000.0]; read-only)
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
     image_depth.moving_depth_acceleration_std: 0.0

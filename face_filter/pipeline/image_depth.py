@@ -120,6 +120,7 @@ IMAGE_DEPTH_PARAMS = (
         "face); 0 = one constant-velocity model, 1/s^2",
         low=0.0,
         high=1.0e4,
+        read_only=True,
         field="image_depth.moving_acceleration_std",
     ),
     Param(

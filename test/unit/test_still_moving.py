@@ -118,3 +118,16 @@ def test_the_face_depth_takes_the_process_noise_of_the_image_s_mode():
     # without the IMM (one image model) the depth keeps σ_Z whatever the moving value
     single = ImageDepthFilter(ImageDepthConfig(moving_depth_acceleration_std=0.7), 54)
     assert single._depth_q() == 0.2**2
+
+
+def test_a_live_change_reaches_the_imm_and_a_one_model_filter_ignores_the_moving_depth():
+    from face_filter.core.filters.image_depth import ImageDepthConfig, ImageDepthFilter
+
+    config = ImageDepthConfig(image_acceleration_std=0.1, moving_acceleration_std=1.0)
+    face = ImageDepthFilter(config, 54)
+    face.set_config(config.with_changes(image_acceleration_std=0.2, mode_dwell_s=0.5))
+    assert face.image.q == (0.2**2, 1.0**2) and face.image.dwell_s == 0.5
+    # one constant-velocity model: a live moving depth value changes nothing
+    single = ImageDepthFilter(ImageDepthConfig(), 54)
+    single.set_config(ImageDepthConfig(moving_depth_acceleration_std=0.7))
+    assert single._depth_q() == ImageDepthConfig().depth_acceleration_std ** 2

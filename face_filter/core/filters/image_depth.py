@@ -160,9 +160,15 @@ class ImageDepthFilter:
         self.reset()
 
     def set_config(self, config: ImageDepthConfig) -> None:
+        """A live parameter change: the noise memories and, with the still/moving IMM, its two
+        σ², dwell time and pooling take the new values (the IMM itself is switched on or off
+        only at a reset: ``moving_acceleration_std`` is read-only on the nodes)."""
         self.config = config
         for noise in (self.image_noise, self.depth_noise, self.size_noise, self.relief_noise):
             noise.time_constant_s = config.noise_time_constant_s
+        if isinstance(self.image, StillMovingChannels) and config.moving_acceleration_std:
+            self.image.q = (config.image_acceleration_std**2, config.moving_acceleration_std**2)
+            self.image.dwell_s, self.image.pooling = config.mode_dwell_s, config.mode_pooling
 
     def reset(self) -> None:
         c, n = self.config, self.n_landmarks
@@ -188,7 +194,7 @@ class ImageDepthFilter:
         tell it better than its one noisy depth), else σ_Z²."""
         c = self.config
         still = c.depth_acceleration_std**2
-        if not (c.moving_depth_acceleration_std and c.moving_acceleration_std):
+        if not (c.moving_depth_acceleration_std and isinstance(self.image, StillMovingChannels)):
             return still
         moving = c.moving_depth_acceleration_std**2
         return still + self.image.moving_probability * (moving - still)
