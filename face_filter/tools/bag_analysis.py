@@ -2,9 +2,11 @@
 
 Any rosbag2 folder or bare ``.mcap`` with the landmark topics (the evaluator's ``OUT/bag``, a
 ``ros2 bag record -s mcap``, a replay's output) is read as a stream (:func:`iter_bag_messages`).
-Estimates are matched to ground truth by exact header stamp in bounded buffers (``max_pending``
-messages per topic, oldest evicted first), as the evaluator node does; ``frame`` is the 0-based
-index of the ground-truth message in log-time order. Memory holds the buffers, a (stamp, MSE)
+Every message goes through the evaluator node's step
+(:class:`~face_filter.pipeline.evaluation.EvaluationStep`): decoded, matched to ground truth by
+exact header stamp in bounded buffers (``max_pending`` messages per topic, oldest evicted first)
+and scored, by the node's code; ``frame`` is the 0-based index of the ground-truth message in
+log-time order. Memory holds the buffers, a (stamp, MSE)
 pair per matched frame (16 bytes) and the plotted landmarks' tracks on at most
 ``MAX_TRACK_FRAMES`` frames, so it does not grow with the size of the point clouds.
 
@@ -26,21 +28,15 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import PointCloud2
 
-from face_filter.core.matching import StampMatcher, mse_statistics
-from face_filter.core.metrics import mse_mm2
 from face_filter.io.bag import TopicInfo, describe_bag, iter_bag_messages
-from face_filter.io.pointcloud import MalformedCloudError, cloud_stamp_ns, cloud_to_points
 from face_filter.outputs import output_folder
+from face_filter.pipeline.evaluation import CSV_HEADER, EvaluationStep
 from face_filter.tools.bag_figures import plot_landmark_tracks, plot_mse_over_time
-from face_filter.tools.processes import stop_behind
 
 CLOUD_TYPE = "sensor_msgs/msg/PointCloud2"
 TRUTH_SUFFIX = "landmarks/ground_truth"
 MEASURED_SUFFIX = "landmarks/measured"
-CSV_HEADER = "topic,stamp_ns,frame,mse_mm2\n"
 DEFAULT_LANDMARKS = (1, 11, 30, 38)  # 1-based, as the experiment's figures
 DEFAULT_MAX_PENDING = 2000
 MAX_TRACK_FRAMES = 20_000  # landmark tracks keep every k-th ground-truth frame beyond this
@@ -134,7 +130,7 @@ def _unique_suffix(candidates: list[str], suffix: str, topics: dict[str, TopicIn
     raise AnalysisError(f"several ground-truth topics {found}; pass --truth TOPIC")
 
 
-# --- matching -----------------------------------------------------------------------------------
+# --- scoring ------------------------------------------------------------------------------------
 
 
 @dataclass
@@ -145,32 +141,12 @@ class Track:
     positions_m: array = field(default_factory=lambda: array("f"))  # per stamp: landmarks × xyz
 
 
-@dataclass
-class TopicScores:
-    """Per-frame results of one scored topic, as compact arrays."""
-
-    stamps_ns: array = field(default_factory=lambda: array("q"))
-    mse_mm2: array = field(default_factory=lambda: array("d"))
-    track: Track = field(default_factory=Track)
-    received: int = 0
-    rejected: int = 0
-    evicted_unmatched: int = 0
-
-
-@dataclass
-class TruthCounts:
-    """Ground-truth messages seen, rejected and evicted unmatched, and the plotted track."""
-
-    track: Track = field(default_factory=Track)
-    first_stamp_ns: int | None = None
-    received: int = 0
-    rejected: int = 0
-    evicted: int = 0
-
-
 class StreamingScorer:
-    """Matches estimates to ground truth by header stamp in bounded FIFO buffers and scores each
-    match with :func:`mse_mm2`; rows go to ``csv`` as they are found."""
+    """Scores a bag's messages through the evaluator's step
+    (:class:`~face_filter.pipeline.evaluation.EvaluationStep`, no ``evaluation/mse`` messages
+    built), writes each score's row to ``csv`` as it is found, and keeps what the figures and
+    the summary need: per scored topic the scores' stamps (their MSE are the step's
+    :attr:`~EvaluationStep.mse`), the chosen landmarks' tracks, the first reasons of rejection."""
 
     def __init__(
         self,
@@ -190,49 +166,44 @@ class StreamingScorer:
         self.landmark_index = np.asarray([min(n, 2**62) for n in self.landmarks]) - 1
         self.csv = csv
         self.track_every = track_every
-        self.truth = TruthCounts()
-        self.scores = {topic: TopicScores() for topic in selection.scored}
-        self.matcher = StampMatcher(selection.scored, max_pending)
+        self.step = EvaluationStep(selection.truth, selection.scored, max_pending, "", "analyze")
+        self.first_stamp_ns: int | None = None
+        self.truth_track = Track()
+        self.stamps_ns = {topic: array("q") for topic in selection.scored}
+        self.tracks = {topic: Track() for topic in selection.scored}
         self.rejections: list[str] = []
 
     def add(self, topic: str, cdr: bytes) -> None:
-        """Decode one stored message of a selected topic, then match and score it."""
-        counts = self.truth if topic == self.selection.truth else self.scores[topic]
-        counts.received += 1
-        try:
-            msg = deserialize_message(cdr, PointCloud2)
-            points_m = cloud_to_points(msg)
-            stamp_ns = cloud_stamp_ns(msg)
-        except (MalformedCloudError, RuntimeError, ValueError, TypeError) as err:
-            stop = stop_behind(err)
-            if stop is not None:  # a signal inside the deserialiser, not a malformed message
-                raise stop from None
-            self._reject(topic, counts, str(err))
-            return
-        if topic == self.selection.truth:
-            self._add_truth(stamp_ns, points_m)
-        else:
-            self._add_estimate(topic, stamp_ns, points_m)
-
-    def _reject(self, topic: str, counts: TopicScores | TruthCounts, reason: str) -> None:
-        """Count an undecodable message; keep the first few reasons for the summary."""
-        counts.rejected += 1
-        if len(self.rejections) < 10:
-            self.rejections.append(f"{topic}: {reason}")
+        """Score one stored message of a selected topic."""
+        result = self.step.process(topic, cdr, wanted=frozenset())
+        for rejection in result.rejections[: 10 - len(self.rejections)]:
+            self.rejections.append(f"{rejection.topic}: {rejection.reason}")
+        if topic == self.selection.truth and result.points_m is not None:
+            if self.first_stamp_ns is None:
+                self._check_landmarks(result.points_m.shape[0])
+                self.first_stamp_ns = result.stamp_ns
+            frame = self.truth_frames - 1
+            self._add_to_track(self.truth_track, frame, result.stamp_ns, result.points_m)
+        for score in result.scores:
+            self.stamps_ns[score.topic].append(score.stamp_ns)
+            self._add_to_track(
+                self.tracks[score.topic], score.frame, score.stamp_ns, score.estimate_m
+            )
+            self.csv.write(score.csv_row)
 
     @property
     def truth_frames(self) -> int:
         """Ground-truth frames seen so far."""
-        return self.matcher.truth_frames
+        return self.step.matcher.truth_frames
 
-    def _add_truth(self, stamp_ns: int, truth_m: np.ndarray) -> None:
-        if self.truth.first_stamp_ns is None:
-            self._check_landmarks(truth_m.shape[0])
-            self.truth.first_stamp_ns = stamp_ns
-        self._add_to_track(self.truth.track, self.matcher.truth_frames, stamp_ns, truth_m)
-        for match in self.matcher.add_truth(stamp_ns, truth_m):
-            self._score(match.topic, match.stamp_ns, match.frame, match.estimate_m, match.truth_m)
-        self.truth.evicted = self.matcher.evicted_truth
+    @property
+    def rejected(self) -> int:
+        """Messages refused, over every topic."""
+        return sum(self.step.rejected.values())
+
+    def scored(self, topic: str) -> int:
+        """Frames of ``topic`` scored so far."""
+        return len(self.step.mse[topic])
 
     def _check_landmarks(self, count: int) -> None:
         """AnalysisError when a chosen landmark is not among the ground truth's ``count``."""
@@ -242,27 +213,6 @@ class StreamingScorer:
                 f"--landmarks {','.join(map(str, beyond))}: the ground truth has {count} "
                 f"landmarks; choose landmarks in 1..{count}"
             )
-
-    def _add_estimate(self, topic: str, stamp_ns: int, estimate_m: np.ndarray) -> None:
-        match = self.matcher.add_estimate(topic, stamp_ns, estimate_m)
-        if match is not None:
-            self._score(topic, stamp_ns, match.frame, estimate_m, match.truth_m)
-        self.scores[topic].evicted_unmatched = self.matcher.evicted[topic]
-
-    def _score(
-        self, topic: str, stamp_ns: int, frame: int, estimate_m: np.ndarray, truth_m: np.ndarray
-    ) -> None:
-        scores = self.scores[topic]
-        if estimate_m.shape != truth_m.shape:
-            self._reject(
-                topic, scores, f"{estimate_m.shape[0]} points, ground truth has {truth_m.shape[0]}"
-            )
-            return
-        mse = float(mse_mm2(estimate_m, truth_m))
-        scores.stamps_ns.append(stamp_ns)
-        scores.mse_mm2.append(mse)
-        self._add_to_track(scores.track, frame, stamp_ns, estimate_m)
-        self.csv.write(f"{topic},{stamp_ns},{frame},{mse!r}\n")
 
     def _add_to_track(self, track: Track, frame: int, stamp_ns: int, points_m: np.ndarray) -> None:
         """Keep the chosen landmarks' x, y, z (NaN for one the cloud lacks) on every
@@ -288,17 +238,15 @@ def summary_of(
 ) -> dict[str, Any]:
     """summary.json: the bag's topics, the ground truth, per scored topic statistics and counts."""
     selection = scorer.selection
-    truth = scorer.truth
+    step_summary = scorer.step.summary()
     scored = {}
-    for topic, s in scorer.scores.items():
-        matched = len(s.mse_mm2)
+    for topic, stats in step_summary["topics"].items():
+        counts = {key: stats.pop(key) for key in ("received", "rejected", "evicted_unmatched")}
         scored[topic] = {
-            **mse_statistics(s.mse_mm2),
-            "frames_matched": matched,
-            "frames_missing": scorer.truth_frames - matched,
-            "received": s.received,
-            "rejected": s.rejected,
-            "evicted_unmatched": s.evicted_unmatched,
+            **stats,
+            "frames_matched": stats["frames"],
+            "frames_missing": scorer.truth_frames - stats["frames"],
+            **counts,
             "role": "measured" if topic == selection.measured else "estimate",
         }
     return {
@@ -306,13 +254,7 @@ def summary_of(
         "bag_topics": {
             t: {"type": i.type_name, "count": i.message_count} for t, i in sorted(topics.items())
         },
-        "ground_truth": {
-            "topic": selection.truth,
-            "frames": scorer.truth_frames,
-            "received": truth.received,
-            "rejected": truth.rejected,
-            "evicted": truth.evicted,
-        },
+        "ground_truth": step_summary["ground_truth"],
         "topics": scored,
         "landmarks": (scorer.landmark_index + 1).tolist(),
         "mse_csv": "mse.csv",
@@ -416,7 +358,7 @@ def analyze_bag(
                 )
         warning_texts = _reader_warnings([*read_warnings, *caught])
         rejection = rejection_text(scorer)
-        if not any(s.mse_mm2 for s in scorer.scores.values()):
+        if not any(scorer.step.mse.values()):
             raise AnalysisError(f"nothing scored: {rejection or _why_unmatched(scorer)}")
         if rejection:
             warning_texts.append(rejection)
@@ -431,7 +373,7 @@ def analyze_bag(
 
 def rejection_text(scorer: StreamingScorer) -> str:
     """``N malformed message(s) rejected, first: TOPIC: REASON`` (as replay says it), or ""."""
-    total = scorer.truth.rejected + sum(s.rejected for s in scorer.scores.values())
+    total = scorer.rejected
     if not total:
         return ""
     return f"{total} malformed message(s) rejected, first: {scorer.rejections[0]}"
@@ -442,7 +384,7 @@ def _why_unmatched(scorer: StreamingScorer) -> str:
     truth = scorer.selection.truth
     if not scorer.truth_frames:
         return f"{truth} has no message"
-    received = {t: s.received for t, s in scorer.scores.items()}
+    received = {t: scorer.step.received[t] for t in scorer.selection.scored}
     if not any(received.values()):
         return f"no message on {', '.join(received)}"
     return (
@@ -453,10 +395,12 @@ def _why_unmatched(scorer: StreamingScorer) -> str:
 
 def _plot(scorer: StreamingScorer, fig_dir: Path) -> list[Path]:
     """The two figures of the analysis (:mod:`face_filter.tools.bag_figures`)."""
-    origin_ns = scorer.truth.first_stamp_ns or 0
-    series = {topic: (s.stamps_ns, s.mse_mm2) for topic, s in scorer.scores.items()}
-    tracks = [("ground truth", scorer.truth.track.stamps_ns, scorer.truth.track.positions_m)]
-    tracks += [(t, s.track.stamps_ns, s.track.positions_m) for t, s in scorer.scores.items()]
+    origin_ns = scorer.first_stamp_ns or 0
+    series = {
+        topic: (stamps, scorer.step.mse[topic]) for topic, stamps in scorer.stamps_ns.items()
+    }
+    tracks = [("ground truth", scorer.truth_track.stamps_ns, scorer.truth_track.positions_m)]
+    tracks += [(t, track.stamps_ns, track.positions_m) for t, track in scorer.tracks.items()]
     landmarks = (scorer.landmark_index + 1).tolist()
     return [
         plot_mse_over_time(series, scorer.selection.truth, origin_ns, fig_dir),

@@ -30,6 +30,7 @@ from face_filter.core.metrics import mse_mm2
 from face_filter.io.bag import Rosbag2Writer, describe_bag, ros2msg_definition
 from face_filter.io.pointcloud import cloud_to_points, landmarks_to_cloud
 from face_filter.nodes.common import landmark_qos
+from face_filter.pipeline.evaluation import CSV_HEADER, EvaluationStep
 from face_filter.tools.bag_analysis import analyze_bag
 
 N = 54
@@ -187,6 +188,24 @@ def test_mse_equals_direct_computation_for_every_writer(tmp_path, messages, writ
         "rejected": 0,
         "evicted": 0,
     }
+
+
+def test_analyze_scores_each_frame_as_the_evaluator_step_does(tmp_path, messages):
+    """The evaluator node's step, fed the bag's messages in log-time order, writes analyze's
+    mse.csv row for row (same order, same digits) and the same per-topic statistics."""
+    bag = _write_ours(tmp_path / "bag", messages)
+    summary = analyze_bag(bag, tmp_path / "out", figures=False).summary
+    step = EvaluationStep(TRUTH, [MEASURED, FILTERED], 2000, OTHER, "evaluator_node")
+    rows = [
+        score.csv_row
+        for topic, type_name, _, data in messages
+        if type_name == CLOUD
+        for score in step.process(topic, data).scores
+    ]
+    assert len(rows) == 2 * FRAMES - len(SKIPPED_FILTERED)
+    assert (tmp_path / "out" / "mse.csv").read_text() == CSV_HEADER + "".join(rows)
+    for topic, stats in step.summary()["topics"].items():
+        assert stats.items() <= summary["topics"][topic].items()
 
 
 def test_summary_statistics_and_figures(tmp_path, messages):
