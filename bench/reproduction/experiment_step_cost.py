@@ -109,20 +109,8 @@ def run(users: str, videos: str, realizations: int, rounds: int) -> dict:
     for index in range(rounds):
         started = time.perf_counter()
         result = ExperimentResult(setup)
-        _run_group(
-            result,
-            setup,
-            user,
-            group,
-            truths,
-            realizations,
-            SEED,
-            FILTERS,
-            "fast",
-            30.0,
-            0.0,
-            group[0],
-        )
+        options = {"implementation": "fast", "fps": 30.0, "dt_s": 0.0, "example_video": group[0]}
+        _run_group(result, setup, user, group, truths, realizations, SEED, FILTERS, **options)
         times["batched"].append(time.perf_counter() - started)
         started = time.perf_counter()
         for kind in FILTERS:
