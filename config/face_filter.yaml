@@ -145,7 +145,7 @@ ekf_node:
     image_depth.scale_time_constant_s: 3.0
     # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
     image_depth.noise_time_constant_s: 3.0
-    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off; not with fixed_lag_frames > 0), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
     # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
     image_depth.image_model: per_landmark
@@ -155,9 +155,9 @@ ekf_node:
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
     image_depth.moving_depth_acceleration_std: 0.0
-    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    # image_depth: mean time the face stays still or moving (the IMM's switching; with image_depth.moving_acceleration_std > 0), s ([0.001, 10000.0])
     image_depth.mode_dwell_s: 1.0
-    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent; with image_depth.moving_acceleration_std > 0) ([1.0, 10000.0])
     image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
@@ -262,7 +262,7 @@ ukf_node:
     image_depth.scale_time_constant_s: 3.0
     # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
     image_depth.noise_time_constant_s: 3.0
-    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off; not with fixed_lag_frames > 0), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
     # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
     image_depth.image_model: per_landmark
@@ -272,9 +272,9 @@ ukf_node:
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
     image_depth.moving_depth_acceleration_std: 0.0
-    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    # image_depth: mean time the face stays still or moving (the IMM's switching; with image_depth.moving_acceleration_std > 0), s ([0.001, 10000.0])
     image_depth.mode_dwell_s: 1.0
-    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent; with image_depth.moving_acceleration_std > 0) ([1.0, 10000.0])
     image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0
@@ -379,7 +379,7 @@ filter_node:
     image_depth.scale_time_constant_s: 3.0
     # image_depth: memory of the measurement noise estimated from the stream, s ([0.001, 10000.0])
     image_depth.noise_time_constant_s: 3.0
-    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off), s ([0.0, 1.0])
+    # image_depth: the image coordinates are published extrapolated this far along their velocity (offsets the filter's delay; 0 = off; not with fixed_lag_frames > 0), s ([0.0, 1.0])
     image_depth.lead_s: 0.0
     # image_depth: how x/z, y/z move: 'per_landmark' (a constant-velocity filter per coordinate, white acceleration image_acceleration_std) or 'rigid_offsets' (a rigid head plus slowly changing per-landmark offsets: image_acceleration_std on the 6-DoF motion's span, deformation_acceleration_std on the rest; core/filters/rigid_image.py) (per_landmark | rigid_offsets; read-only)
     image_depth.image_model: per_landmark
@@ -389,9 +389,9 @@ filter_node:
     image_depth.moving_acceleration_std: 0.0
     # image_depth: white acceleration std of the face's depth while the face moves (the still/moving IMM's mode probability mixes it with depth_acceleration_std); 0 = depth_acceleration_std always, m/s^2 ([0.0, 10000.0])
     image_depth.moving_depth_acceleration_std: 0.0
-    # image_depth: mean time the face stays still or moving (the IMM's switching), s ([0.001, 10000.0])
+    # image_depth: mean time the face stays still or moving (the IMM's switching; with image_depth.moving_acceleration_std > 0), s ([0.001, 10000.0])
     image_depth.mode_dwell_s: 1.0
-    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent) ([1.0, 10000.0])
+    # image_depth: divisor of the face's pooled mode likelihood (its channels' noise is correlated, so they are fewer independent looks; 1 = independent; with image_depth.moving_acceleration_std > 0) ([1.0, 10000.0])
     image_depth.mode_pooling: 1.0
     # A measurement with a finite coordinate beyond +-this is rejected as malformed, m; 0 = no bound ([0.0, 1000000000.0]; read-only)
     max_abs_coordinate_m: 100.0

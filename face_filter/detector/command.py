@@ -92,7 +92,13 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument("--frame-id", default="camera_optical_frame")
     p.add_argument("--max-faces", type=int, default=4)
-    p.add_argument("--static", action="store_true", help="detect afresh in every frame")
+    p.add_argument(
+        "--static",
+        action="store_true",
+        help="the face mesh in static-image mode (no tracking between frames); the small-face "
+        "pass still looks for a lost face in its last region (add --no-small-faces for frames "
+        "detected independently)",
+    )
     p.add_argument("--max-frames", type=int, help="stop each video after this many frames")
     p.add_argument(
         "--no-small-faces",

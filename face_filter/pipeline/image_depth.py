@@ -12,7 +12,7 @@ import numpy as np
 
 from face_filter.core.filters.image_depth import IMAGE_MODELS, ImageDepthConfig, ImageDepthFilter
 from face_filter.core.tracker import UPDATED
-from face_filter.pipeline.parameters import Param
+from face_filter.pipeline.parameters import Param, SettingsError
 
 COORDINATES = ("cartesian", "image_depth")
 _D = ImageDepthConfig()
@@ -87,7 +87,7 @@ IMAGE_DEPTH_PARAMS = (
         "image_depth.lead_s",
         _D.lead_s,
         "image_depth: the image coordinates are published extrapolated this far along their "
-        "velocity (offsets the filter's delay; 0 = off), s",
+        "velocity (offsets the filter's delay; 0 = off; not with fixed_lag_frames > 0), s",
         low=0.0,
         high=1.0,
         field="image_depth.lead_s",
@@ -136,7 +136,8 @@ IMAGE_DEPTH_PARAMS = (
     Param(
         "image_depth.mode_dwell_s",
         _D.mode_dwell_s,
-        "image_depth: mean time the face stays still or moving (the IMM's switching), s",
+        "image_depth: mean time the face stays still or moving (the IMM's switching; with "
+        "image_depth.moving_acceleration_std > 0), s",
         low=1.0e-3,
         high=1.0e4,
         field="image_depth.mode_dwell_s",
@@ -145,7 +146,8 @@ IMAGE_DEPTH_PARAMS = (
         "image_depth.mode_pooling",
         _D.mode_pooling,
         "image_depth: divisor of the face's pooled mode likelihood (its channels' noise is "
-        "correlated, so they are fewer independent looks; 1 = independent)",
+        "correlated, so they are fewer independent looks; 1 = independent; with "
+        "image_depth.moving_acceleration_std > 0)",
         low=1.0,
         high=1.0e4,
         field="image_depth.mode_pooling",
@@ -173,3 +175,39 @@ class LaggedAnswers:
         if lagged is None or len(self.headers) <= self.lag:
             return None
         return lagged[0], lagged[1], self.headers[0]
+
+
+def image_depth_config(values: dict[str, Any], lag_frames: int) -> ImageDepthConfig:
+    """The ``ImageDepthConfig`` of the ``image_depth.*`` values (attribute names, as
+    ``parameters.grouped`` gives them); a combination that cannot run is a ``SettingsError``
+    naming the parameters as the user types them."""
+    moving, model = values.get("moving_acceleration_std", 0.0), values.get("image_model")
+    if moving and model != "per_landmark":
+        raise SettingsError(
+            f"invalid parameter 'image_depth.moving_acceleration_std' = {moving}: the "
+            f"still/moving IMM runs with image_depth.image_model 'per_landmark', got {model!r} "
+            "(the real_faces profile sets 'rigid_offsets'; set "
+            "-p image_depth.image_model:=per_landmark)"
+        )
+    still = values.get("image_acceleration_std")
+    if moving and not moving > still:
+        raise SettingsError(
+            f"invalid parameter 'image_depth.moving_acceleration_std' = {moving}: must be 0 (one "
+            f"model) or > image_depth.image_acceleration_std ({still})"
+        )
+    moving_depth = values.get("moving_depth_acceleration_std", 0.0)
+    if moving_depth and not moving:
+        raise SettingsError(
+            f"invalid parameter 'image_depth.moving_depth_acceleration_std' = {moving_depth}: "
+            "it follows the still/moving IMM's mode, which image_depth.moving_acceleration_std > "
+            "0 turns on"
+        )
+    if lag_frames and values.get("lead_s"):
+        raise SettingsError(
+            f"invalid parameter 'image_depth.lead_s' = {values['lead_s']}: the fixed-lag answer "
+            f"(fixed_lag_frames {lag_frames}) is published without a lead"
+        )
+    try:
+        return ImageDepthConfig(**values)
+    except ValueError as err:
+        raise SettingsError(f"invalid image_depth parameters: {err}") from err

@@ -53,7 +53,7 @@ from face_filter.pipeline.common import (
     face_params,
     shared_groups,
 )
-from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS
+from face_filter.pipeline.image_depth import IMAGE_DEPTH_PARAMS, image_depth_config
 from face_filter.pipeline.parameters import Param, SettingsError, grouped, resolve
 from face_filter.pipeline.profiles import profile_param
 
@@ -405,7 +405,7 @@ def landmark_settings(
                 "invalid parameter 'coordinates' = 'image_depth': it runs with implementation "
                 "'fast' and no gating.*, robust.huber_k or adaptive.forgetting"
             )
-        image_depth = ImageDepthConfig(**grouped(table, resolved, "image_depth"))
+        image_depth = image_depth_config(grouped(table, resolved, "image_depth"), lag)
     config = grouped(table, resolved, "config")
     if config["measurement_noise_std"] == 0.0 and config["process_noise_std"] == 0.0:
         raise SettingsError(

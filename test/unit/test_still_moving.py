@@ -131,3 +131,55 @@ def test_a_live_change_reaches_the_imm_and_a_one_model_filter_ignores_the_moving
     single = ImageDepthFilter(ImageDepthConfig(), 54)
     single.set_config(ImageDepthConfig(moving_depth_acceleration_std=0.7))
     assert single._depth_q() == ImageDepthConfig().depth_acceleration_std ** 2
+
+
+def test_a_point_at_zero_depth_does_not_poison_the_modes():
+    from face_filter.core.filters.image_depth import ImageDepthConfig, ImageDepthFilter
+
+    rng = np.random.default_rng(1)
+    n = 54
+    base = np.c_[rng.uniform(-0.08, 0.08, (n, 2)), 0.6 + rng.uniform(-0.03, 0.03, n)]
+    face = ImageDepthFilter(ImageDepthConfig(moving_acceleration_std=3.0), n)
+    for k in range(90):
+        z = base + rng.normal(0.0, 1e-3, (n, 3))
+        if k == 30:
+            z[0] = [0.01, 0.01, 1e-12]  # x/z, y/z of 1e10: no model's likelihood is a number
+        if k:
+            face.predict(1 / 30)
+        face.update(z)
+    assert np.isfinite(face.image.mu).all()
+    assert np.isfinite(face.positions).all()
+
+
+@pytest.mark.parametrize(
+    "values, named",
+    [
+        (
+            {
+                "image_depth.image_model": "rigid_offsets",
+                "image_depth.moving_acceleration_std": 2.0,
+            },
+            "'image_depth.moving_acceleration_std' = 2.0",
+        ),
+        ({"image_depth.moving_acceleration_std": 0.3}, "'image_depth.moving_acceleration_std'"),
+        ({"image_depth.moving_depth_acceleration_std": 0.7}, "moving_depth_acceleration_std"),
+        ({"image_depth.lead_s": 0.02, "fixed_lag_frames": 1}, "'image_depth.lead_s' = 0.02"),
+    ],
+)
+def test_combinations_that_cannot_run_are_one_line_naming_the_parameter(values, named):
+    from face_filter.pipeline.landmarks import landmark_settings
+    from face_filter.pipeline.parameters import SettingsError
+
+    base = {"coordinates": "image_depth", "image_depth.image_acceleration_std": 0.5}
+    with pytest.raises(SettingsError, match=named.replace(".", r"\.")):
+        landmark_settings({**base, **values}, "ukf")
+
+
+def test_a_live_change_that_breaks_the_imm_is_refused_not_raised():
+    from face_filter.pipeline.landmarks import landmark_settings
+    from face_filter.pipeline.parameters import SettingsError
+
+    values = {"coordinates": "image_depth", "image_depth.moving_acceleration_std": 2.0}
+    settings = landmark_settings({**values, "image_depth.image_acceleration_std": 0.1}, "ukf")
+    with pytest.raises(SettingsError):
+        settings.changed({"image_depth.image_acceleration_std": 3.0})

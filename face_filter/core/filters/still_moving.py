@@ -90,10 +90,14 @@ class StillMovingChannels:
             y, s = model.update(m, r, which)
             used = which & np.isfinite(y)
             log_likelihood[j] = -0.5 * np.sum(y[used] ** 2 / s[used] + np.log(s[used]))
-        if which.any():
-            log_post = np.log(self._mixed_prior) + log_likelihood / self.pooling
+        log_post = np.log(self._mixed_prior) + log_likelihood / self.pooling
+        if which.any() and np.isfinite(log_post).all():
             post = np.exp(log_post - log_post.max())
             self.mu = np.clip(post / post.sum(), MIN_PROBABILITY, 1 - MIN_PROBABILITY)
+        # else (no channel, or a measurement so far out that neither model's likelihood is a
+        # number, e.g. a point at z ≈ 0 in image coordinates): the modes keep their mixed prior
+        else:
+            self.mu = np.clip(self._mixed_prior, MIN_PROBABILITY, 1 - MIN_PROBABILITY)
         self._publish()
         return y_mix, s_mix
 
