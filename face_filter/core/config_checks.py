@@ -8,6 +8,15 @@ from collections.abc import Iterable
 import numpy as np
 
 
+class ConfigFieldError(ValueError):
+    """A field whose value cannot run with the others: ``field``, ``value`` and why
+    (``reason``), so that a caller can name the field as its user types it."""
+
+    def __init__(self, field: str, value: object, reason: str) -> None:
+        super().__init__(f"{field} = {value!r}: {reason}")
+        self.field, self.value, self.reason = field, value, reason
+
+
 def require_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
     """``value`` must be one of ``choices``."""
     if value not in choices:

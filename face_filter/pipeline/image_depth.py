@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from face_filter.core.config_checks import ConfigFieldError
 from face_filter.core.filters.image_depth import IMAGE_MODELS, ImageDepthConfig, ImageDepthFilter
 from face_filter.core.tracker import UPDATED
 from face_filter.pipeline.parameters import Param, SettingsError
@@ -180,23 +181,9 @@ class LaggedAnswers:
 def image_depth_config(values: dict[str, Any], lag_frames: int) -> ImageDepthConfig:
     """The ``ImageDepthConfig`` of the ``image_depth.*`` values (attribute names, as
     ``parameters.grouped`` gives them); a combination that cannot run is a ``SettingsError``
-    naming the parameters as the user types them."""
-    moving, model = values.get("moving_acceleration_std", 0.0), values.get("image_model")
-    if moving and model != "per_landmark":
-        raise SettingsError(
-            f"invalid parameter 'image_depth.moving_acceleration_std' = {moving}: the "
-            f"still/moving IMM runs with image_depth.image_model 'per_landmark', got {model!r} "
-            "(the real_faces profile sets 'rigid_offsets'; set "
-            "-p image_depth.image_model:=per_landmark)"
-        )
-    still = values.get("image_acceleration_std")
-    if moving and not moving > still:
-        raise SettingsError(
-            f"invalid parameter 'image_depth.moving_acceleration_std' = {moving}: must be 0 (one "
-            f"model) or > image_depth.image_acceleration_std ({still})"
-        )
+    naming the parameter as the user types it (the config's own checks, prefixed)."""
     moving_depth = values.get("moving_depth_acceleration_std", 0.0)
-    if moving_depth and not moving:
+    if moving_depth and not values.get("moving_acceleration_std"):
         raise SettingsError(
             f"invalid parameter 'image_depth.moving_depth_acceleration_std' = {moving_depth}: "
             "it follows the still/moving IMM's mode, which image_depth.moving_acceleration_std > "
@@ -209,5 +196,9 @@ def image_depth_config(values: dict[str, Any], lag_frames: int) -> ImageDepthCon
         )
     try:
         return ImageDepthConfig(**values)
+    except ConfigFieldError as err:
+        raise SettingsError(
+            f"invalid parameter 'image_depth.{err.field}' = {err.value}: {err.reason}"
+        ) from err
     except ValueError as err:
         raise SettingsError(f"invalid image_depth parameters: {err}") from err

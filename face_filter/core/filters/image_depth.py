@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from face_filter.core.config_checks import ConfigFieldError
 from face_filter.core.filters.base import visible_landmarks
 from face_filter.core.filters.constant_velocity import ConstantVelocityChannels
 from face_filter.core.filters.fixed_lag import FixedLagChannels
@@ -94,14 +95,18 @@ class ImageDepthConfig:
             )
         moving = self.moving_acceleration_std
         if moving and self.image_model != "per_landmark":
-            raise ValueError(
-                f"moving_acceleration_std (the still/moving IMM) needs image_model "
-                f"per_landmark, got {self.image_model!r}"
+            raise ConfigFieldError(
+                "moving_acceleration_std",
+                moving,
+                f"the still/moving IMM runs with image_model 'per_landmark', got "
+                f"{self.image_model!r}",
             )
         if moving and not moving > self.image_acceleration_std:
-            raise ValueError(
-                f"moving_acceleration_std must be 0 (one model) or > image_acceleration_std "
-                f"({self.image_acceleration_std}), got {moving}"
+            raise ConfigFieldError(
+                "moving_acceleration_std",
+                moving,
+                "must be 0 (one model) or > image_acceleration_std "
+                f"({self.image_acceleration_std})",
             )
         if not self.mode_dwell_s > 0 or not self.mode_pooling >= 1:
             raise ValueError(
