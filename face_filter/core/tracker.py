@@ -159,9 +159,9 @@ class LandmarkTracker:
                 return self._start(z, stamp_ns, RESET)
             self.counts.add(DROPPED_STALE)
             return TrackOutcome(DROPPED_STALE)
-        if self.max_gap_s > 0 and elapsed_ns > seconds_to_ns(self.max_gap_s):
+        dt_s = self.next_dt(stamp_ns)
+        if dt_s is None:  # past max_gap_s
             return self._start(z, stamp_ns, GAP_RESET)
-        dt_s = self.dt_s if self.dt_s > 0 else elapsed_ns / NS_PER_S
         self.filter.predict(dt_s)
         return self.record_update(stamp_ns, dt_s, self.filter.update(z))
 

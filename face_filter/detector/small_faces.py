@@ -211,8 +211,6 @@ class SmallFacePass:
         self._previous_mesh: list[np.ndarray] = []  # of them, the mesh's
         self._unseen = self.expect_frames + 1  # frames since a face went missing
         self._since_search = self.search_every  # search on the first frame
-        self.searches = 0
-        self.regions_meshed = 0
 
     def close(self) -> None:
         self.mesh.close()
@@ -229,7 +227,6 @@ class SmallFacePass:
         """The landmarks of ``region`` if they are a face not already in ``found``."""
         if any(covers(face, region.cx, region.cy) for face in found):
             return None
-        self.regions_meshed += 1
         points = self.mesh.landmarks(frame, region)
         if points is None or any(same_face(points, face) for face in found):
             return None
@@ -242,7 +239,6 @@ class SmallFacePass:
         docstring); ``points`` unchanged when the landmark stage finds no face there."""
         region = region_of_landmarks(points)
         for _ in range(REFINE_STEPS):
-            self.regions_meshed += 1
             refined = self.mesh.landmarks(frame_rgb, region)
             if refined is None:
                 break
@@ -280,7 +276,6 @@ class SmallFacePass:
         due = self._unseen <= self.expect_frames or self._since_search >= self.search_every
         if due and len(found) < self.max_faces:
             self._since_search = 0
-            self.searches += 1
             for region in self._detector.regions(frame_rgb):
                 if len(found) >= self.max_faces:
                     break

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from face_filter.core.faces import face_topic
 from face_filter.detector.association import FaceAssociator
 from face_filter.detector.command import MEASURED, MEASURED_2D, camera_info_cdr
 from face_filter.detector.geometry import measure
@@ -73,7 +74,7 @@ class DetectionStep:
         self.associator.reset()
 
     def topic(self, face_id: str, name: str) -> str:
-        return f"{self.namespace}/{face_id}/{name}"
+        return face_topic(self.namespace, face_id, name)
 
     @property
     def tracked_topic(self) -> str:

@@ -59,7 +59,7 @@ from face_filter.nodes.common import (
 from face_filter.nodes.faces import FaceOutputs, create_outputs
 from face_filter.nodes.lifecycle import ManagedNode
 from face_filter.pipeline.parameters import SettingsError
-from face_filter.pipeline.profiles import ProfileChoice, choose_profile, with_profile_defaults
+from face_filter.pipeline.profiles import ProfileChoice, profile_for, with_profile_defaults
 from face_filter.pipeline.step import Step, StepResult
 
 WARNING_THROTTLE_S = 5.0
@@ -203,13 +203,7 @@ class TrackingNode(ManagedNode):
             topic = self.resolve_topic_name(topic)
         except Exception:  # noqa: BLE001 - an unresolvable name is the subscription's error
             pass
-        return choose_profile(
-            str(values.get("profile", "auto")),
-            input_topic=topic,
-            face_id_source=str(values.get("face_id_source", "none")),
-            faces_namespace=str(values.get("faces_namespace", "")),
-            hri_input=values.get("hri.input") is True,
-        )
+        return profile_for(values, topic)
 
     def _profile_input_topic(self, values: dict) -> str:
         """The (relative) input topic for the values about to be declared."""

@@ -158,7 +158,7 @@ class LandmarkDetectorNode(ManagedNode):
             values["faces_namespace"],
             values["frame_id"],
         )
-        self.counts = {"frames": 0, "failed_frames": 0, "bad_images": 0, "dropped_images": 0}
+        self.counts = {"frames": 0, "failed_frames": 0, "bad_images": 0}
         self.health = DetectorHealth()
         self.restarts = 0
         self._intrinsics: dict[tuple[int, int], object] = {}
@@ -403,7 +403,6 @@ class LandmarkDetectorNode(ManagedNode):
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         dropped = self._slot.put(encode_image(ImageRecord(stamp, rgb)))
         self.health.image(dropped)
-        self.counts["dropped_images"] += int(dropped)
 
     def _on_camera_info(self, msg: CameraInfo) -> None:
         """The camera's intrinsics; a change of K is said (throttled): two publishers on one
@@ -500,7 +499,7 @@ class LandmarkDetectorNode(ManagedNode):
 
     def _publish_diagnostics(self) -> None:
         """One DiagnosticStatus ``<node>: face mesh`` (:class:`DetectorHealth`'s keys)."""
-        counts = {k: v for k, v in self.counts.items() if k not in ("frames", "dropped_images")}
+        counts = {k: v for k, v in self.counts.items() if k != "frames"}
         counts.update(restarts=self.restarts, faces_open=len(self._faces))
         extra = {"intrinsics": self.intrinsics_source or "none yet", "source": self.source}
         status = self.health.status(f"{self.get_fully_qualified_name()}: face mesh", counts, extra)

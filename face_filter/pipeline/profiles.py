@@ -193,3 +193,16 @@ def with_profile_defaults(table: Iterable[Param], profile: str, product: str) ->
     return tuple(
         replace(row, default=values[row.name]) if row.name in values else row for row in table
     )
+
+
+def profile_for(values: Mapping[str, Any], input_topic: str) -> ProfileChoice:
+    """:func:`choose_profile` from a node's parameter values (``profile``, ``face_id_source``,
+    ``faces_namespace``, ``hri.input``) and its absolute input topic: the node and replay
+    decide alike."""
+    return choose_profile(
+        str(values.get("profile", "auto")),
+        input_topic=input_topic,
+        face_id_source=str(values.get("face_id_source", "none")),
+        faces_namespace=str(values.get("faces_namespace", "")),
+        hri_input=values.get("hri.input") is True,
+    )

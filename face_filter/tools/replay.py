@@ -56,7 +56,7 @@ from face_filter.pipeline.landmarks import (
 )
 from face_filter.pipeline.parameters import SettingsError, undeclared
 from face_filter.pipeline.params_files import file_has_entry_for, read_params_files
-from face_filter.pipeline.profiles import ProfileChoice, apply_profile, choose_profile
+from face_filter.pipeline.profiles import ProfileChoice, apply_profile, profile_for
 from face_filter.pipeline.step import Step
 from face_filter.tools.bag_analysis import CLOUD_TYPE, absolute_topic
 
@@ -218,12 +218,7 @@ def replay_settings(
         warn(f"ignored parameter(s) {', '.join(unknown)}: {node_name} does not declare them")
     default_input = INPUT_TOPICS.get(values.get("model"), INPUT_TOPIC) if pose else INPUT_TOPIC
     try:
-        profile = choose_profile(
-            str(values.get("profile", "auto")),
-            input_topic=absolute_topic(measured_topic or default_input),
-            face_id_source=str(values.get("face_id_source", "none")),
-            hri_input=values.get("hri.input") is True,
-        )
+        profile = profile_for(values, absolute_topic(measured_topic or default_input))
         values = apply_profile(values, profile.name, product.name, table)
         settings = product.settings(values, preset)
     except SettingsError as err:

@@ -81,10 +81,9 @@ class ImageDepthConfig:
             "deformation_acceleration_std",
             "initial_image_noise_std",
             "initial_depth_noise_std",
+            "scale_time_constant_s",
+            "noise_time_constant_s",
         ):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("scale_time_constant_s", "noise_time_constant_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.lead_s >= 0:
@@ -169,6 +168,7 @@ class ImageDepthFilter:
         σ², dwell time and pooling take the new values (the IMM itself is switched on or off
         only at a reset: ``moving_acceleration_std`` is read-only on the nodes)."""
         self.config = config
+        self._estimate = None  # the lead may have changed
         for noise in (self.image_noise, self.depth_noise, self.size_noise, self.relief_noise):
             noise.time_constant_s = config.noise_time_constant_s
         if isinstance(self.image, StillMovingChannels) and config.moving_acceleration_std:
@@ -188,7 +188,10 @@ class ImageDepthFilter:
         self.size_m = np.nan  # k
         self.initialized = np.zeros(n, dtype=bool)
         self.dt_s = 0.0
-        self.windows = {name: FixedLagChannels(self.lag_frames) for name in _GROUPS}
+        # the fixed-lag windows exist only with a lag: at L = 0 nobody reads them
+        lag = self.lag_frames
+        self.windows = {name: FixedLagChannels(lag) for name in _GROUPS} if lag else {}
+        self._estimate: tuple[np.ndarray, np.ndarray] | None = None
         self.scale_ab = self.scale_z = 1.0  # variance calibration factors (_calibrated_nis)
         self.calibration_frames = 0
 
@@ -227,6 +230,7 @@ class ImageDepthFilter:
     def predict(self, dt_s: float) -> None:
         c, dt = self.config, float(dt_s)
         self.dt_s = dt
+        self._estimate = None
         if isinstance(self.image, RigidOffsetChannels):
             self.image.predict(dt, c.image_acceleration_std**2, c.deformation_acceleration_std**2)
         else:
@@ -268,6 +272,7 @@ class ImageDepthFilter:
     def update(self, z: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Correct with z (N, 3) m; per-landmark NIS (N,) (module docstring), NaN if no update."""
         z = np.asarray(z, dtype=float)
+        self._estimate = None
         visible = visible_landmarks(z, mask)
         ab, relief, depth_m, depth_s = self._split(z, visible)
         dt = self.dt_s if self.dt_s > 0 else 1.0 / 30
@@ -357,24 +362,33 @@ class ImageDepthFilter:
         known = (self.initialized & self.depth.started[0])[:, None]
         return np.where(known, positions, np.nan), np.where(known, variances, np.nan)
 
+    def _causal(self) -> tuple[np.ndarray, np.ndarray]:
+        """(positions, variances) of x_t|t, built once per state (predict and update clear it):
+        a node reads both for every message."""
+        if self._estimate is None:
+            self._estimate = self._cloud(self.image, self.depth, self.relief, self.config.lead_s)
+        return self._estimate
+
     @property
     def positions(self) -> np.ndarray:
         """The causal estimate x_t|t (with the lead)."""
-        return self._cloud(self.image, self.depth, self.relief, self.config.lead_s)[0]
+        return self._causal()[0]
 
     @property
     def position_variances(self) -> np.ndarray:
-        return self._cloud(self.image, self.depth, self.relief, self.config.lead_s)[1]
+        return self._causal()[1]
 
     def lagged(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The fixed-lag answer x_{t−L}|t for the measurement ``lag_frames`` steps back
         (:mod:`face_filter.core.filters.fixed_lag`): (positions, variances), None until L steps
         exist;
         with L = 0 the causal estimate."""
+        if not self.lag_frames:
+            return self._causal()
         states = [self.windows[name].smoothed() for name in _GROUPS]
         if any(state is None for state in states):
             return None
-        return self._cloud(*states, lead=0.0 if self.lag_frames else self.config.lead_s)
+        return self._cloud(*states, lead=0.0)
 
     @property
     def x(self) -> np.ndarray:

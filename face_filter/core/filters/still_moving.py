@@ -51,8 +51,12 @@ class StillMovingChannels:
         self.models = (ConstantVelocityChannels(channels), ConstantVelocityChannels(channels))
         self.mu = np.array([0.5, 0.5])
         self._mixed_prior = np.array([0.5, 0.5])  # c_j of the last mixing
-        self.started = np.zeros(channels, dtype=bool)
         self._publish()
+
+    @property
+    def started(self) -> np.ndarray:
+        """The channels started (both models start together)."""
+        return self.models[0].started
 
     @property
     def moving_probability(self) -> float:
@@ -61,7 +65,6 @@ class StillMovingChannels:
     def start(self, which: np.ndarray, m: np.ndarray, r: float, velocity_var: float) -> None:
         for model in self.models:
             model.start(which, m, r, velocity_var)
-        self.started |= which
         self._publish()
 
     def predict(self, dt: float, q: float | None = None) -> None:
