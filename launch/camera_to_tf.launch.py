@@ -31,6 +31,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 
 from face_filter.launch_actions import managed
+from face_filter.nodes.detector_support import camera_info_topic_of as camera_info_topic
 from launch import LaunchDescription
 
 PACKAGE = "face_filter"
@@ -61,12 +62,6 @@ def generate_launch_description() -> LaunchDescription:
             OpaqueFunction(function=_nodes),
         ]
     )
-
-
-def camera_info_topic(image_topic: str) -> str:
-    """image_transport's getCameraInfoTopic: ``/ns/image_raw`` → ``/ns/camera_info``."""
-    head, slash, _ = image_topic.rstrip("/").rpartition("/")
-    return f"{head}{slash}camera_info"
 
 
 def _nodes(context) -> list:
