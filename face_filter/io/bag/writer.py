@@ -249,11 +249,15 @@ class Rosbag2Writer:
         it there without a summary and write that flush's metadata.yaml (class docstring). The
         buffered writer's pending bytes go to /dev/null: its file descriptor is replaced first."""
         fd = self._file.fileno()
+        # a flush before the first message (e.g. before any topic was registered) holds no
+        # schema: cut back to nothing and write an empty but complete MCAP of every topic
+        kept = bool((self._durable_metadata or {}).get("message_count", 0))
+        end = self._durable_end if kept else 0
         try:
-            os.ftruncate(fd, self._durable_end)
-            if self._durable_end:
-                os.pwrite(fd, SUMMARYLESS_END, self._durable_end)
-            else:  # nothing reached the disk: an empty but valid MCAP file
+            os.ftruncate(fd, end)
+            if end:
+                os.pwrite(fd, SUMMARYLESS_END, end)
+            else:
                 os.pwrite(fd, self._empty_mcap(), 0)
             os.fsync(fd)
         except OSError:
@@ -267,7 +271,7 @@ class Rosbag2Writer:
             self._file.close()
         except OSError:
             pass
-        if self._durable_metadata is None:  # the topics, with no message
+        if not kept:  # the topics, with no message
             topics = {name: replace(t, message_count=0) for name, t in self._topics.items()}
             self._durable_metadata = bagfile_information(
                 topics, [FileSpan(self.mcap_path.name, None, None, 0)]
