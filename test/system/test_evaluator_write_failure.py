@@ -103,7 +103,9 @@ def test_a_file_size_limit_stops_recording_but_not_scoring(ros_env, ros_context,
             if conn.topic == TOPICS["truth"]
         ]
     frames = [(s.sec * 10**9 + s.nanosec - T0_NS) // 33_333_333 for s in stamps]
-    assert 0 < len(frames) < FRAMES
+    # what the 0.5 s flushes put on disk before the limit, in order: none at all when the
+    # machine is loaded enough that the limit comes first; never the whole stream
+    assert len(frames) < FRAMES
     assert frames == list(range(len(frames)))
 
 
